@@ -1,0 +1,1 @@
+"""The embedded simulator: procedural apartments, rendering, navigation and the ObjectNav task."""
