@@ -1,3 +1,17 @@
-"""beyond: Object-Goal Navigation (the BEyond method) with an embedded Habitat-style simulator."""
+"""beyond: Object-Goal Navigation (the BEyond method) with an embedded Habitat-style simulator.
+
+Importing the package registers the Gymnasium environment ``beyond/ObjectNav-v0``.
+"""
 
 __version__ = "0.1.0"
+
+
+def _register() -> None:
+    import gymnasium
+
+    if "beyond/ObjectNav-v0" not in gymnasium.registry:
+        gymnasium.register(id="beyond/ObjectNav-v0", entry_point="beyond.sim.env:ObjectNavEnv",
+                           disable_env_checker=False)
+
+
+_register()

@@ -822,6 +822,11 @@ def _unreachable_rooms(bounds, rooms, wall_pieces, placers, doors) -> set[int]:
 # ------------------------------------------------------------------------------------------
 # The generator
 # ------------------------------------------------------------------------------------------
+def scene_name(seed: int) -> str:
+    """The scene id of the apartment generated from ``seed``."""
+    return f"apt_{int(seed):07d}"
+
+
 def generate_apartment(seed: int, split: str = "", scene_id: str | None = None) -> Scene:
     """A procedurally generated single-floor apartment, a pure function of ``seed``."""
     if not isinstance(seed, (int, np.integer)) or seed < 0:
@@ -840,7 +845,7 @@ def generate_apartment(seed: int, split: str = "", scene_id: str | None = None) 
     wall_height = snap(rng.uniform(2.5, 3.0))
     margin = 0.1
     bounds = (bounds[0] - margin, bounds[1] - margin, bounds[2] + margin, bounds[3] + margin)
-    b = SceneBuilder(scene_id or f"apt_{seed:06d}", int(seed), tuple(snap(v) for v in bounds), wall_height, split)
+    b = SceneBuilder(scene_id or scene_name(seed), int(seed), tuple(snap(v) for v in bounds), wall_height, split)
     b.ceiling_material = palette.material(sat=(0, 0.1), val=(0.8, 0.97), patterns=[Pattern.PLAIN, Pattern.NOISE], scale=(0.3, 1.0))
 
     floor_patterns = {"bathroom": [Pattern.CHECKER], "kitchen": [Pattern.CHECKER, Pattern.PLAIN, Pattern.NOISE],

@@ -1,0 +1,151 @@
+"""Gymnasium environment ``beyond/ObjectNav-v0`` over ObjectNavTask.
+
+Episodes come from a dataset (an ``ObjectNavDataset`` or a path to a json.gz file) or, if none is
+given, are generated from ``config.episodes``. ``reset(seed=...)`` restarts the episode order
+(shuffled with that seed when ``shuffle=True``); ``options={"episode_index": k}`` or
+``{"episode_id": "..."}`` picks one. ``terminated`` is True when STOP was called, ``truncated``
+when the step limit (500) was reached. ``info`` always holds the metrics of habitat-lab
+(``distance_to_goal``, ``success``, ``spl``, ``softspl``) plus ``collided``, ``num_steps`` and the
+episode's ids; ``success``/``spl`` are final once the episode has ended.
+
+The reward is a plain shaping signal, not part of the challenge: -1e-4 per step, the decrease in
+geodesic distance to the goal, +2.5 on success (the paper's reward without its imitation term,
+which needs the agent's planner; the RL code adds that).
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from beyond.config import from_dict
+from beyond.sim.categories import NUM_CATEGORIES
+from beyond.sim.config import EnvConfig, EpisodeConfig
+from beyond.sim.dataset import ObjectNavDataset
+from beyond.sim.task import ObjectNavTask, parse_action
+
+STEP_PENALTY = 1e-4
+SUCCESS_REWARD = 2.5
+
+
+@lru_cache(maxsize=4)
+def generated_dataset(config: EpisodeConfig) -> ObjectNavDataset:
+    from beyond.sim.episodes import generate_dataset
+
+    return generate_dataset(config, progress=False)
+
+
+def resolve_dataset(dataset, config: EnvConfig) -> ObjectNavDataset:
+    if dataset is None:
+        return generated_dataset(config.episodes)
+    if isinstance(dataset, ObjectNavDataset):
+        return dataset
+    if isinstance(dataset, (str, Path)):
+        return ObjectNavDataset.load(dataset)
+    raise TypeError(f"dataset must be an ObjectNavDataset, a path or None, got {type(dataset).__name__}")
+
+
+def observation_space(config: EnvConfig) -> spaces.Dict:
+    s = config.sensor
+    depth_hi = 1.0 if s.normalize_depth else s.max_depth
+    depth_lo = 0.0 if s.normalize_depth else s.min_depth
+    d = {
+        "rgb": spaces.Box(0, 255, (s.height, s.width, 3), np.uint8),
+        "depth": spaces.Box(depth_lo, depth_hi, (s.height, s.width, 1), np.float32),
+        "objectgoal": spaces.Box(0, NUM_CATEGORIES - 1, (1,), np.int64),
+        "gps": spaces.Box(-np.inf, np.inf, (2,), np.float32),
+        "compass": spaces.Box(-np.pi, np.pi, (1,), np.float32),
+    }
+    if s.semantic:
+        d["semantic"] = spaces.Box(0, np.iinfo(np.int32).max, (s.height, s.width, 1), np.int32)
+    return spaces.Dict(d)
+
+
+def make_config(config: EnvConfig | dict | None) -> EnvConfig:
+    if config is None:
+        return EnvConfig()
+    if isinstance(config, dict):
+        return from_dict(EnvConfig, config, "env")
+    if not isinstance(config, EnvConfig):
+        raise TypeError(f"config must be an EnvConfig or a dict, got {type(config).__name__}")
+    return config
+
+
+class ObjectNavEnv(gym.Env):
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(self, config: EnvConfig | dict | None = None, dataset=None, shuffle: bool = False,
+                 render_mode: str | None = None, scene_dir: str | None = None):
+        self.config = make_config(config)
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"unsupported render_mode {render_mode!r}; only 'rgb_array'")
+        self.render_mode = render_mode
+        self.dataset = resolve_dataset(dataset, self.config)
+        if not self.dataset.episodes:
+            raise ValueError("the episode dataset is empty")
+        self.task = ObjectNavTask(self.config, scene_dir)
+        self.shuffle = shuffle
+        self.observation_space = observation_space(self.config)
+        self.action_space = spaces.Discrete(6)
+        self._order = np.arange(len(self.dataset.episodes))
+        self._cursor = 0
+        self._last_obs = None
+
+    @property
+    def current_episode(self):
+        return self.task.episode
+
+    def _next_index(self, options) -> int:
+        if options and "episode_index" in options:
+            k = int(options["episode_index"])
+            if not 0 <= k < len(self.dataset.episodes):
+                raise ValueError(f"episode_index {k} outside 0..{len(self.dataset.episodes) - 1}")
+            return k
+        if options and "episode_id" in options:
+            for k, e in enumerate(self.dataset.episodes):
+                if e.episode_id == str(options["episode_id"]):
+                    return k
+            raise ValueError(f"no episode with id {options['episode_id']!r}")
+        k = int(self._order[self._cursor % len(self._order)])
+        self._cursor += 1
+        return k
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if seed is not None:
+            n = len(self.dataset.episodes)
+            self._order = self.np_random.permutation(n) if self.shuffle else np.arange(n)
+            self._cursor = 0
+        episode = self.dataset.episodes[self._next_index(options)]
+        obs = self.task.reset(episode, self.dataset.goals_for(episode))
+        self._prev_distance = self.task.start_distance
+        self._last_obs = obs
+        return obs, self._info()
+
+    def step(self, action):
+        obs = self.task.step(parse_action(action))
+        info = self._info()
+        d = info["distance_to_goal"]
+        reward = -STEP_PENALTY + (self._prev_distance - d) + SUCCESS_REWARD * info["success"]
+        self._prev_distance = d
+        terminated = self.task.called_stop
+        truncated = self.task.episode_over and not terminated
+        self._last_obs = obs
+        return obs, float(reward), terminated, truncated, info
+
+    def _info(self) -> dict:
+        t = self.task
+        info = t.get_metrics()
+        info.update(collided=t.collided, num_steps=t.num_steps, num_collisions=t.num_collisions,
+                    episode_id=t.episode.episode_id, scene_id=t.episode.scene_id,
+                    object_category=t.episode.object_category)
+        return info
+
+    def render(self):
+        if self._last_obs is None:
+            return None
+        return self._last_obs["rgb"].copy()

@@ -1,0 +1,92 @@
+"""Generating ObjectNav episodes for a split: per scene, goals with view points, then starts on the
+same connected component at a geodesic distance in the configured range."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from tqdm import tqdm
+
+from beyond.sim.assets import load_assets, scene_id_for
+from beyond.sim.categories import CATEGORY_NAMES
+from beyond.sim.config import EpisodeConfig
+from beyond.sim.dataset import ObjectNavDataset, ObjectNavEpisode, goals_key
+from beyond.sim.geometry import yaw_to_quaternion
+from beyond.sim.goals import category_goals, view_point_array
+from beyond.sim.splits import split_seeds
+
+
+def scene_episodes(scene_id: str, num_episodes: int, rng: np.random.Generator, min_geodesic: float = 1.0,
+                   max_geodesic: float = 30.0, categories=(), sensor_height: float = 0.88):
+    """Episodes and goals (dict goals_key -> goals) of one scene."""
+    assets = load_assets(scene_id)
+    grid = assets.navgrid
+    wanted = [c for c in (categories or CATEGORY_NAMES) if c in assets.scene.goal_categories_present()]
+    goals, fields = {}, {}
+    for category in wanted:
+        g = category_goals(assets, category, sensor_height)
+        if g:
+            goals[category] = g
+            fields[category] = grid.distance_field(view_point_array(g))
+    # Candidate start cells per category: navigable, in range of the nearest view point.
+    candidates = {}
+    for category, field in fields.items():
+        d = field_array(field)
+        ok = grid.navigable & np.isfinite(d) & (d >= min_geodesic) & (d <= max_geodesic)
+        cells = np.argwhere(ok)
+        if len(cells):
+            candidates[category] = cells
+    episodes = []
+    usable = sorted(candidates)
+    if not usable:
+        return episodes, {}
+    instance_fields = {}
+    for k in range(num_episodes):
+        category = usable[int(rng.integers(len(usable)))]
+        i, j = candidates[category][int(rng.integers(len(candidates[category])))]
+        x, z = grid.cell_to_world(int(i), int(j))
+        yaw = float(rng.uniform(-math.pi, math.pi))
+        geo = float(fields[category].distance(x, z))
+        # The closest goal instance: the one whose own view points are nearest geodesically.
+        best, best_d = None, math.inf
+        for goal in goals[category]:
+            key = (category, goal.object_id)
+            if key not in instance_fields:
+                instance_fields[key] = grid.distance_field(view_point_array([goal]))
+            dg = float(instance_fields[key].distance(x, z))
+            if dg < best_d:
+                best, best_d = goal, dg
+        euclid = math.hypot(best.position[0] - x, best.position[2] - z)
+        episodes.append(ObjectNavEpisode(
+            episode_id=f"{len(episodes)}", scene_id=scene_id,
+            start_position=(round(float(x), 4), 0.0, round(float(z), 4)),
+            start_rotation=tuple(round(v, 8) for v in yaw_to_quaternion(yaw)),
+            object_category=category,
+            info={"geodesic_distance": round(geo, 4), "euclidean_distance": round(euclid, 4),
+                  "closest_goal_object_id": int(best.object_id)},
+        ))
+    return episodes, {goals_key(scene_id, c): g for c, g in goals.items() if c in usable}
+
+
+def field_array(field) -> np.ndarray:
+    """The per-cell distance array of a DistanceField."""
+    for name in ("array", "distances_grid", "field", "values", "grid"):
+        if hasattr(field, name) and isinstance(getattr(field, name), np.ndarray):
+            return getattr(field, name)
+    raise AttributeError("DistanceField exposes no per-cell array")
+
+
+def generate_dataset(config: EpisodeConfig, seeds=None, progress: bool = True) -> ObjectNavDataset:
+    """The episodes of ``config`` (its split's first scenes, or the explicit scene ``seeds``)."""
+    seeds = list(seeds) if seeds is not None else split_seeds(config.split, config.num_scenes, config.first_scene)
+    episodes, goals = [], {}
+    for seed in tqdm(seeds, desc=f"episodes ({config.split})", disable=not progress, unit="scene"):
+        rng = np.random.default_rng([config.seed, int(seed)])
+        eps, g = scene_episodes(scene_id_for(seed), config.episodes_per_scene, rng, config.min_geodesic,
+                                config.max_geodesic, config.categories)
+        for e in eps:
+            episodes.append(ObjectNavEpisode(f"{len(episodes)}", e.scene_id, e.start_position, e.start_rotation,
+                                             e.object_category, e.info))
+        goals.update(g)
+    return ObjectNavDataset(episodes, goals)

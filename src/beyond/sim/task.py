@@ -1,0 +1,165 @@
+"""The Habitat Challenge 2021 ObjectNav task on an embedded scene (SPEC.md sections 1-2).
+
+``ObjectNavTask`` is the simulator core with Habitat's shape: ``reset(episode, goals)`` gives the
+first observations, ``step(action)`` the next ones, ``episode_over`` and ``get_metrics()`` follow
+habitat-lab's definitions. Observations are what an agent may use; the ground truth (the scene,
+the agent's world pose, the goal distance field) is exposed only through the explicitly named
+attributes ``assets``, ``agent_state`` and ``goal_field``, for oracles and tests.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from beyond.sim.assets import SceneAssets, load_assets
+from beyond.sim.categories import require_category
+from beyond.sim.config import EnvConfig
+from beyond.sim.dataset import ObjectGoal, ObjectNavEpisode
+from beyond.sim.geometry import episodic_compass, episodic_gps, quaternion_to_yaw, wrap_angle
+from beyond.sim.goals import view_point_array
+from beyond.sim.metrics import soft_spl, spl, success
+from beyond.sim.navigation import move_forward
+from beyond.sim.renderer import Renderer
+
+STOP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT, LOOK_UP, LOOK_DOWN = range(6)
+ACTION_NAMES = ("STOP", "MOVE_FORWARD", "TURN_LEFT", "TURN_RIGHT", "LOOK_UP", "LOOK_DOWN")
+
+
+def parse_action(action) -> int:
+    """An action id from an int, a numpy integer, an action name, or Habitat's {"action": ...}."""
+    if isinstance(action, dict):
+        if "action" not in action:
+            raise ValueError(f"action dict {action!r} has no 'action' key")
+        action = action["action"]
+    if isinstance(action, str):
+        if action.upper() not in ACTION_NAMES:
+            raise ValueError(f"unknown action name {action!r}; expected one of {', '.join(ACTION_NAMES)}")
+        return ACTION_NAMES.index(action.upper())
+    if isinstance(action, np.ndarray) and action.size == 1:
+        action = action.reshape(()).item()
+    if isinstance(action, (bool, np.bool_)) or not isinstance(action, (int, np.integer)):
+        raise ValueError(f"action must be an integer id 0-5 or a name, got {action!r}")
+    if not 0 <= int(action) <= 5:
+        raise ValueError(f"action {int(action)} is outside 0-5 ({', '.join(ACTION_NAMES)})")
+    return int(action)
+
+
+@dataclass
+class AgentState:
+    """The agent's ground-truth world pose: floor position (x, y, z), yaw and camera pitch (rad)."""
+
+    position: np.ndarray
+    yaw: float
+    pitch: float = 0.0
+
+
+@lru_cache(maxsize=32)
+def _renderer(assets: SceneAssets, width: int, height: int, hfov: float) -> Renderer:
+    return Renderer(assets.compiled, width, height, hfov)
+
+
+class ObjectNavTask:
+    def __init__(self, config: EnvConfig = EnvConfig(), scene_dir: str | None = None):
+        self.config = config
+        self.scene_dir = scene_dir
+        self._field_cache: dict[tuple, object] = {}
+        self.episode: ObjectNavEpisode | None = None
+        self.episode_over = True
+
+    # ---- episode lifecycle -----------------------------------------------------------------
+    def reset(self, episode: ObjectNavEpisode, goals: tuple[ObjectGoal, ...]) -> dict:
+        task = self.config.task
+        self.assets = load_assets(episode.scene_id, self.scene_dir, task.agent_radius, task.agent_height)
+        self.target = require_category(episode.object_category)
+        if not goals:
+            raise ValueError(f"episode {episode.episode_id} has no goals")
+        start = np.array(episode.start_position, dtype=np.float64)
+        if not np.all(np.isfinite(start)) or not self.assets.navgrid.is_navigable(start[0], start[2]):
+            raise ValueError(f"episode {episode.episode_id}: start position {episode.start_position} is not on the "
+                             f"navigable area of {episode.scene_id}")
+        key = (episode.scene_id, episode.object_category, id(goals))
+        if key not in self._field_cache:
+            if len(self._field_cache) > 64:
+                self._field_cache.clear()
+            self._field_cache[key] = (goals, self.assets.navgrid.distance_field(view_point_array(goals)))
+        self.goals, self.goal_field = self._field_cache[key]
+        yaw = quaternion_to_yaw(episode.start_rotation)
+        self.episode = episode
+        self.agent_state = AgentState(start.copy(), yaw, 0.0)
+        self.start_xz, self.start_yaw = (start[0], start[2]), yaw
+        self.renderer = _renderer(self.assets, self.config.sensor.width, self.config.sensor.height, self.config.sensor.hfov)
+        self.num_steps = 0
+        self.num_collisions = 0
+        self.collided = False
+        self.called_stop = False
+        self.path_length = 0.0
+        self.episode_over = False
+        self.start_distance = self.distance_to_goal()
+        if not math.isfinite(self.start_distance):
+            raise ValueError(f"episode {episode.episode_id}: no goal view point is reachable from the start")
+        return self.observations()
+
+    def step(self, action) -> dict:
+        if self.episode_over:
+            raise RuntimeError("episode is over; call reset() before step()")
+        a = parse_action(action)
+        task, s = self.config.task, self.agent_state
+        self.collided = False
+        if a == STOP:
+            self.called_stop = True
+        elif a == MOVE_FORWARD:
+            x, z, collided = move_forward(self.assets.obstacles, s.position[0], s.position[2], s.yaw,
+                                          task.forward_step, task.agent_radius)
+            self.path_length += math.hypot(x - s.position[0], z - s.position[2])
+            s.position[0], s.position[2] = x, z
+            self.collided = bool(collided)
+            self.num_collisions += int(collided)
+        elif a in (TURN_LEFT, TURN_RIGHT):
+            sign = 1.0 if a == TURN_LEFT else -1.0
+            s.yaw = wrap_angle(s.yaw + sign * math.radians(task.turn_angle))
+        else:
+            sign = 1.0 if a == LOOK_UP else -1.0
+            limit = math.radians(task.max_tilt)
+            s.pitch = float(np.clip(s.pitch + sign * math.radians(task.tilt_angle), -limit, limit))
+        self.num_steps += 1
+        if self.called_stop or self.num_steps >= task.max_steps:
+            self.episode_over = True
+        return self.observations()
+
+    # ---- observations and metrics ------------------------------------------------------------
+    def observations(self) -> dict:
+        sensor, s = self.config.sensor, self.agent_state
+        cam = np.array([s.position[0], s.position[1] + sensor.sensor_height, s.position[2]])
+        frame = self.renderer.render(cam, s.yaw, s.pitch)
+        depth = np.clip(frame.depth, sensor.min_depth, sensor.max_depth)
+        if sensor.normalize_depth:
+            depth = (depth - sensor.min_depth) / (sensor.max_depth - sensor.min_depth)
+        obs = {
+            "rgb": frame.rgb,
+            "depth": depth.astype(np.float32)[..., None],
+            "objectgoal": np.array([self.target], dtype=np.int64),
+            "gps": episodic_gps(self.start_xz, self.start_yaw, (s.position[0], s.position[2])),
+            "compass": episodic_compass(self.start_yaw, s.yaw),
+        }
+        if sensor.semantic:
+            obs["semantic"] = frame.instance.astype(np.int32)[..., None]
+        return obs
+
+    def distance_to_goal(self) -> float:
+        """Geodesic distance from the agent to the nearest view point of any goal instance."""
+        p = self.agent_state.position
+        return float(self.goal_field.distance(p[0], p[2]))
+
+    def get_metrics(self) -> dict:
+        d = self.distance_to_goal()
+        s = success(self.called_stop, d, self.config.task.success_distance)
+        return {
+            "distance_to_goal": d,
+            "success": s,
+            "spl": spl(s, self.start_distance, self.path_length),
+            "softspl": soft_spl(d, self.start_distance, self.path_length),
+        }
