@@ -1,0 +1,217 @@
+"""The ``beyond`` command line: scenes, episode datasets, demos, the oracle check and benchmarks."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from beyond.config import ConfigError, load_config
+
+DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "objectnav.yaml"
+
+
+def _env_config(args):
+    from beyond.sim.config import EnvConfig
+
+    path = args.config if args.config else (DEFAULT_CONFIG if DEFAULT_CONFIG.is_file() else None)
+    return load_config(EnvConfig, path, args.set or [])
+
+
+def _add_config_args(p):
+    p.add_argument("--config", help="YAML config (default: configs/objectnav.yaml)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override a config value, e.g. --set sensor.width=256 (repeatable)")
+
+
+# ---- beyond scene ------------------------------------------------------------------------------
+def cmd_scene(args) -> int:
+    from beyond.sim.apartment import generate_apartment
+    from beyond.sim.splits import split_of_seed, split_seeds
+
+    if args.seed is None:
+        seed = split_seeds(args.split, 1, args.index)[0]
+    else:
+        seed = args.seed
+    scene = generate_apartment(seed, split_of_seed(seed) or "")
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    scene.to_json(out)
+    summary = {"scene_id": scene.scene_id, "seed": seed, "split": scene.split, "rooms": len(scene.rooms),
+               "objects": len(scene.objects), "boxes": sum(len(o.boxes) for o in scene.objects),
+               "area_m2": scene.metadata.get("area_m2"), "categories": scene.goal_categories_present(),
+               "out": str(out)}
+    if args.png:
+        import imageio.v3 as iio
+
+        from beyond.sim.topdown import topdown_image
+
+        iio.imwrite(args.png, topdown_image(scene))
+        summary["png"] = args.png
+    print(json.dumps(summary))
+    return 0
+
+
+# ---- beyond generate ---------------------------------------------------------------------------
+def cmd_generate(args) -> int:
+    from dataclasses import replace
+
+    from beyond.sim.episodes import generate_dataset
+    from beyond.sim.splits import parse_seed_range
+
+    cfg = _env_config(args).episodes
+    cfg = replace(cfg, split=args.split, num_scenes=args.scenes or cfg.num_scenes,
+                  first_scene=args.first_scene if args.first_scene is not None else cfg.first_scene,
+                  episodes_per_scene=args.episodes_per_scene or cfg.episodes_per_scene)
+    seeds = parse_seed_range(args.seeds) if args.seeds else None
+    ds = generate_dataset(cfg, seeds=seeds, progress=not args.quiet)
+    path = Path(args.out) / f"{cfg.split}.json.gz"
+    ds.save(path)
+    print(json.dumps({"out": str(path), "episodes": len(ds.episodes), "scenes": len(ds.scene_ids()),
+                      "goal_sets": len(ds.goals_by_category)}))
+    return 0
+
+
+# ---- beyond demo -------------------------------------------------------------------------------
+def cmd_demo(args) -> int:
+    import imageio.v2 as imageio
+
+    from beyond.sim.env import ObjectNavEnv
+    from beyond.sim.goals import view_point_array
+    from beyond.sim.oracle_rollout import oracle_for
+    from beyond.sim.visualize import TopDownCanvas, depth_image, instance_image, side_by_side
+
+    from dataclasses import replace
+
+    cfg = _env_config(args)
+    cfg = replace(cfg, sensor=replace(cfg.sensor, semantic=True))
+    env = ObjectNavEnv(cfg, dataset=args.dataset)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    results = []
+    with imageio.get_writer(out, fps=args.fps, macro_block_size=1) as writer:
+        for k in range(args.episode, args.episode + args.episodes):
+            obs, info = env.reset(options={"episode_index": k})
+            canvas = TopDownCanvas(env.task.assets.scene, view_points=view_point_array(env.task.goals))
+            oracle = oracle_for(env.task)
+
+            def frame(o):
+                s = env.task.agent_state
+                top = canvas.draw(s.position[0], s.position[2], s.yaw)
+                return side_by_side([o["rgb"], depth_image(o["depth"]), instance_image(o["semantic"]), top], 240)
+
+            writer.append_data(frame(obs))
+            done = False
+            while not done:
+                s = env.task.agent_state
+                obs, _, term, trunc, info = env.step(oracle.act(s.position[0], s.position[2], s.yaw))
+                writer.append_data(frame(obs))
+                done = term or trunc
+            results.append({k2: info[k2] for k2 in ("episode_id", "object_category", "success", "spl", "num_steps")})
+    print(json.dumps({"out": str(out), "episodes": results}))
+    return 0
+
+
+# ---- beyond oracle -----------------------------------------------------------------------------
+def cmd_oracle(args) -> int:
+    from beyond.sim.env import ObjectNavEnv
+    from beyond.sim.oracle_rollout import run_oracle, summarize
+
+    from dataclasses import replace
+
+    cfg = _env_config(args)
+    # The oracle reads ground truth, not pixels: a tiny frame keeps the check fast.
+    cfg = replace(cfg, sensor=replace(cfg.sensor, width=args.width, height=args.height))
+    env = ObjectNavEnv(cfg, dataset=args.dataset)
+    n = len(env.dataset.episodes) if args.episodes is None else min(args.episodes, len(env.dataset.episodes))
+    results = run_oracle(env, range(n), progress=not args.json)
+    summary = summarize(results)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        from rich.console import Console
+        from rich.table import Table
+
+        t = Table(title=f"Greedy oracle on {args.dataset or 'generated episodes'}")
+        for k in summary:
+            t.add_column(k)
+        t.add_row(*(f"{v:.3f}" if isinstance(v, float) else str(v) for v in summary.values()))
+        Console().print(t)
+    return 0
+
+
+# ---- beyond bench ------------------------------------------------------------------------------
+def cmd_bench(args) -> int:
+    if args.target == "sim":
+        from beyond.sim.bench import bench_sim
+
+        result = bench_sim(frames=args.frames, quick=args.quick)
+    else:  # pragma: no cover - argparse restricts choices
+        raise ValueError(args.target)
+    print(json.dumps(result, indent=None if args.json else 2))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="beyond", description="BEyond ObjectNav: simulator, agents and tools")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("scene", help="export a procedural apartment as JSON")
+    g = s.add_mutually_exclusive_group()
+    g.add_argument("--seed", type=int, help="scene seed (any non-negative integer)")
+    s.add_argument("--split", default="val", help="split to take the scene from when no --seed (default val)")
+    s.add_argument("--index", type=int, default=0, help="index of the scene within the split")
+    s.add_argument("--out", required=True, help="output scene.json")
+    s.add_argument("--png", help="also write a top-down picture")
+    s.set_defaults(func=cmd_scene)
+
+    s = sub.add_parser("generate", help="generate an ObjectNav-v1 episode dataset (json.gz)")
+    s.add_argument("--split", required=True, choices=["train", "val", "test"])
+    s.add_argument("--scenes", type=int, help="number of scenes (the split's first ones)")
+    s.add_argument("--first-scene", type=int, help="index of the first scene within the split")
+    s.add_argument("--seeds", help="explicit scene seeds instead: 'A:B', 'N' or 'A,B,C'")
+    s.add_argument("--episodes-per-scene", type=int)
+    s.add_argument("--out", required=True, help="output directory; writes <split>.json.gz")
+    s.add_argument("--quiet", action="store_true")
+    _add_config_args(s)
+    s.set_defaults(func=cmd_generate)
+
+    s = sub.add_parser("demo", help="render an MP4 of the oracle in an episode: RGB, depth, labels, map")
+    s.add_argument("--dataset", help="episode dataset json.gz (default: generated from the config)")
+    s.add_argument("--episode", type=int, default=0, help="index of the first episode")
+    s.add_argument("--episodes", type=int, default=1)
+    s.add_argument("--fps", type=int, default=8)
+    s.add_argument("--out", required=True, help="output .mp4 (or .gif)")
+    _add_config_args(s)
+    s.set_defaults(func=cmd_demo)
+
+    s = sub.add_parser("oracle", help="run the greedy ground-truth oracle on a dataset: success and SPL")
+    s.add_argument("--dataset", help="episode dataset json.gz (default: generated from the config)")
+    s.add_argument("--episodes", type=int, help="only the first N episodes")
+    s.add_argument("--width", type=int, default=32)
+    s.add_argument("--height", type=int, default=24)
+    s.add_argument("--json", action="store_true")
+    _add_config_args(s)
+    s.set_defaults(func=cmd_oracle)
+
+    s = sub.add_parser("bench", help="benchmarks, printed as JSON")
+    s.add_argument("target", choices=["sim"])
+    s.add_argument("--json", action="store_true", help="one JSON object on one line")
+    s.add_argument("--frames", type=int, default=300, help="frames per measurement")
+    s.add_argument("--quick", action="store_true", help="fewer repeats (for tests)")
+    s.set_defaults(func=cmd_bench)
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (ConfigError, ValueError, FileNotFoundError) as e:
+        print(f"beyond {args.command}: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
