@@ -1,0 +1,62 @@
+import json
+
+import imageio.v3 as iio
+import pytest
+
+from beyond.cli import main
+from beyond.sim.dataset import ObjectNavDataset
+from beyond.sim.scene import Scene
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_scene_export(tmp_path, capsys):
+    code, out, _ = run(capsys, "scene", "--seed", "12", "--out", str(tmp_path / "s.json"), "--png", str(tmp_path / "s.png"))
+    assert code == 0
+    summary = json.loads(out)
+    scene = Scene.from_json(tmp_path / "s.json")
+    assert scene.scene_id == summary["scene_id"] == "apt_0000012" and summary["split"] == "train"
+    assert iio.imread(tmp_path / "s.png").ndim == 3
+    code, out, _ = run(capsys, "scene", "--split", "test", "--index", "2", "--out", str(tmp_path / "t.json"))
+    assert json.loads(out)["seed"] == 2_000_002
+
+
+def test_generate_oracle_and_demo(tmp_path, capsys):
+    code, out, _ = run(capsys, "generate", "--split", "val", "--scenes", "1", "--episodes-per-scene", "3",
+                       "--out", str(tmp_path), "--quiet")
+    assert code == 0
+    path = json.loads(out)["out"]
+    ds = ObjectNavDataset.load(path)
+    assert len(ds.episodes) == 3
+    code, out, _ = run(capsys, "oracle", "--dataset", path, "--json")
+    assert code == 0
+    summary = json.loads(out)
+    assert summary["episodes"] == 3 and summary["success"] == 1.0
+    video = tmp_path / "demo.mp4"
+    code, out, _ = run(capsys, "demo", "--dataset", path, "--out", str(video), "--set", "sensor.width=96",
+                       "--set", "sensor.height=72")
+    assert code == 0
+    frames = list(iio.imiter(video))
+    assert len(frames) == json.loads(out)["episodes"][0]["num_steps"] + 1
+    assert frames[0].shape[0] == 240
+
+
+def test_explicit_seed_range(tmp_path, capsys):
+    code, out, _ = run(capsys, "generate", "--split", "train", "--seeds", "500:502", "--episodes-per-scene", "1",
+                       "--out", str(tmp_path), "--quiet")
+    ds = ObjectNavDataset.load(json.loads(out)["out"])
+    assert sorted(ds.scene_ids()) == ["train/apt_0000500", "train/apt_0000501"]
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["oracle", "--dataset", "/nonexistent/val.json.gz"], "does not exist"),
+    (["generate", "--split", "val", "--out", "/tmp/x", "--set", "sensor.hfov=500"], "hfov"),
+    (["generate", "--split", "val", "--out", "/tmp/x", "--set", "episodes.categories=[spoon]"], "spoon"),
+])
+def test_errors_exit_2_with_a_message(capsys, argv, message):
+    code, _, err = run(capsys, *argv)
+    assert code == 2 and message in err
