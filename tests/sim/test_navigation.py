@@ -269,7 +269,9 @@ def test_components_and_sampling():
     a, b = g.component_at(2.0, 2.0), g.component_at(6.0, 2.0)
     assert a >= 0 and b >= 0 and a != b
     assert g.component_at(4.0, 2.0) == -1  # inside the dividing wall
-    assert g.component_at(2.0, 0.05 + R - 0.03) == a  # navigable point in a non-navigable cell
+    z = 0.05 + R + 0.001  # a navigable point whose own cell (centre z = 0.225) is not navigable
+    assert g.is_navigable(2.0, z) and not g.navigable[g.world_to_cell(2.0, z)]
+    assert g.component_at(2.0, z) == a
     rng = np.random.default_rng(0)
     for _ in range(50):
         x, z = g.sample_navigable(rng, component=b)
@@ -307,32 +309,21 @@ def test_distance_field_open_room_is_euclidean():
     src = g.cell_to_world(*g.world_to_cell(3.0, 3.0))
     f = g.distance_field([src])
     assert f.field[g.world_to_cell(*src)] == 0.0 and f.distance(*src) == 0.0
-    rel, n = [], 0
-    while n < 300:
-        b = (rng.uniform(0.3, 7.7), rng.uniform(0.3, 5.7))
+    rel = []
+    while len(rel) < 30:  # fresh fields from random continuous sources
         a = (rng.uniform(0.3, 7.7), rng.uniform(0.3, 5.7))
-        e = math.dist(a, b)
-        if e < 0.5:
-            continue
-        n += 1
-        d = g.geodesic_distance(a, b) if n <= 30 else None  # a few fresh fields ...
-        if d is None:  # ... and many queries of shared fields
-            d = fields.setdefault(None, g.distance_field([b])).distance(*a) if False else None
-        if d is not None:
-            assert d >= e - 1e-9  # an upper bound on the true (Euclidean) distance
-            rel.append(d / e - 1)
-    fb = g.distance_field(np.array([[4.0, 3.0]]))
+        b = (rng.uniform(0.3, 7.7), rng.uniform(0.3, 5.7))
+        if math.dist(a, b) > 0.5:
+            rel.append(g.geodesic_distance(a, b) / math.dist(a, b) - 1)
+    fb = g.distance_field(np.array([[4.01, 2.97]]))
     pts = np.column_stack([rng.uniform(0.25, 7.75, 3000), rng.uniform(0.25, 5.75, 3000)])
-    e = np.hypot(pts[:, 0] - 4.0, pts[:, 1] - 3.0)
+    e = np.hypot(pts[:, 0] - 4.01, pts[:, 1] - 2.97)
     d = fb.distances(pts)
     sel = e > 0.5
     rel = np.concatenate([rel, d[sel] / e[sel] - 1])
-    assert rel.min() >= -1e-9 and rel.max() < 0.02, (rel.min(), rel.max())
+    assert rel.min() >= -1e-9 and rel.max() < 0.02, (rel.min(), rel.max())  # an upper bound, within 2 %
     assert np.median(rel) < 0.01
     assert np.allclose(d[:20], [fb.distance(*p) for p in pts[:20]])
-
-
-fields: dict = {}
 
 
 def test_distance_field_wall_with_gap_matches_visibility_graph():
@@ -356,14 +347,35 @@ def test_distance_field_wall_with_gap_matches_visibility_graph():
             rel.append(f.distance(*a) / true - 1)
     rel = np.array(rel)
     assert len(rel) > 80
-    crossing = rel  # about half the pairs cross the wall through the gap
-    assert np.abs(crossing).max() < 0.02, (rel.min(), rel.max())
+    assert np.abs(rel).max() < 0.02, (rel.min(), rel.max())
     assert rel.min() > -0.005  # essentially an upper bound
     # a specific crossing pair: far below the gap on both sides, path hugs both gap corners
     a, b = (3.0, 1.0), (5.0, 1.0)
     true = vg.shortest(a, b)
     assert true > 2 * math.dist(a, (3.8, 4.2))  # the path really goes around the wall
     assert g.geodesic_distance(a, b) == pytest.approx(true, rel=0.02)
+
+
+def test_distance_field_cluttered_room_matches_visibility_graph():
+    cs = cluttered_room(11, n=8).compile()
+    g = NavGrid.build(cs)
+    vg = VisibilityGraph(g.rects, inside=lambda x, z: 0.05 + R <= x <= 7.95 - R and 0.05 + R <= z <= 5.95 - R, n=48)
+    comp = g.largest_component()
+    rng = np.random.default_rng(2)
+    rel, detour = [], 0
+    for _ in range(6):
+        b = g.sample_navigable(rng, comp)
+        f = g.distance_field([b])
+        for _ in range(15):
+            a = g.sample_navigable(rng, comp)
+            true = vg.shortest(a, b)
+            if true < 0.5:
+                continue
+            detour += true > math.dist(a, b) + 0.01
+            rel.append(f.distance(*a) / true - 1)
+    rel = np.array(rel)
+    assert len(rel) > 60 and detour > 10  # many pairs have to go around something
+    assert rel.max() < 0.02 and rel.min() > -0.003, (rel.min(), rel.max())
 
 
 def test_distance_field_agrees_with_scikit_fmm():
@@ -429,7 +441,7 @@ def test_unreachable_is_inf_and_bad_sources_raise():
 
 def test_field_timing_on_a_400_by_300_grid():
     g = NavGrid.build(cluttered_room(2, n=40, width=20.0, depth=15.0))
-    assert g.shape == (402, 302)
+    assert g.shape == (404, 304)  # bounds are the walls' outer faces: 20.2 x 15.2 m
     src = [g.sample_navigable(np.random.default_rng(0), g.largest_component())]
     g.distance_field(src)
     best = min(_timed(lambda: g.distance_field(src)) for _ in range(2))
