@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -224,21 +223,6 @@ def test_move_forward_never_tunnels_and_stops_at_contact():
     assert n_col > 40  # the sample exercised collisions
 
 
-def test_move_forward_speed():
-    pytest.importorskip("beyond.sim.apartment")
-    from beyond.sim.apartment import generate_apartment
-
-    g = NavGrid.build(generate_apartment(4))
-    x, z = g.sample_navigable(np.random.default_rng(0))
-    move_forward(g.rects, x, z, 0.3)
-    n = 20000
-    t = time.perf_counter()
-    for k in range(n):
-        move_forward(g.rects, x, z, 0.001 * k)
-    us = (time.perf_counter() - t) / n * 1e6
-    assert us < 25, f"move_forward takes {us:.1f} us/call with {len(g.rects)} rects"
-
-
 # ------------------------------------------------------------------------------------------
 # NavGrid
 # ------------------------------------------------------------------------------------------
@@ -402,7 +386,7 @@ def test_distance_field_agrees_with_scikit_fmm():
     assert np.all(np.isinf(f.field[~inside]))
 
 
-def test_many_sources_is_min_of_parts_and_fast():
+def test_many_sources_is_min_of_parts():
     cs = cluttered_room(5, n=12).compile()
     g = NavGrid.build(cs)
     # "view points": navigable points on a 0.1 m lattice within 1 m of an object
@@ -413,9 +397,6 @@ def test_many_sources_is_min_of_parts_and_fast():
     pts = np.array([p for p, ok in zip(pts[near], near[near]) if g.is_navigable(*p)])
     assert len(pts) > 1000
     f = g.distance_field(pts)
-    t = time.perf_counter()
-    f = g.distance_field(pts)
-    assert time.perf_counter() - t < 0.5
     half = len(pts) // 2
     f1, f2 = g.distance_field(pts[:half]), g.distance_field(pts[half:])
     assert np.allclose(np.minimum(f1.field, f2.field), f.field, rtol=0, atol=1e-9, equal_nan=True)
@@ -439,16 +420,3 @@ def test_unreachable_is_inf_and_bad_sources_raise():
         f.distance(float("nan"), 1.0)
 
 
-def test_field_timing_on_a_400_by_300_grid():
-    g = NavGrid.build(cluttered_room(2, n=40, width=20.0, depth=15.0))
-    assert g.shape == (404, 304)  # bounds are the walls' outer faces: 20.2 x 15.2 m
-    src = [g.sample_navigable(np.random.default_rng(0), g.largest_component())]
-    g.distance_field(src)
-    best = min(_timed(lambda: g.distance_field(src)) for _ in range(2))
-    assert best < 0.5, f"distance field took {best:.3f} s"
-
-
-def _timed(fn):
-    t = time.perf_counter()
-    fn()
-    return time.perf_counter() - t

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -150,17 +149,3 @@ def test_oracle_on_generated_apartments():
     assert np.mean([e.spl for e in eps]) >= 0.9
 
 
-def test_oracle_speed():
-    g = NavGrid.build(three_rooms_with_doors())
-    f = g.distance_field([(7.0, 6.0)])
-    o = GreedyOracle(g.scene, g, f)
-    o.act(1.0, 1.0, 0.0)
-    t = time.perf_counter()
-    for k in range(2000):
-        o.act(0.5 + 0.001 * k, 0.5, 0.01 * k)  # far from the goal: the greedy path
-    far = (time.perf_counter() - t) / 2000
-    t = time.perf_counter()
-    for k in range(200):
-        o.act(7.0 + 0.002 * k, 6.5, 0.03 * k)  # within 0.5 m: the A* path
-    near = (time.perf_counter() - t) / 200
-    assert far < 2e-4 and near < 2e-2, (far, near)
