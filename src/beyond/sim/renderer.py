@@ -1,0 +1,958 @@
+"""Fast CPU renderer and ray caster for box scenes (numba).
+
+Conventions
+-----------
+World frame (Habitat's): y up, +x right, -z forward. The floor is the plane y = 0, the ceiling the
+plane y = ``ceiling_height``; both are treated as infinite two-sided planes. A floor hit takes the
+instance and material of the room whose ``floor_room`` raster cell contains the hit point, or
+instance 0 (grey) outside every room. Solid geometry is the scene's axis-aligned boxes. A box that
+contains the ray origin (or whose surface the origin lies on, with the ray going inside) is
+ignored: rays start at t > 0. A ray that hits nothing gets depth ``inf`` and instance 0.
+
+Camera: position ``(x, y, z)`` in world coordinates, ``yaw`` in radians about +y (yaw 0 looks along
+-z, positive yaw turns left / counter-clockwise seen from above), ``pitch`` in radians (positive
+looks up), no roll. With ``h = (-sin yaw, 0, -cos yaw)`` (level forward), ``right = (cos yaw, 0,
+-sin yaw)`` and ``Y = (0, 1, 0)``, the camera axes are::
+
+    forward = cos(pitch) h + sin(pitch) Y,   up = -sin(pitch) h + cos(pitch) Y,   right.
+
+Pinhole with square pixels: ``f = fx = fy = (W / 2) / tan(HFOV / 2)``. Pixel (row ``v``, column
+``u``) is sampled through its centre::
+
+    x_c = (u + 0.5 - W / 2) / f,   y_c = (H / 2 - v - 0.5) / f,
+    ray(u, v) = forward + x_c right + y_c up          (forward component exactly 1)
+
+so the ray parameter of a hit *is* its z-depth along the optical axis, which is what ``depth``
+holds (not the ray length). In integer pixel-index coordinates the principal point is
+``((W - 1) / 2, (H - 1) / 2)``; ``Renderer.K`` is the matching 3x3 intrinsics matrix (image y
+down), and ``Renderer.ray_directions`` gives the world ray of every pixel, so ``position +
+depth[..., None] * ray_directions(yaw, pitch)`` is the world point seen by each pixel.
+
+Algorithms
+----------
+Both paths use a uniform 2D grid over the floor plan (``acceleration_grid``, cached per
+``CompiledScene``) holding, in CSR form, the boxes whose footprint touches each cell.
+
+* Level camera (pitch == 0): each image column is a vertical plane. Its 2D ray
+  ``h + x_c right``, parameterised by z-depth, walks the grid (DDA); each box met is slab-tested
+  on its footprint once per column and fills the contiguous range of rows it covers in a
+  per-column z-buffer pre-filled with the floor/ceiling depths; the walk stops when every row is
+  resolved nearer than the current cell's exit. Then the column is shaded.
+* Tilted camera and ``cast_rays``: one ray per pixel, 2D DDA over the same grid with 3D slab tests,
+  bounded by the floor/ceiling hit.
+
+Shading: a base colour per surface with the scene's procedural ``Pattern`` (period ``scale``
+metres, texture coordinates from the world hit point: (z, y) on faces of constant x, (x, y) on
+faces of constant z, (x, z) on horizontal faces, floor and ceiling), times a per-face factor
+(+y 1.0, z faces 0.9, x faces 0.8, box bottoms 0.7, ceiling 0.88) and a mild distance falloff
+``1 / (1 + 0.03 depth)``. Deterministic (integer hash value noise).
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+import sys
+import threading
+import weakref
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from beyond.sim.scene import CompiledScene, Scene
+
+__all__ = ["AccelerationGrid", "RenderOutput", "Renderer", "acceleration_grid", "cast_rays"]
+
+# No 'nnan'/'ninf': +-inf is used as a sentinel and must survive.
+_FM = {"nsz", "arcp", "contract", "afn"}
+_BIG = 1e300  # stands in for 1/0 so that 0 * it stays 0 instead of NaN
+_INF = np.inf
+
+# material index sentinels in the z-buffers
+_M_NONE = -3
+_M_CEIL = -2
+_M_FLOOR = -1
+# face codes
+_F_X, _F_Z, _F_TOP, _F_BOTTOM, _F_CEIL = 0, 1, 2, 3, 4
+
+DEFAULT_CELL = 0.5  # metres, acceleration grid cell size
+
+
+# ------------------------------------------------------------------------------------------
+# Procedural textures: one periodic tile of palette levels per Pattern
+# ------------------------------------------------------------------------------------------
+TEX_PER_PERIOD = 16  # texels per pattern period
+TEX_SIZE = 128  # tile side in texels (8 periods); must be a power of two
+NUM_LEVELS = 17  # palette levels: 0..15 blend color -> color2, 16 = dark seam
+_FACE_SHADE = np.array([0.8, 0.9, 1.0, 0.7, 0.88])  # x faces, z faces, +y, -y, ceiling
+
+
+def _hash_u32(i: np.ndarray, j: np.ndarray, salt: int) -> np.ndarray:
+    h = (i.astype(np.uint64) * np.uint64(374761393) + j.astype(np.uint64) * np.uint64(668265263)
+         + np.uint64(salt) * np.uint64(2246822519)) & np.uint64(0xFFFFFFFF)
+    h = ((h ^ (h >> np.uint64(13))) * np.uint64(1274126177)) & np.uint64(0xFFFFFFFF)
+    return (h ^ (h >> np.uint64(16))) & np.uint64(0xFFFF)
+
+
+def _build_textures() -> np.ndarray:
+    """(5, TEX_SIZE, TEX_SIZE) uint8 palette levels, indexed [pattern, a texel, b texel]; a pure function."""
+    n, per = TEX_SIZE, TEX_PER_PERIOD
+    periods = n // per
+    c = (np.arange(n) + 0.5) / per  # texel centres in periods
+    a, b = np.meshgrid(c, c, indexing="ij")
+    tex = np.zeros((5, n, n), dtype=np.uint8)
+    tex[1] = np.where(a - np.floor(a) >= 0.5, 15, 0)  # STRIPES across a
+    tex[2] = ((np.floor(2 * a) + np.floor(2 * b)).astype(np.int64) & 1) * 15  # CHECKER, squares of half a period
+    # NOISE: smooth value noise on the integer lattice, periodic over the tile
+    ia, ib = np.floor(a).astype(np.int64), np.floor(b).astype(np.int64)
+    fa, fb = a - ia, b - ib
+    ua, ub = fa * fa * (3 - 2 * fa), fb * fb * (3 - 2 * fb)
+
+    def lat(i, j):
+        return _hash_u32(i % periods, j % periods, 1) / 65535.0
+
+    lo = lat(ia, ib) + (lat(ia + 1, ib) - lat(ia, ib)) * ua
+    hi = lat(ia, ib + 1) + (lat(ia + 1, ib + 1) - lat(ia, ib + 1)) * ua
+    tex[3] = np.clip(np.rint((lo + (hi - lo) * ub) * 15), 0, 15)
+    # PLANKS: boards one period wide (across b), four periods long (along a), staggered, with seams
+    board_len = 4
+    row = ib
+    shift = _hash_u32(row % periods, np.zeros_like(row), 2) % board_len
+    along = a + shift
+    k = np.floor(along / board_len).astype(np.int64) % (periods // board_len)
+    tone = _hash_u32(row % periods, k, 3) % 16
+    seam = (fb < 0.05) | ((along / board_len) - np.floor(along / board_len) < 0.012)
+    tex[4] = np.where(seam, 16, tone)
+    return tex
+
+
+_TEXTURES = _build_textures()
+_TEX_FLAT = np.ascontiguousarray(_TEXTURES.ravel())
+_TEX_VARY_B = 2 * TEX_SIZE * TEX_SIZE  # patterns from CHECKER on vary along b (PLAIN, STRIPES do not)
+
+
+# ------------------------------------------------------------------------------------------
+# Acceleration structure
+# ------------------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class AccelerationGrid:
+    """Packed scene arrays for the kernels plus a uniform 2D grid of box ids over the floor plan.
+
+    ``boxes`` (N, 6) float64 rows ``xmin, ymin, zmin, xmax, ymax, zmax``. Grid: cell (i, j) covers
+    x in [gx0 + i c, gx0 + (i+1) c), z likewise; its boxes are ``cell_items[cell_start[k]:
+    cell_start[k+1]]`` with ``k = i * gnz + j``, in ascending box order. Materials are one table:
+    box b is material b, room r is ``N + r``, the ceiling ``N + R``, and "floor outside every
+    room" ``N + R + 1`` (instance 0, grey).
+    """
+
+    boxes: np.ndarray
+    cell_start: np.ndarray
+    cell_items: np.ndarray
+    gridf: np.ndarray  # gx0, gz0, cell, 1/cell
+    gridi: np.ndarray  # gnx, gnz
+    floor_room: np.ndarray  # (fnx, fnz) int16 room index or -1
+    floorf: np.ndarray  # fx0, fz0, 1/res, ceiling_height
+    mat_pal: np.ndarray  # (M * NUM_LEVELS,) uint64 palette colours, r | g << 21 | b << 42
+    mat_kn: np.ndarray  # (M,) float64 texels per metre
+    mat_tex: np.ndarray  # (M,) int64 offset of the material's pattern tile in the flat texture array
+    mat_inst: np.ndarray  # (M,) int32 instance id
+    mati: np.ndarray  # nbox, nroom, ceiling material, void material
+
+    @property
+    def num_boxes(self) -> int:
+        return int(self.mati[0])
+
+    @property
+    def cell_size(self) -> float:
+        return float(self.gridf[2])
+
+    @staticmethod
+    def build(scene: CompiledScene, cell: float = DEFAULT_CELL) -> "AccelerationGrid":
+        n = int(scene.box_min.shape[0])
+        boxes = np.ascontiguousarray(np.concatenate([scene.box_min.reshape(n, 3), scene.box_max.reshape(n, 3)], axis=1),
+                                     dtype=np.float64)
+        fx0, fz0 = float(scene.floor_origin[0]), float(scene.floor_origin[1])
+        res = float(scene.floor_resolution)
+        fnx, fnz = scene.floor_room.shape
+        # grid extent: the floor raster and every box
+        x0, z0, x1, z1 = fx0, fz0, fx0 + fnx * res, fz0 + fnz * res
+        if n:
+            x0, z0 = min(x0, float(boxes[:, 0].min())), min(z0, float(boxes[:, 2].min()))
+            x1, z1 = max(x1, float(boxes[:, 3].max())), max(z1, float(boxes[:, 5].max()))
+        x0, z0, x1, z1 = x0 - 1e-3, z0 - 1e-3, x1 + 1e-3, z1 + 1e-3
+        gnx, gnz = max(1, int(math.ceil((x1 - x0) / cell))), max(1, int(math.ceil((z1 - z0) / cell)))
+        eps = 1e-6
+        i0 = np.clip(np.floor((boxes[:, 0] - eps - x0) / cell).astype(np.int64), 0, gnx - 1)
+        i1 = np.clip(np.floor((boxes[:, 3] + eps - x0) / cell).astype(np.int64), 0, gnx - 1)
+        j0 = np.clip(np.floor((boxes[:, 2] - eps - z0) / cell).astype(np.int64), 0, gnz - 1)
+        j1 = np.clip(np.floor((boxes[:, 5] + eps - z0) / cell).astype(np.int64), 0, gnz - 1)
+        pairs = [np.zeros(0, dtype=np.int64)]
+        owners = [np.zeros(0, dtype=np.int64)]
+        for bi in range(n):
+            ii, jj = np.meshgrid(np.arange(i0[bi], i1[bi] + 1), np.arange(j0[bi], j1[bi] + 1), indexing="ij")
+            ks = (ii * gnz + jj).ravel()
+            pairs.append(ks)
+            owners.append(np.full(ks.size, bi, dtype=np.int64))
+        cells, owner = np.concatenate(pairs), np.concatenate(owners)
+        order = np.lexsort((owner, cells))  # by cell, then box id
+        cell_start = np.zeros(gnx * gnz + 1, dtype=np.int64)
+        cell_start[1:] = np.cumsum(np.bincount(cells, minlength=gnx * gnz))
+        cell_items = np.ascontiguousarray(owner[order], dtype=np.int64)
+
+        nroom = int(scene.room_floor_instance.shape[0])
+        if nroom > np.iinfo(np.int16).max:
+            raise ValueError(f"too many rooms for the renderer: {nroom}")
+        m = n + nroom + 2
+        c1 = np.full((m, 3), 128.0)
+        c2 = np.full((m, 3), 128.0)
+        pat = np.zeros(m, dtype=np.int64)
+        scale = np.ones(m, dtype=np.float64)
+        inst = np.zeros(m, dtype=np.int32)
+        if n:
+            c1[:n], c2[:n], pat[:n], scale[:n], inst[:n] = (scene.box_color, scene.box_color2, scene.box_pattern,
+                                                            scene.box_scale, scene.box_instance)
+        if nroom:
+            sl = slice(n, n + nroom)
+            c1[sl], c2[sl], pat[sl], scale[sl], inst[sl] = (scene.room_color, scene.room_color2, scene.room_pattern,
+                                                            scene.room_scale, scene.room_floor_instance)
+        c = n + nroom
+        c1[c], c2[c], pat[c], scale[c], inst[c] = (scene.ceiling_color, scene.ceiling_color2, scene.ceiling_pattern,
+                                                   scene.ceiling_scale, scene.ceiling_instance)
+        pat = np.where((pat >= 0) & (pat < _TEXTURES.shape[0]), pat, 0)
+        ok = np.isfinite(scale) & (scale > 1e-6)
+        kn = TEX_PER_PERIOD / np.where(ok, scale, 1.0)
+        w = np.arange(NUM_LEVELS, dtype=np.float64) / 15.0
+        w[16] = 0.5
+        pal = c1[:, None, :] + (c2 - c1)[:, None, :] * w[None, :, None]
+        pal[:, 16] *= 0.7
+        pal = np.clip(np.rint(pal), 0, 255).astype(np.uint64)
+        pal64 = pal[..., 0] | (pal[..., 1] << np.uint64(21)) | (pal[..., 2] << np.uint64(42))
+        return AccelerationGrid(
+            boxes=boxes, cell_start=cell_start, cell_items=cell_items,
+            gridf=np.array([x0, z0, cell, 1.0 / cell]), gridi=np.array([gnx, gnz], dtype=np.int64),
+            floor_room=np.ascontiguousarray(scene.floor_room, dtype=np.int16),
+            floorf=np.array([fx0, fz0, 1.0 / res, float(scene.ceiling_height)]),
+            mat_pal=np.ascontiguousarray(pal64.ravel()), mat_kn=kn, mat_tex=pat * TEX_SIZE * TEX_SIZE, mat_inst=inst,
+            mati=np.array([n, nroom, c, c + 1], dtype=np.int64),
+        )
+
+
+_GRIDS: "weakref.WeakKeyDictionary[CompiledScene, AccelerationGrid]" = weakref.WeakKeyDictionary()
+
+
+def acceleration_grid(scene: CompiledScene) -> AccelerationGrid:
+    """The acceleration structure of a compiled scene, built once per ``CompiledScene`` object."""
+    if not isinstance(scene, CompiledScene):
+        raise TypeError(f"expected a CompiledScene, got {type(scene).__name__}")
+    grid = _GRIDS.get(scene)
+    if grid is None:
+        grid = AccelerationGrid.build(scene)
+        _GRIDS[scene] = grid
+    return grid
+
+
+# ------------------------------------------------------------------------------------------
+# Kernels. Hot loops call no helper that takes arrays: numba would incref/decref them per call.
+# ------------------------------------------------------------------------------------------
+@njit(inline="always", cache=True, fastmath=_FM)
+def _texel(a, k):
+    return np.uint64(np.int64(math.floor(a * k)) & (TEX_SIZE - 1))
+
+
+@njit(inline="always", cache=True, fastmath=_FM)
+def _shade8(face, t):
+    """Shading factor of a face seen at depth t, as an integer in [0, 256]."""
+    if face == _F_TOP:
+        sh = 256.0
+    elif face == _F_Z:
+        sh = 0.9 * 256.0
+    elif face == _F_X:
+        sh = 0.8 * 256.0
+    elif face == _F_CEIL:
+        sh = 0.88 * 256.0
+    else:
+        sh = 0.7 * 256.0
+    return np.uint64(np.int64(sh * max(0.6, 1.0 - 0.025 * t) + 0.5))
+
+
+_RND = np.uint64(128 | (128 << 21) | (128 << 42))
+
+
+@njit(inline="always", cache=True, fastmath=_FM)
+def _apply_shade(c64, sh8):
+    """Packed r | g << 8 | b << 16 of the palette colour c64 (r | g << 21 | b << 42) times sh8 / 256."""
+    q = c64 * sh8 + _RND
+    return np.uint32(((q >> np.uint64(8)) & np.uint64(0xFF)) | ((q >> np.uint64(21)) & np.uint64(0xFF00))
+                     | ((q >> np.uint64(34)) & np.uint64(0xFF0000)))
+
+
+_BLOCK = 16  # columns walked together, then copied out row by row (row-major friendly)
+
+
+@njit(inline="always", cache=True, fastmath=_FM)
+def _store_block(rgb, depth_out, inst_out, do_rgb, u0, nb, ot, oi, oc):
+    """Copy a block of columns (B, H) into the row-major outputs."""
+    H = depth_out.shape[0]
+    if nb == _BLOCK:  # constant trip counts: unrolled, one output at a time
+        for v in range(H):
+            uv = np.uint64(v)
+            for bi in range(_BLOCK):
+                depth_out[uv, np.uint64(u0 + bi)] = ot[np.uint64(bi), uv]
+        for v in range(H):
+            uv = np.uint64(v)
+            for bi in range(_BLOCK):
+                inst_out[uv, np.uint64(u0 + bi)] = oi[np.uint64(bi), uv]
+        if do_rgb:
+            for v in range(H):
+                uv = np.uint64(v)
+                for bi in range(_BLOCK):
+                    u = np.uint64(u0 + bi)
+                    c = oc[np.uint64(bi), uv]
+                    rgb[uv, u, 0] = c
+                    rgb[uv, u, 1] = c >> 8
+                    rgb[uv, u, 2] = c >> 16
+    else:
+        for v in range(H):
+            uv = np.uint64(v)
+            for bi in range(nb):
+                ub = np.uint64(bi)
+                u = np.uint64(u0 + bi)
+                depth_out[uv, u] = ot[ub, uv]
+                inst_out[uv, u] = oi[ub, uv]
+                if do_rgb:
+                    c = oc[ub, uv]
+                    rgb[uv, u, 0] = c
+                    rgb[uv, u, 1] = c >> 8
+                    rgb[uv, u, 2] = c >> 16
+
+
+@njit(cache=True, fastmath=_FM)
+def _render_level(rgb, depth_out, inst_out, do_rgb, px, py, pz, yaw, f,
+                  boxes, cell_start, cell_items, gridf, gridi, floor_room, floorf,
+                  mat_pal, mat_kn, mat_tex, mat_inst, mati, tex):
+    H, W = depth_out.shape
+    nbox = mati[0]
+    ceil_mat = mati[2]
+    void_mat = mati[3]
+    fx0, fz0, fires, hc = floorf[0], floorf[1], floorf[2], floorf[3]
+    fnx, fnz = floor_room.shape
+    sy = math.sin(yaw)
+    cy = math.cos(yaw)
+
+    # per-row slopes and the floor / ceiling z-buffer prefill (identical for every column)
+    s = np.empty(H)
+    inv_s = np.empty(H)
+    rowface = np.empty(H, np.int64)
+    base_t = np.empty(H)
+    base_c = np.empty(H, np.int64)
+    for v in range(H):
+        sv = (H * 0.5 - v - 0.5) / f
+        s[v] = sv
+        rowface[v] = _F_TOP if sv < 0.0 else _F_BOTTOM
+        best = _INF
+        bc = (_M_NONE + 3) * 8
+        if sv != 0.0:
+            inv = 1.0 / sv
+            inv_s[v] = inv
+            tfl = -py * inv
+            tce = (hc - py) * inv
+            if tfl > 0.0:
+                best = tfl
+                bc = (_M_FLOOR + 3) * 8 + _F_TOP
+            if tce > 0.0 and tce < best:
+                best = tce
+                bc = (_M_CEIL + 3) * 8 + _F_CEIL
+        else:
+            inv_s[v] = _BIG
+        base_t[v] = best
+        base_c[v] = bc
+
+    B = _BLOCK
+    dep = np.empty(H)
+    code = np.empty(H + 1, np.int64)
+    code[H] = -1  # sentinel ending every run
+    ot = np.empty((B, H), np.float32)
+    oi = np.empty((B, H), np.int32)
+    oc = np.empty((B, H), np.uint32)
+    stamp = np.zeros(max(nbox, 1), np.int64)
+    gx0, gz0, cs = gridf[0], gridf[1], gridf[2]
+    gnx, gnz = gridi[0], gridi[1]
+    icell = gridf[3]
+    hv = H * 0.5 - 0.5
+
+    for u0 in range(0, W, B):
+        nb = min(B, W - u0)
+        for bi in range(nb):
+            u = u0 + bi
+            xc = (u + 0.5 - W * 0.5) / f
+            dx = -sy + xc * cy
+            dz = -cy - xc * sy
+            tag = u + 1
+            # ---- walk the column's 2D ray through the grid, filling the z-buffer (dep, code)
+            for v in range(H):
+                uv = np.uint64(v)
+                dep[uv] = base_t[uv]
+                code[uv] = base_c[uv]
+            walking = nbox > 0
+            idx = 1.0 / dx if abs(dx) > 1e-300 else _BIG
+            idz = 1.0 / dz if abs(dz) > 1e-300 else _BIG
+            lo = 0
+            hi = H - 1
+            # clip the ray to the grid rectangle
+            a1 = (gx0 - px) * idx
+            a2 = (gx0 + gnx * cs - px) * idx
+            b1 = (gz0 - pz) * idz
+            b2 = (gz0 + gnz * cs - pz) * idz
+            tg0 = max(min(a1, a2), min(b1, b2))
+            tg1 = min(max(a1, a2), max(b1, b2))
+            tcur = max(tg0, 0.0)
+            if tcur > tg1:
+                walking = False
+            i = int(min(max(math.floor((px + tcur * dx - gx0) * icell), 0.0), gnx - 1.0))
+            j = int(min(max(math.floor((pz + tcur * dz - gz0) * icell), 0.0), gnz - 1.0))
+            if abs(dx) > 1e-300:
+                si = 1 if dx > 0 else -1
+                tmx = (gx0 + (i + (1 if dx > 0 else 0)) * cs - px) * idx
+                tdx = cs * abs(idx)
+            else:
+                si = 0
+                tmx = _INF
+                tdx = _INF
+            if abs(dz) > 1e-300:
+                sj = 1 if dz > 0 else -1
+                tmz = (gz0 + (j + (1 if dz > 0 else 0)) * cs - pz) * idz
+                tdz = cs * abs(idz)
+            else:
+                sj = 0
+                tmz = _INF
+                tdz = _INF
+            while walking:
+                cell = i * gnz + j
+                for k in range(cell_start[cell], cell_start[cell + 1]):
+                    b = cell_items[k]
+                    if stamp[b] == tag:
+                        continue
+                    stamp[b] = tag
+                    # footprint slab test
+                    x1 = (boxes[b, 0] - px) * idx
+                    x2 = (boxes[b, 3] - px) * idx
+                    z1 = (boxes[b, 2] - pz) * idz
+                    z2 = (boxes[b, 5] - pz) * idz
+                    txn = min(x1, x2)
+                    tzn = min(z1, z2)
+                    tout = min(max(x1, x2), max(z1, z2))
+                    if txn > tzn:
+                        tin = txn
+                        side = _F_X
+                    else:
+                        tin = tzn
+                        side = _F_Z
+                    if tout < tin or tout <= 0.0:
+                        continue
+                    ylo = boxes[b, 1] - py
+                    yhi = boxes[b, 4] - py
+                    # slope range [slo, shi] of the rows that can hit the box
+                    if tin > 0.0:
+                        iin = 1.0 / tin
+                        iout = 1.0 / tout
+                        slo = min(ylo * iin, ylo * iout)
+                        shi = max(yhi * iin, yhi * iout)
+                    elif yhi < 0.0:
+                        slo = -_BIG
+                        shi = yhi / tout
+                    elif ylo > 0.0:
+                        slo = ylo / tout
+                        shi = _BIG
+                    else:
+                        continue  # the camera is inside the box
+                    fa = hv - shi * f
+                    fb = hv - slo * f
+                    if fb < lo or fa > hi:
+                        continue
+                    va = lo if fa < lo else max(int(fa), lo)
+                    vb = hi if fb > hi - 1 else min(int(fb) + 1, hi)
+                    cb = (b + 3) * 8
+                    cside = cb + side
+                    for kk in range(vb - va + 1):
+                        vv = np.uint64(va + kk)
+                        iv = inv_s[vv]
+                        q1 = ylo * iv
+                        q2 = yhi * iv
+                        ty0 = min(q1, q2)
+                        t0 = max(tin, ty0)
+                        t1 = min(tout, max(q1, q2))
+                        d = dep[vv]
+                        ok = (t0 <= t1) & (t0 > 0.0) & (t0 < d)
+                        cc = cside if tin >= ty0 else cb + rowface[vv]
+                        dep[vv] = t0 if ok else d
+                        code[vv] = cc if ok else code[vv]
+                texit = min(tmx, tmz)
+                while lo <= hi and dep[np.uint64(lo)] <= texit:
+                    lo += 1
+                while hi >= lo and dep[np.uint64(hi)] <= texit:
+                    hi -= 1
+                if lo > hi or texit >= tg1:
+                    break
+                if tmx < tmz:
+                    i += si
+                    tmx += tdx
+                    if i < 0 or i >= gnx:
+                        break
+                else:
+                    j += sj
+                    tmz += tdz
+                    if j < 0 or j >= gnz:
+                        break
+
+            # resolve materials and shade, in column order, run by run of equal codes (coherent)
+            ub = np.uint64(bi)
+            v = 0
+            while v < H:
+                c = code[np.uint64(v)]
+                e = v + 1
+                while code[np.uint64(e)] == c:
+                    e += 1
+                m = (c >> 3) - 3
+                face = c & 7
+                if m == _M_NONE:
+                    for w in range(v, e):
+                        uw = np.uint64(w)
+                        ot[ub, uw] = _INF
+                        oi[ub, uw] = 0
+                        oc[ub, uw] = 0
+                elif face <= _F_Z:  # box side: t and the horizontal texture coordinate are constant
+                    t = dep[np.uint64(v)]
+                    inst = mat_inst[m]
+                    for w in range(v, e):
+                        uw = np.uint64(w)
+                        ot[ub, uw] = t
+                        oi[ub, uw] = inst
+                    if do_rgb:
+                        kn = mat_kn[m]
+                        pb = np.uint64(m * NUM_LEVELS)
+                        sh8 = _shade8(face, t)
+                        base = np.uint64(mat_tex[m]) + _texel(pz + t * dz if face == _F_X else px + t * dx, kn) * np.uint64(TEX_SIZE)
+                        if mat_tex[m] < _TEX_VARY_B:  # PLAIN / STRIPES: constant along the column
+                            col = _apply_shade(mat_pal[pb + np.uint64(tex[base])], sh8)
+                            for w in range(v, e):
+                                oc[ub, np.uint64(w)] = col
+                        else:
+                            ky = py * kn
+                            tk = t * kn
+                            for w in range(v, e):
+                                uw = np.uint64(w)
+                                ib = np.uint64(np.int64(math.floor(ky + tk * s[uw])) & (TEX_SIZE - 1))
+                                oc[ub, uw] = _apply_shade(mat_pal[pb + np.uint64(tex[base + ib])], sh8)
+                else:  # horizontal surfaces (floor, ceiling, box tops and bottoms): t varies per row
+                    room = -2
+                    inst = 0
+                    kn = 1.0
+                    tb = np.uint64(0)
+                    pb = np.uint64(0)
+                    if m >= 0 or m == _M_CEIL:
+                        if m == _M_CEIL:
+                            m = ceil_mat
+                        inst = mat_inst[m]
+                        kn = mat_kn[m]
+                        tb = np.uint64(mat_tex[m])
+                        pb = np.uint64(m * NUM_LEVELS)
+                    for w in range(v, e):
+                        uw = np.uint64(w)
+                        t = dep[uw]
+                        x = px + t * dx
+                        z = pz + t * dz
+                        if m == _M_FLOOR:  # the room under the hit point
+                            r = -1
+                            fi = math.floor((x - fx0) * fires)
+                            fj = math.floor((z - fz0) * fires)
+                            if fi >= 0.0 and fj >= 0.0 and fi < fnx and fj < fnz:
+                                r = floor_room[np.uint64(fi), np.uint64(fj)]
+                            if r != room:
+                                room = r
+                                mf = nbox + r if r >= 0 else void_mat
+                                inst = mat_inst[mf]
+                                kn = mat_kn[mf]
+                                tb = np.uint64(mat_tex[mf])
+                                pb = np.uint64(mf * NUM_LEVELS)
+                        ot[ub, uw] = t
+                        oi[ub, uw] = inst
+                        if do_rgb:
+                            lv = np.uint64(tex[tb + _texel(x, kn) * np.uint64(TEX_SIZE) + _texel(z, kn)])
+                            oc[ub, uw] = _apply_shade(mat_pal[pb + lv], _shade8(face, t))
+                v = e
+        _store_block(rgb, depth_out, inst_out, do_rgb, u0, nb, ot, oi, oc)
+
+
+@njit(cache=True, fastmath=_FM)
+def _trace_rays(ox, oy, oz, dirs, tmax, out_t, out_m, out_f, stamp, tag0,
+                boxes, cell_start, cell_items, gridf, gridi, hc):
+    """Nearest hit with t in (0, tmax[r]] of each ray (ox, oy, oz)[r] + t dirs[r]: writes t (inf if
+    none), the material index or a sentinel (_M_NONE / _M_FLOOR / _M_CEIL) and the face code."""
+    n = dirs.shape[0]
+    nbox = boxes.shape[0]
+    gx0, gz0, cs = gridf[0], gridf[1], gridf[2]
+    icell = gridf[3]
+    gnx, gnz = gridi[0], gridi[1]
+    for r in range(n):
+        tag = tag0 + r
+        dx, dy, dz = dirs[r, 0], dirs[r, 1], dirs[r, 2]
+        tm = tmax[r]
+        best = _INF
+        bm = _M_NONE
+        bf = _F_TOP
+        if dy != 0.0:
+            tfl = -oy[r] / dy
+            tce = (hc - oy[r]) / dy
+            if tfl > 0.0:
+                best = tfl
+                bm = _M_FLOOR
+            if tce > 0.0 and tce < best:
+                best = tce
+                bm = _M_CEIL
+                bf = _F_CEIL
+        if nbox > 0 and (dx != 0.0 or dy != 0.0 or dz != 0.0):
+            rx, ry, rz = ox[r], oy[r], oz[r]
+            idx = 1.0 / dx if abs(dx) > 1e-300 else _BIG
+            idy = 1.0 / dy if abs(dy) > 1e-300 else _BIG
+            idz = 1.0 / dz if abs(dz) > 1e-300 else _BIG
+            a1 = (gx0 - rx) * idx
+            a2 = (gx0 + gnx * cs - rx) * idx
+            b1 = (gz0 - rz) * idz
+            b2 = (gz0 + gnz * cs - rz) * idz
+            tg0 = max(min(a1, a2), min(b1, b2))
+            tg1 = min(max(a1, a2), max(b1, b2))
+            tcur = max(tg0, 0.0)
+            if tcur <= tg1 and tcur < min(best, tm):
+                i = int(min(max(math.floor((rx + tcur * dx - gx0) * icell), 0.0), gnx - 1.0))
+                j = int(min(max(math.floor((rz + tcur * dz - gz0) * icell), 0.0), gnz - 1.0))
+                if abs(dx) > 1e-300:
+                    si = 1 if dx > 0 else -1
+                    tmx = (gx0 + (i + (1 if dx > 0 else 0)) * cs - rx) * idx
+                    tdx = cs * abs(idx)
+                else:
+                    si = 0
+                    tmx = _INF
+                    tdx = _INF
+                if abs(dz) > 1e-300:
+                    sj = 1 if dz > 0 else -1
+                    tmz = (gz0 + (j + (1 if dz > 0 else 0)) * cs - rz) * idz
+                    tdz = cs * abs(idz)
+                else:
+                    sj = 0
+                    tmz = _INF
+                    tdz = _INF
+                while True:
+                    cell = i * gnz + j
+                    for k in range(cell_start[cell], cell_start[cell + 1]):
+                        b = cell_items[k]
+                        if stamp[b] == tag:
+                            continue
+                        stamp[b] = tag
+                        x1 = (boxes[b, 0] - rx) * idx
+                        x2 = (boxes[b, 3] - rx) * idx
+                        y1 = (boxes[b, 1] - ry) * idy
+                        y2 = (boxes[b, 4] - ry) * idy
+                        z1 = (boxes[b, 2] - rz) * idz
+                        z2 = (boxes[b, 5] - rz) * idz
+                        txn = min(x1, x2)
+                        tyn = min(y1, y2)
+                        tzn = min(z1, z2)
+                        tn = max(txn, max(tyn, tzn))
+                        tf = min(max(x1, x2), min(max(y1, y2), max(z1, z2)))
+                        if tn <= tf and tn > 0.0 and tn < best:
+                            best = tn
+                            bm = b
+                            if tn == txn:
+                                bf = _F_X
+                            elif tn == tzn:
+                                bf = _F_Z
+                            elif dy < 0.0:
+                                bf = _F_TOP
+                            else:
+                                bf = _F_BOTTOM
+                    texit = min(tmx, tmz)
+                    if best <= texit or texit >= tg1 or texit >= tm:
+                        break
+                    if tmx < tmz:
+                        i += si
+                        tmx += tdx
+                        if i < 0 or i >= gnx:
+                            break
+                    else:
+                        j += sj
+                        tmz += tdz
+                        if j < 0 or j >= gnz:
+                            break
+        if best > tm:
+            best = _INF
+            bm = _M_NONE
+        out_t[r] = best
+        out_m[r] = bm
+        out_f[r] = bf
+
+
+@njit(cache=True, fastmath=_FM)
+def _render_general(rgb, depth_out, inst_out, do_rgb, px, py, pz, yaw, pitch, f,
+                    boxes, cell_start, cell_items, gridf, gridi, floor_room, floorf,
+                    mat_pal, mat_kn, mat_tex, mat_inst, mati, tex):
+    H, W = depth_out.shape
+    nbox = mati[0]
+    ceil_mat = mati[2]
+    void_mat = mati[3]
+    fx0, fz0, fires, hc = floorf[0], floorf[1], floorf[2], floorf[3]
+    fnx, fnz = floor_room.shape
+    sy, cy = math.sin(yaw), math.cos(yaw)
+    sp, cp = math.sin(pitch), math.cos(pitch)
+    hx, hz = -sy, -cy  # level forward
+    rx, rz = cy, -sy  # right
+    fwx, fwy, fwz = cp * hx, sp, cp * hz  # forward
+    upx, upy, upz = -sp * hx, cp, -sp * hz  # camera up
+    stamp = np.zeros(max(nbox, 1), np.int64)
+    ox = np.full(W, px)
+    oy = np.full(W, py)
+    oz = np.full(W, pz)
+    tmax = np.full(W, _INF)
+    dirs = np.empty((W, 3))
+    rt = np.empty(W)
+    rm = np.empty(W, np.int64)
+    rf = np.empty(W, np.int64)
+    for v in range(H):
+        yc = (H * 0.5 - v - 0.5) / f
+        for u in range(W):
+            xc = (u + 0.5 - W * 0.5) / f
+            dirs[u, 0] = fwx + xc * rx + yc * upx
+            dirs[u, 1] = fwy + yc * upy
+            dirs[u, 2] = fwz + xc * rz + yc * upz
+        _trace_rays(ox, oy, oz, dirs, tmax, rt, rm, rf, stamp, v * W + 1,
+                    boxes, cell_start, cell_items, gridf, gridi, hc)
+        for u in range(W):
+            t = rt[u]
+            m = rm[u]
+            if m == _M_NONE:
+                depth_out[v, u] = _INF
+                inst_out[v, u] = 0
+                if do_rgb:
+                    rgb[v, u, 0] = 0
+                    rgb[v, u, 1] = 0
+                    rgb[v, u, 2] = 0
+                continue
+            x = px + t * dirs[u, 0]
+            z = pz + t * dirs[u, 2]
+            if m == _M_FLOOR:
+                m = void_mat
+                fi = math.floor((x - fx0) * fires)
+                fj = math.floor((z - fz0) * fires)
+                if fi >= 0.0 and fj >= 0.0 and fi < fnx and fj < fnz:
+                    r = floor_room[np.uint64(fi), np.uint64(fj)]
+                    if r >= 0:
+                        m = nbox + r
+            elif m == _M_CEIL:
+                m = ceil_mat
+            depth_out[v, u] = t
+            inst_out[v, u] = mat_inst[m]
+            if do_rgb:
+                face = rf[u]
+                a = z if face == _F_X else x
+                bb = z if face >= _F_TOP else py + t * dirs[u, 1]
+                k = mat_kn[m]
+                lv = np.uint64(tex[np.uint64(mat_tex[m]) + _texel(a, k) * np.uint64(TEX_SIZE) + _texel(bb, k)])
+                col = _apply_shade(mat_pal[np.uint64(m * NUM_LEVELS) + lv], _shade8(face, t))
+                rgb[v, u, 0] = col
+                rgb[v, u, 1] = col >> 8
+                rgb[v, u, 2] = col >> 16
+
+
+@njit(cache=True, fastmath=_FM)
+def _cast_rays(origins, directions, max_t, t_out, inst_out,
+               boxes, cell_start, cell_items, gridf, gridi, floor_room, floorf, mat_inst, mati):
+    n = origins.shape[0]
+    nbox = mati[0]
+    fx0, fz0, fires, hc = floorf[0], floorf[1], floorf[2], floorf[3]
+    fnx, fnz = floor_room.shape
+    stamp = np.zeros(max(nbox, 1), np.int64)
+    rm = np.empty(n, np.int64)
+    rf = np.empty(n, np.int64)
+    ox = np.ascontiguousarray(origins[:, 0])
+    oy = np.ascontiguousarray(origins[:, 1])
+    oz = np.ascontiguousarray(origins[:, 2])
+    _trace_rays(ox, oy, oz, directions, max_t, t_out, rm, rf, stamp, 1,
+                boxes, cell_start, cell_items, gridf, gridi, hc)
+    for r in range(n):
+        m = rm[r]
+        if m == _M_NONE:
+            inst_out[r] = 0
+        elif m == _M_FLOOR:
+            t = t_out[r]
+            mm = mati[3]
+            fi = math.floor((ox[r] + t * directions[r, 0] - fx0) * fires)
+            fj = math.floor((oz[r] + t * directions[r, 2] - fz0) * fires)
+            if fi >= 0.0 and fj >= 0.0 and fi < fnx and fj < fnz:
+                rr = floor_room[np.uint64(fi), np.uint64(fj)]
+                if rr >= 0:
+                    mm = nbox + rr
+            inst_out[r] = mat_inst[mm]
+        elif m == _M_CEIL:
+            inst_out[r] = mat_inst[mati[2]]
+        else:
+            inst_out[r] = mat_inst[m]
+
+
+# ------------------------------------------------------------------------------------------
+# Public API
+# ------------------------------------------------------------------------------------------
+class RenderOutput(NamedTuple):
+    """One frame. ``rgb`` (H, W, 3) uint8 (None when rendered without RGB), ``depth`` (H, W)
+    float32 z-depth in metres along the optical axis (inf: nothing hit), ``instance`` (H, W)
+    int32 instance ids (0: nothing)."""
+
+    rgb: np.ndarray | None
+    depth: np.ndarray
+    instance: np.ndarray
+
+
+def cast_rays(scene: CompiledScene, origins, directions, max_t=np.inf) -> tuple[np.ndarray, np.ndarray]:
+    """First hit of each ray ``origins[i] + t * directions[i]``, t in (0, max_t], against the boxes,
+    the floor and the ceiling of ``scene``.
+
+    ``origins``/``directions`` (N, 3) (or (3,) for one ray); directions need not be unit and t is in
+    units of the direction vector. ``max_t`` a scalar or (N,) array. Returns ``t`` (N,) float64
+    (inf where nothing is hit within max_t) and ``instance`` (N,) int32 (0 there).
+    """
+    grid = acceleration_grid(scene)
+    o = np.ascontiguousarray(origins, dtype=np.float64)
+    d = np.ascontiguousarray(directions, dtype=np.float64)
+    if o.ndim == 1:
+        o = o.reshape(1, -1)
+    if d.ndim == 1:
+        d = d.reshape(1, -1)
+    if o.ndim != 2 or o.shape[1] != 3 or d.shape != o.shape:
+        raise ValueError(f"origins and directions must both be (N, 3); got {np.shape(origins)} and {np.shape(directions)}")
+    n = o.shape[0]
+    mt = np.ascontiguousarray(np.broadcast_to(np.asarray(max_t, dtype=np.float64), (n,)))
+    t = np.empty(n, dtype=np.float64)
+    inst = np.empty(n, dtype=np.int32)
+    if n:
+        _cast_rays(o, d, mt, t, inst, grid.boxes, grid.cell_start, grid.cell_items, grid.gridf, grid.gridi,
+                   grid.floor_room, grid.floorf, grid.mat_inst, grid.mati)
+    return t, inst
+
+
+def _check_int(name: str, value) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or int(value) <= 0:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)
+
+
+class Renderer:
+    """Renders RGB, z-depth and instance images of a compiled scene (see the module docstring for
+    the camera conventions). ``scene`` may be a ``Scene`` (compiled here) or a ``CompiledScene``."""
+
+    def __init__(self, scene: CompiledScene | Scene, width: int, height: int, hfov_deg: float):
+        if isinstance(scene, Scene):
+            scene = scene.compile()
+        if not isinstance(scene, CompiledScene):
+            raise TypeError(f"scene must be a Scene or CompiledScene, got {type(scene).__name__}")
+        self.width = _check_int("width", width)
+        self.height = _check_int("height", height)
+        if isinstance(hfov_deg, bool) or not isinstance(hfov_deg, numbers.Real) or not (0.0 < float(hfov_deg) < 180.0):
+            raise ValueError(f"hfov_deg must be a number in (0, 180) degrees, got {hfov_deg!r}")
+        self.hfov_deg = float(hfov_deg)
+        self.scene = scene
+        self.grid = acceleration_grid(scene)
+        self.focal = (self.width / 2.0) / math.tan(math.radians(self.hfov_deg) / 2.0)
+        g = self.grid
+        self._args = (g.boxes, g.cell_start, g.cell_items, g.gridf, g.gridi, g.floor_room, g.floorf,
+                      g.mat_pal, g.mat_kn, g.mat_tex, g.mat_inst, g.mati, _TEX_FLAT)
+        self._no_rgb = np.zeros((1, 1, 3), dtype=np.uint8)
+        self._pools: tuple[list, list, list] = ([], [], [])
+        self._lock = threading.Lock()
+
+    @property
+    def fx(self) -> float:
+        return self.focal
+
+    @property
+    def fy(self) -> float:
+        return self.focal
+
+    @property
+    def vfov_deg(self) -> float:
+        return math.degrees(2.0 * math.atan((self.height / 2.0) / self.focal))
+
+    @property
+    def K(self) -> np.ndarray:
+        """Intrinsics in pixel-index coordinates (u right, v down): principal point ((W-1)/2, (H-1)/2)."""
+        return np.array([[self.focal, 0.0, (self.width - 1) / 2.0],
+                         [0.0, self.focal, (self.height - 1) / 2.0],
+                         [0.0, 0.0, 1.0]])
+
+    def camera_axes(self, yaw: float, pitch: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """World (forward, right, up) unit vectors of the camera."""
+        sy, cy, sp, cp = math.sin(yaw), math.cos(yaw), math.sin(pitch), math.cos(pitch)
+        h = np.array([-sy, 0.0, -cy])
+        fwd = cp * h + np.array([0.0, sp, 0.0])
+        up = -sp * h + np.array([0.0, cp, 0.0])
+        return fwd, np.array([cy, 0.0, -sy]), up
+
+    def ray_directions(self, yaw: float, pitch: float = 0.0) -> np.ndarray:
+        """(H, W, 3) world ray of every pixel, with unit component along the optical axis."""
+        fwd, right, up = self.camera_axes(yaw, pitch)
+        xc = (np.arange(self.width) + 0.5 - self.width / 2.0) / self.focal
+        yc = (self.height / 2.0 - np.arange(self.height) - 0.5) / self.focal
+        return fwd + xc[None, :, None] * right + yc[:, None, None] * up
+
+    def render(self, position, yaw: float, pitch: float = 0.0, rgb: bool = True) -> RenderOutput:
+        """Render from camera ``position`` (x, y, z) with ``yaw``/``pitch`` in radians.
+        ``rgb=False`` skips shading (``RenderOutput.rgb`` is None), which is faster.
+
+        The returned arrays belong to the caller. (They may be recycled buffers of earlier frames,
+        but only ones nothing references any more, so no frame still held is ever overwritten.)"""
+        try:
+            px, py, pz = (float(c) for c in position)
+        except (TypeError, ValueError):
+            raise ValueError(f"position must be 3 numbers (x, y, z), got {position!r}") from None
+        yaw, pitch = float(yaw), float(pitch)
+        if not (math.isfinite(px) and math.isfinite(py) and math.isfinite(pz)):
+            raise ValueError(f"position must be finite, got {position!r}")
+        if not math.isfinite(yaw):
+            raise ValueError(f"yaw must be finite, got {yaw!r}")
+        if not (abs(pitch) <= math.pi / 2):
+            raise ValueError(f"pitch must be in [-pi/2, pi/2] radians, got {pitch!r}")
+        return self._render(px, py, pz, yaw, pitch, rgb, pitch == 0.0)
+
+    def render_general(self, position, yaw: float, pitch: float = 0.0, rgb: bool = True) -> RenderOutput:
+        """Same as ``render`` but always through the per-pixel path (for tests and comparisons)."""
+        px, py, pz = (float(c) for c in position)
+        return self._render(px, py, pz, float(yaw), float(pitch), rgb, False)
+
+    def _render(self, px, py, pz, yaw, pitch, rgb, level) -> RenderOutput:
+        with self._lock:
+            depth = self._buffer(0)
+            inst = self._buffer(1)
+            img = self._buffer(2) if rgb else self._no_rgb
+            if level:
+                _render_level(img, depth, inst, rgb, px, py, pz, yaw, self.focal, *self._args)
+            else:
+                _render_general(img, depth, inst, rgb, px, py, pz, yaw, pitch, self.focal, *self._args)
+        return RenderOutput(img if rgb else None, depth, inst)
+
+    _POOL_SIZE = 4
+    _FREE_REFCOUNT = 3  # the pool list, the loop variable and getrefcount's argument
+
+    def _buffer(self, kind: int) -> np.ndarray:
+        """An output array nobody else references (recycled: avoids page-faulting fresh memory)."""
+        pool = self._pools[kind]
+        for a in pool:
+            if sys.getrefcount(a) == self._FREE_REFCOUNT:
+                return a
+        shape = (self.height, self.width, 3) if kind == 2 else (self.height, self.width)
+        a = np.empty(shape, dtype=(np.float32, np.int32, np.uint8)[kind])
+        if len(pool) < self._POOL_SIZE:
+            pool.append(a)
+        return a
+
+    def cast_rays(self, origins, directions, max_t=np.inf) -> tuple[np.ndarray, np.ndarray]:
+        """``cast_rays`` against this renderer's scene."""
+        return cast_rays(self.scene, origins, directions, max_t)
