@@ -324,6 +324,12 @@ def test_rgb_shading():
     assert len(floor) > 20 and floor[:, 0].max() - floor[:, 0].min() > 100
     # faces differ in brightness (edges are visible): the sofa's top and front
     assert len(np.unique(px[:, 0])) >= 2
+    # every surface hit is lit: the (plain, light grey) ceiling reads as light grey
+    for pitch in (0.0, 0.5):
+        out = r.render((2.0, 0.88, 3.0), 0.3, pitch)
+        assert np.all(out.rgb[out.instance != 0].max(axis=1) > 20)
+        ceiling = out.rgb[out.instance == cs.ceiling_instance].astype(int)
+        assert len(ceiling) > 50 and ceiling.min() > 150 and np.abs(ceiling[:, 0] - ceiling[:, 1]).max() <= 3
 
 
 def test_render_without_rgb():
@@ -370,6 +376,14 @@ def test_frames_held_by_the_caller_are_never_overwritten():
         for x, y in zip(out, cp):
             np.testing.assert_array_equal(x, y)
     np.testing.assert_array_equal(view, view_copy)
+
+
+def test_dropped_frames_are_recycled():
+    cs = furnished_scene()
+    r = Renderer(cs, 64, 48, 79.0)
+    for yaw in np.linspace(0, 6, 20):
+        r.render((2.0, 0.88, 3.0), yaw)
+    assert [len(p) for p in r._pools] == [1, 1, 1]  # no fresh (page-faulting) allocation per frame
 
 
 def test_bad_arguments():

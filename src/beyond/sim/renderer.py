@@ -821,8 +821,8 @@ def cast_rays(scene: CompiledScene, origins, directions, max_t=np.inf) -> tuple[
     (inf where nothing is hit within max_t) and ``instance`` (N,) int32 (0 there).
     """
     grid = acceleration_grid(scene)
-    o = np.ascontiguousarray(origins, dtype=np.float64)
-    d = np.ascontiguousarray(directions, dtype=np.float64)
+    o = np.require(origins, dtype=np.float64, requirements=("C", "W"))
+    d = np.require(directions, dtype=np.float64, requirements=("C", "W"))
     if o.ndim == 1:
         o = o.reshape(1, -1)
     if d.ndim == 1:
@@ -830,7 +830,8 @@ def cast_rays(scene: CompiledScene, origins, directions, max_t=np.inf) -> tuple[
     if o.ndim != 2 or o.shape[1] != 3 or d.shape != o.shape:
         raise ValueError(f"origins and directions must both be (N, 3); got {np.shape(origins)} and {np.shape(directions)}")
     n = o.shape[0]
-    mt = np.ascontiguousarray(np.broadcast_to(np.asarray(max_t, dtype=np.float64), (n,)))
+    mt = np.empty(n, dtype=np.float64)
+    mt[:] = max_t
     t = np.empty(n, dtype=np.float64)
     inst = np.empty(n, dtype=np.int32)
     if n:
