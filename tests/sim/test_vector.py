@@ -1,0 +1,66 @@
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from beyond.sim.env import ObjectNavEnv
+from beyond.sim.vector import BatchedObjectNavEnv
+
+
+def test_batched_matches_single_envs(val_dataset, small_config):
+    batched = BatchedObjectNavEnv(2, small_config, dataset=val_dataset)
+    obs, infos = batched.reset(seed=0)
+    assert batched.observation_space.contains(obs)
+    singles = []
+    for i in range(2):
+        from beyond.sim.dataset import ObjectNavDataset
+
+        sub = ObjectNavDataset(val_dataset.episodes[i::2], val_dataset.goals_by_category)
+        e = ObjectNavEnv(small_config, dataset=sub)
+        e.reset(seed=i)
+        singles.append(e)
+    rng = np.random.default_rng(1)
+    for _ in range(25):
+        actions = rng.integers(1, 4, size=2)
+        obs, rew, term, trunc, infos = batched.step(actions)
+        for i, e in enumerate(singles):
+            o, r, *_ = e.step(int(actions[i]))
+            assert np.array_equal(obs["rgb"][i], o["rgb"]) and np.array_equal(obs["gps"][i], o["gps"])
+            assert rew[i] == pytest.approx(r)
+    assert infos["distance_to_goal"].shape == (2,)
+    batched.close()
+
+
+def test_next_step_autoreset(val_dataset, small_config):
+    v = BatchedObjectNavEnv(2, small_config, dataset=val_dataset)
+    v.reset(seed=0)
+    first_ids = [e.current_episode.episode_id for e in v.envs]
+    obs, rew, term, trunc, infos = v.step(np.array([0, 2]))  # env 0 stops
+    assert term[0] and not term[1]
+    obs, rew, term, trunc, infos = v.step(np.array([1, 2]))  # env 0 resets, ignores its action
+    assert rew[0] == 0.0 and not term[0]
+    assert np.allclose(obs["gps"][0], 0) and infos["num_steps"][0] == 0
+    assert v.envs[0].current_episode.episode_id != first_ids[0]
+    with pytest.raises(ValueError, match="expected 2 actions"):
+        v.step(np.array([1, 1, 1]))
+    v.close()
+
+
+def test_threaded_rendering_gives_identical_frames(val_dataset, small_config):
+    a = BatchedObjectNavEnv(3, small_config, dataset=val_dataset)
+    b = BatchedObjectNavEnv(3, small_config, dataset=val_dataset, threads=2)
+    oa, _ = a.reset(seed=4)
+    ob, _ = b.reset(seed=4)
+    assert np.array_equal(oa["depth"], ob["depth"])
+    for k in range(10):
+        acts = np.array([1, 2, 3]) if k % 2 else np.array([3, 1, 1])
+        oa, *_ = a.step(acts)
+        ob, *_ = b.step(acts)
+        assert np.array_equal(oa["rgb"], ob["rgb"])
+    a.close()
+    b.close()
+
+
+def test_rejects_bad_num_envs(val_dataset, small_config):
+    with pytest.raises(ValueError, match="num_envs"):
+        BatchedObjectNavEnv(0, small_config, dataset=val_dataset)
+    assert isinstance(BatchedObjectNavEnv(1, small_config, dataset=val_dataset), gym.vector.VectorEnv)
