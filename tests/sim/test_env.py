@@ -195,3 +195,14 @@ def test_sync_vector_env(val_dataset, small_config):
     obs, rew, term, trunc, infos = envs.step(np.array([1, 2, 3]))
     assert rew.shape == (3,) and obs["gps"].shape == (3, 2)
     envs.close()
+
+
+@pytest.mark.slow
+def test_oracle_on_a_full_generated_val_split():
+    from beyond.sim.config import EpisodeConfig
+    from beyond.sim.episodes import generate_dataset
+
+    ds = generate_dataset(EpisodeConfig(split="val", num_scenes=10, episodes_per_scene=10), progress=False)
+    env = ObjectNavEnv(EnvConfig(sensor=SensorConfig(width=32, height=24)), dataset=ds)
+    s = summarize(run_oracle(env, progress=False))
+    assert s["episodes"] == 100 and s["success"] >= 0.99 and s["spl"] >= 0.9
