@@ -195,6 +195,19 @@ def test_random_box_scenes_match_reference(seed):
         assert_matches_reference(cs, 64, 48, 79.0, pos, yaw, math.radians(float(rng.choice([-60, -30, 30, 60]))))
 
 
+@pytest.mark.parametrize("size", [(33, 25), (1, 1), (7, 1), (1, 9), (17, 3)])
+def test_odd_sizes_match_reference(size):
+    cs = furnished_scene()  # odd heights have an exactly horizontal middle row
+    for pos, yaw in random_poses(cs, np.random.default_rng(size[0] * 100 + size[1]), 6, y_choices=(0.88, 0.45, 1.55)):
+        for pitch in (0.0, 0.3):
+            r = Renderer(cs, size[0], size[1], 79.0)
+            out = r.render(pos, yaw, pitch)
+            ref_d, ref_i = reference_render(cs, size[0], size[1], 79.0, pos, yaw, pitch)
+            assert (out.instance == ref_i).mean() >= (0.99 if out.instance.size > 100 else 1.0)
+            ok = (out.instance == ref_i) & np.isfinite(ref_d)
+            assert np.abs(out.depth[ok] - ref_d[ok]).max(initial=0) < 1e-3
+
+
 def test_wall_with_gap_matches_reference():
     cs = wall_with_gap_scene().compile()
     rng = np.random.default_rng(7)

@@ -381,6 +381,7 @@ def _render_level(rgb, depth_out, inst_out, do_rgb, px, py, pz, yaw, f,
     gnx, gnz = gridi[0], gridi[1]
     icell = gridf[3]
     hv = H * 0.5 - 0.5
+    vh = H // 2 if H % 2 == 1 else -1  # the exactly horizontal row, if any
 
     for u0 in range(0, W, B):
         nb = min(B, W - u0)
@@ -396,8 +397,10 @@ def _render_level(rgb, depth_out, inst_out, do_rgb, px, py, pz, yaw, f,
                 dep[uv] = base_t[uv]
                 code[uv] = base_c[uv]
             walking = nbox > 0
-            idx = 1.0 / dx if abs(dx) > 1e-300 else _BIG
-            idz = 1.0 / dz if abs(dz) > 1e-300 else _BIG
+            zx = abs(dx) <= 1e-300
+            zz = abs(dz) <= 1e-300
+            idx = 1.0 / dx if not zx else _BIG
+            idz = 1.0 / dz if not zz else _BIG
             lo = 0
             hi = H - 1
             # clip the ray to the grid rectangle
@@ -436,13 +439,25 @@ def _render_level(rgb, depth_out, inst_out, do_rgb, px, py, pz, yaw, f,
                         continue
                     stamp[b] = tag
                     # footprint slab test
-                    x1 = (boxes[b, 0] - px) * idx
-                    x2 = (boxes[b, 3] - px) * idx
-                    z1 = (boxes[b, 2] - pz) * idz
-                    z2 = (boxes[b, 5] - pz) * idz
-                    txn = min(x1, x2)
-                    tzn = min(z1, z2)
-                    tout = min(max(x1, x2), max(z1, z2))
+                    if zx:  # the column is parallel to the z axis: inside or outside the x slab
+                        if boxes[b, 0] <= px <= boxes[b, 3]:
+                            txn, txf = -_INF, _INF
+                        else:
+                            continue
+                    else:
+                        x1 = (boxes[b, 0] - px) * idx
+                        x2 = (boxes[b, 3] - px) * idx
+                        txn, txf = min(x1, x2), max(x1, x2)
+                    if zz:
+                        if boxes[b, 2] <= pz <= boxes[b, 5]:
+                            tzn, tzf = -_INF, _INF
+                        else:
+                            continue
+                    else:
+                        z1 = (boxes[b, 2] - pz) * idz
+                        z2 = (boxes[b, 5] - pz) * idz
+                        tzn, tzf = min(z1, z2), max(z1, z2)
+                    tout = min(txf, tzf)
                     if txn > tzn:
                         tin = txn
                         side = _F_X
@@ -484,14 +499,22 @@ def _render_level(rgb, depth_out, inst_out, do_rgb, px, py, pz, yaw, f,
                         t0 = max(tin, ty0)
                         t1 = min(tout, max(q1, q2))
                         d = dep[vv]
-                        ok = (t0 <= t1) & (t0 > 0.0) & (t0 < d)
+                        oc0 = code[vv]
+                        # nearer wins; at equal depth the lower box index (floor and ceiling first)
+                        ok = (t0 <= t1) & (t0 > 0.0) & ((t0 < d) | ((t0 == d) & (cb < (oc0 & -8))))
                         cc = cside if tin >= ty0 else cb + rowface[vv]
                         dep[vv] = t0 if ok else d
-                        code[vv] = cc if ok else code[vv]
+                        code[vv] = cc if ok else oc0
+                    if yhi == 0.0 and tin > 0.0 and va <= vh <= vb:
+                        # the exactly horizontal row grazes the top face: inside the y slab, it hits the side
+                        d = dep[np.uint64(vh)]
+                        if tin < d or (tin == d and cb < (code[np.uint64(vh)] & -8)):
+                            dep[np.uint64(vh)] = tin
+                            code[np.uint64(vh)] = cside
                 texit = min(tmx, tmz)
-                while lo <= hi and dep[np.uint64(lo)] <= texit:
+                while lo <= hi and dep[np.uint64(lo)] < texit:
                     lo += 1
-                while hi >= lo and dep[np.uint64(hi)] <= texit:
+                while hi >= lo and dep[np.uint64(hi)] < texit:
                     hi -= 1
                 if lo > hi or texit >= tg1:
                     break
@@ -614,9 +637,12 @@ def _trace_rays(ox, oy, oz, dirs, tmax, out_t, out_m, out_f, stamp, tag0,
                 bf = _F_CEIL
         if nbox > 0 and (dx != 0.0 or dy != 0.0 or dz != 0.0):
             rx, ry, rz = ox[r], oy[r], oz[r]
-            idx = 1.0 / dx if abs(dx) > 1e-300 else _BIG
-            idy = 1.0 / dy if abs(dy) > 1e-300 else _BIG
-            idz = 1.0 / dz if abs(dz) > 1e-300 else _BIG
+            zx = abs(dx) <= 1e-300
+            zy = abs(dy) <= 1e-300
+            zz = abs(dz) <= 1e-300
+            idx = 1.0 / dx if not zx else _BIG
+            idy = 1.0 / dy if not zy else _BIG
+            idz = 1.0 / dz if not zz else _BIG
             a1 = (gx0 - rx) * idx
             a2 = (gx0 + gnx * cs - rx) * idx
             b1 = (gz0 - rz) * idz
@@ -650,18 +676,36 @@ def _trace_rays(ox, oy, oz, dirs, tmax, out_t, out_m, out_f, stamp, tag0,
                         if stamp[b] == tag:
                             continue
                         stamp[b] = tag
-                        x1 = (boxes[b, 0] - rx) * idx
-                        x2 = (boxes[b, 3] - rx) * idx
-                        y1 = (boxes[b, 1] - ry) * idy
-                        y2 = (boxes[b, 4] - ry) * idy
-                        z1 = (boxes[b, 2] - rz) * idz
-                        z2 = (boxes[b, 5] - rz) * idz
-                        txn = min(x1, x2)
-                        tyn = min(y1, y2)
-                        tzn = min(z1, z2)
+                        if zx:  # a zero direction component: inside or outside that slab
+                            if boxes[b, 0] <= rx <= boxes[b, 3]:
+                                txn, txf = -_INF, _INF
+                            else:
+                                continue
+                        else:
+                            x1 = (boxes[b, 0] - rx) * idx
+                            x2 = (boxes[b, 3] - rx) * idx
+                            txn, txf = min(x1, x2), max(x1, x2)
+                        if zy:
+                            if boxes[b, 1] <= ry <= boxes[b, 4]:
+                                tyn, tyf = -_INF, _INF
+                            else:
+                                continue
+                        else:
+                            y1 = (boxes[b, 1] - ry) * idy
+                            y2 = (boxes[b, 4] - ry) * idy
+                            tyn, tyf = min(y1, y2), max(y1, y2)
+                        if zz:
+                            if boxes[b, 2] <= rz <= boxes[b, 5]:
+                                tzn, tzf = -_INF, _INF
+                            else:
+                                continue
+                        else:
+                            z1 = (boxes[b, 2] - rz) * idz
+                            z2 = (boxes[b, 5] - rz) * idz
+                            tzn, tzf = min(z1, z2), max(z1, z2)
                         tn = max(txn, max(tyn, tzn))
-                        tf = min(max(x1, x2), min(max(y1, y2), max(z1, z2)))
-                        if tn <= tf and tn > 0.0 and tn < best:
+                        tf = min(txf, min(tyf, tzf))
+                        if tn <= tf and tn > 0.0 and (tn < best or (tn == best and 0 <= bm and b < bm)):
                             best = tn
                             bm = b
                             if tn == txn:
@@ -673,7 +717,7 @@ def _trace_rays(ox, oy, oz, dirs, tmax, out_t, out_m, out_f, stamp, tag0,
                             else:
                                 bf = _F_BOTTOM
                     texit = min(tmx, tmz)
-                    if best <= texit or texit >= tg1 or texit >= tm:
+                    if best < texit or texit >= tg1 or texit >= tm:
                         break
                     if tmx < tmz:
                         i += si
