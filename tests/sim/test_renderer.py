@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from beyond.sim.builder import SceneBuilder, single_room_scene, wall_with_gap_scene
-from beyond.sim.renderer import RenderOutput, Renderer, acceleration_grid, cast_rays
+from beyond.sim.renderer import Renderer, RenderOutput, acceleration_grid, cast_rays
 from beyond.sim.scene import Material, Pattern
 
 RED = Material((200, 0, 0), (200, 0, 0), Pattern.PLAIN, 1.0)
@@ -48,7 +48,7 @@ def reference_cast(cs, origins, dirs):
     inside = np.isfinite(t_floor) & (fi >= 0) & (fj >= 0) & (fi < nx) & (fj < nz)
     room = np.full(n, -1)
     room[inside] = cs.floor_room[fi[inside].astype(int), fj[inside].astype(int)]
-    floor_inst = np.where(room >= 0, cs.room_floor_instance[np.maximum(room, 0)], 0)
+    floor_inst = np.append(cs.room_floor_instance, 0)[room]  # room -1 (outside every room): instance 0
     use_floor = t_floor <= t_ceil
     best_t = np.where(use_floor, t_floor, t_ceil)
     best_i = np.where(np.isfinite(best_t), np.where(use_floor, floor_inst, cs.ceiling_instance), 0)
@@ -183,6 +183,8 @@ def test_tilted_camera_matches_reference(pitch_deg):
     rng = np.random.default_rng(100 + int(pitch_deg))
     for pos, yaw in random_poses(cs, rng, 6):
         assert_matches_reference(cs, 64, 48, 79.0, pos, yaw, math.radians(pitch_deg))
+    for pos, yaw in random_poses(cs, rng, 2):  # the per-pixel ray caster too
+        assert_matches_reference(cs, 64, 48, 79.0, pos, yaw, math.radians(pitch_deg), general=True)
 
 
 @pytest.mark.parametrize("seed", range(4))
@@ -224,11 +226,12 @@ def test_generated_apartments_match_reference():
             assert_matches_reference(cs, 64, 48, 79.0, pos, yaw, math.radians(-30.0))
 
 
-def test_level_path_equals_general_path():
+@pytest.mark.parametrize("pitch", [0.0, 0.5, -1.0])
+def test_fast_paths_equal_per_pixel_path(pitch):
     cs = furnished_scene()
     r = Renderer(cs, 80, 60, 79.0)
     for pos, yaw in random_poses(cs, np.random.default_rng(11), 8):
-        a, b = r.render(pos, yaw), r.render_general(pos, yaw, 0.0)
+        a, b = r.render(pos, yaw, pitch), r.render_general(pos, yaw, pitch)
         assert (a.instance == b.instance).mean() > 0.998
         same = a.instance == b.instance
         assert np.abs(a.depth[same] - b.depth[same]).max() < 1e-4
@@ -437,7 +440,7 @@ def test_intrinsics_and_ray_directions():
         wall = out.instance == out.instance[20, 32]
         np.testing.assert_allclose(pts[wall][:, 2], 0.05, atol=1e-5)
         # back-projection with K: camera-frame x = (u - cx) / fx * depth
-        fwd, right, up = r.camera_axes(0.3, pitch)
+        fwd, right, _ = r.camera_axes(0.3, pitch)
         rel = pts - pos
         u = np.arange(64)[None, :].repeat(48, 0)
         np.testing.assert_allclose((rel @ right)[wall], ((u - r.K[0, 2]) / r.fx * out.depth)[wall], atol=1e-5)

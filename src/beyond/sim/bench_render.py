@@ -77,7 +77,7 @@ def dense_apartment_scene(seed: int = 0) -> Scene:
         x0, z0, x1, z1 = room.rect
         rid = room.room_id
 
-        def box(cat, lo, hi, m=None):
+        def box(cat, lo, hi, m=None, rid=rid):
             b.add_box_object(cat, cat, rid, lo, hi, m or mat())
 
         # bed or sofa against the back wall, with a cushion / pillow on top
@@ -171,7 +171,7 @@ def bench_render(resolutions=((640, 480), (256, 256), (128, 128)), frames: int =
         "hfov_deg": hfov,
         "frames": frames,
         "repeats": repeats,
-        "camera": "level, y = %.2f m, random yaw, inside rooms" % CAMERA_HEIGHT,
+        "camera": f"level, y = {CAMERA_HEIGHT:.2f} m, random yaw, inside rooms",
         "resolutions": {},
     }
     for w, h in list(resolutions) + ([] if (640, 480) in [tuple(r) for r in resolutions] else [(640, 480)]):

@@ -5,9 +5,12 @@ Conventions
 World frame (Habitat's): y up, +x right, -z forward. The floor is the plane y = 0, the ceiling the
 plane y = ``ceiling_height``; both are treated as infinite two-sided planes. A floor hit takes the
 instance and material of the room whose ``floor_room`` raster cell contains the hit point, or
-instance 0 (grey) outside every room. Solid geometry is the scene's axis-aligned boxes. A box that
-contains the ray origin (or whose surface the origin lies on, with the ray going inside) is
-ignored: rays start at t > 0. A ray that hits nothing gets depth ``inf`` and instance 0.
+instance 0 (grey) outside every room. Solid geometry is the scene's axis-aligned boxes, closed
+sets (a ray running exactly in a face plane hits it). A box that contains the ray origin (or whose
+surface the origin lies on, with the ray going inside) is ignored: hits need t > 0. A ray that
+hits nothing gets depth ``inf`` and instance 0. At exactly equal depth the floor / ceiling win
+over boxes and a lower box index wins over a higher one (coplanar overlapping faces, e.g. a lintel
+flush with a wall, get one stable label).
 
 Camera: position ``(x, y, z)`` in world coordinates, ``yaw`` in radians about +y (yaw 0 looks along
 -z, positive yaw turns left / counter-clockwise seen from above), ``pitch`` in radians (positive
@@ -30,22 +33,37 @@ depth[..., None] * ray_directions(yaw, pitch)`` is the world point seen by each 
 
 Algorithms
 ----------
-Both paths use a uniform 2D grid over the floor plan (``acceleration_grid``, cached per
-``CompiledScene``) holding, in CSR form, the boxes whose footprint touches each cell.
+A uniform 2D grid over the floor plan (``acceleration_grid``, built once per ``CompiledScene`` and
+cached) holds, in CSR form, the boxes whose footprint touches each 0.5 m cell.
 
-* Level camera (pitch == 0): each image column is a vertical plane. Its 2D ray
+* Level camera (``pitch == 0``): each image column is a vertical plane. Its 2D ray
   ``h + x_c right``, parameterised by z-depth, walks the grid (DDA); each box met is slab-tested
-  on its footprint once per column and fills the contiguous range of rows it covers in a
-  per-column z-buffer pre-filled with the floor/ceiling depths; the walk stops when every row is
-  resolved nearer than the current cell's exit. Then the column is shaded.
-* Tilted camera and ``cast_rays``: one ray per pixel, 2D DDA over the same grid with 3D slab tests,
-  bounded by the floor/ceiling hit.
+  on its footprint once per column and fills the contiguous range of rows it can cover in a
+  per-column z-buffer pre-filled with the floor/ceiling depths (exact per-row tests, vectorised);
+  the walk stops once every row is resolved nearer than the current cell's exit. Columns are
+  shaded run by run and written out in blocks of 16, row-major.
+* Tilted camera: each column is still a plane through the camera, just not vertical. Boxes in
+  front of the camera are sorted once per frame by a lower bound of their z-depth; per column, the
+  boxes the plane cuts fill the rows their projection can cover (exact per-row 3D slab tests),
+  until every row is nearer than the next box's bound.
+* ``cast_rays`` (and ``Renderer.render_general``, a slow reference path): one ray at a time, 2D DDA
+  over the same grid with 3D slab tests, bounded by the floor/ceiling hit.
 
-Shading: a base colour per surface with the scene's procedural ``Pattern`` (period ``scale``
-metres, texture coordinates from the world hit point: (z, y) on faces of constant x, (x, y) on
-faces of constant z, (x, z) on horizontal faces, floor and ceiling), times a per-face factor
-(+y 1.0, z faces 0.9, x faces 0.8, box bottoms 0.7, ceiling 0.88) and a mild distance falloff
-``1 / (1 + 0.03 depth)``. Deterministic (integer hash value noise).
+All three give the same hits (up to ties at silhouette edges); the tests check them against a
+brute-force numpy ray caster.
+
+Shading (RGB): the scene's procedural ``Pattern`` per surface (``scale`` metres per period; texture
+coordinates from the world hit point: (z, y) on faces of constant x, (x, y) on faces of constant
+z, (x, z) on horizontal faces, floor and ceiling), baked once into periodic tiles of 16 texels
+per period selecting one of 16 blends of ``color`` -> ``color2`` (PLANKS also a dark seam), times a
+per-face factor (+y 1.0, z faces 0.9, x faces 0.8, box bottoms 0.7, ceiling 0.88) and a mild
+distance falloff ``max(0.6, 1 - 0.025 depth)``. Deterministic; no lighting beyond that.
+
+Speed (one core, 640x480, ~150-box apartments, level camera, RGB + depth + instance): ~500 frames/s;
+128x128 ~8000 frames/s; tilted 640x480 ~200 frames/s (see ``beyond.sim.bench_render``). Output
+arrays are recycled from earlier frames only once nothing references them any more, which avoids
+page-faulting fresh memory every frame; a ``Renderer`` is safe to share between threads (calls are
+serialised).
 """
 
 from __future__ import annotations
@@ -169,7 +187,7 @@ class AccelerationGrid:
         return float(self.gridf[2])
 
     @staticmethod
-    def build(scene: CompiledScene, cell: float = DEFAULT_CELL) -> "AccelerationGrid":
+    def build(scene: CompiledScene, cell: float = DEFAULT_CELL) -> AccelerationGrid:
         n = int(scene.box_min.shape[0])
         boxes = np.ascontiguousarray(np.concatenate([scene.box_min.reshape(n, 3), scene.box_max.reshape(n, 3)], axis=1),
                                      dtype=np.float64)
@@ -182,7 +200,7 @@ class AccelerationGrid:
             x0, z0 = min(x0, float(boxes[:, 0].min())), min(z0, float(boxes[:, 2].min()))
             x1, z1 = max(x1, float(boxes[:, 3].max())), max(z1, float(boxes[:, 5].max()))
         x0, z0, x1, z1 = x0 - 1e-3, z0 - 1e-3, x1 + 1e-3, z1 + 1e-3
-        gnx, gnz = max(1, int(math.ceil((x1 - x0) / cell))), max(1, int(math.ceil((z1 - z0) / cell)))
+        gnx, gnz = max(1, math.ceil((x1 - x0) / cell)), max(1, math.ceil((z1 - z0) / cell))
         eps = 1e-6
         i0 = np.clip(np.floor((boxes[:, 0] - eps - x0) / cell).astype(np.int64), 0, gnx - 1)
         i1 = np.clip(np.floor((boxes[:, 3] + eps - x0) / cell).astype(np.int64), 0, gnx - 1)
@@ -239,7 +257,7 @@ class AccelerationGrid:
         )
 
 
-_GRIDS: "weakref.WeakKeyDictionary[CompiledScene, AccelerationGrid]" = weakref.WeakKeyDictionary()
+_GRIDS: weakref.WeakKeyDictionary[CompiledScene, AccelerationGrid] = weakref.WeakKeyDictionary()
 
 
 def acceleration_grid(scene: CompiledScene) -> AccelerationGrid:
@@ -608,6 +626,230 @@ def _render_level(rgb, depth_out, inst_out, do_rgb, px, py, pz, yaw, f,
         _store_block(rgb, depth_out, inst_out, do_rgb, u0, nb, ot, oi, oc)
 
 
+# ------------------------------------------------------------------------------------------
+# Tilted camera: column planes
+# ------------------------------------------------------------------------------------------
+@njit(cache=True, fastmath=_FM)
+def _render_tilted(rgb, depth_out, inst_out, do_rgb, px, py, pz, yaw, pitch, f,
+                   boxes, cell_start, cell_items, gridf, gridi, floor_room, floorf,
+                   mat_pal, mat_kn, mat_tex, mat_inst, mati, tex):
+    """Any pitch. Each image column is a plane through the camera (not vertical unless level).
+    Boxes are culled and sorted by a lower bound of their z-depth once per frame; per column, those
+    the column plane cuts fill the rows their projection can cover (exact per-row slab tests into
+    a z-buffer), until every row is nearer than the next box's bound."""
+    H, W = depth_out.shape
+    nbox = mati[0]
+    ceil_mat = mati[2]
+    void_mat = mati[3]
+    fx0, fz0, fires, hc = floorf[0], floorf[1], floorf[2], floorf[3]
+    fnx, fnz = floor_room.shape
+    sy, cy = math.sin(yaw), math.cos(yaw)
+    sp, cp = math.sin(pitch), math.cos(pitch)
+    hx, hz = -sy, -cy  # level forward
+    fwx, fwy, fwz = cp * hx, sp, cp * hz  # forward
+    rx, rz = cy, -sy  # right (ry = 0)
+    upx, upy, upz = -sp * hx, cp, -sp * hz  # camera up
+    # column plane normals: (forward + xc right) x up = nf + xc nr
+    nfx, nfy, nfz = fwy * upz - fwz * upy, fwz * upx - fwx * upz, fwx * upy - fwy * upx
+    nrx, nry, nrz = -rz * upy, rz * upx - rx * upz, rx * upy
+
+    # rows: the vertical ray component does not depend on the column
+    yc = np.empty(H)
+    ivy = np.empty(H)
+    rowface = np.empty(H, np.int64)
+    base_t = np.empty(H)
+    base_c = np.empty(H, np.int64)
+    for v in range(H):
+        y = (H * 0.5 - v - 0.5) / f
+        yc[v] = y
+        dy = fwy + y * upy
+        rowface[v] = _F_TOP if dy < 0.0 else _F_BOTTOM
+        best = _INF
+        bc = (_M_NONE + 3) * 8
+        if dy != 0.0:
+            inv = 1.0 / dy
+            ivy[v] = inv
+            tfl = -py * inv
+            tce = (hc - py) * inv
+            if tfl > 0.0:
+                best = tfl
+                bc = (_M_FLOOR + 3) * 8 + _F_TOP
+            if tce > 0.0 and tce < best:
+                best = tce
+                bc = (_M_CEIL + 3) * 8 + _F_CEIL
+        else:
+            ivy[v] = _BIG
+        base_t[v] = best
+        base_c[v] = bc
+
+    # boxes in front of the camera, sorted by a lower bound of their z-depth
+    lbs = np.empty(nbox)
+    ids = np.empty(nbox, np.int64)
+    nc = 0
+    for b in range(nbox):
+        lox, loy, loz = boxes[b, 0] - px, boxes[b, 1] - py, boxes[b, 2] - pz
+        hix, hiy, hiz = boxes[b, 3] - px, boxes[b, 4] - py, boxes[b, 5] - pz
+        ub = max(lox * fwx, hix * fwx) + max(loy * fwy, hiy * fwy) + max(loz * fwz, hiz * fwz)
+        if ub > 0.0:
+            lbs[nc] = min(lox * fwx, hix * fwx) + min(loy * fwy, hiy * fwy) + min(loz * fwz, hiz * fwz)
+            ids[nc] = b
+            nc += 1
+    order = np.argsort(lbs[:nc], kind="mergesort")
+    rel = np.empty((nc, 6))  # box bounds relative to the camera, sorted
+    slb = np.empty(nc + 1)
+    sid = np.empty(nc, np.int64)
+    cf = np.empty((nc, 8))  # per corner: forward, right and up coordinates
+    cr = np.empty((nc, 8))
+    cu = np.empty((nc, 8))
+    for k in range(nc):
+        b = ids[order[k]]
+        sid[k] = b
+        slb[k] = lbs[order[k]]
+        for a in range(3):
+            rel[k, a] = boxes[b, a] - (px, py, pz)[a]
+            rel[k, 3 + a] = boxes[b, 3 + a] - (px, py, pz)[a]
+        for c in range(8):
+            x = rel[k, 3 if c & 1 else 0]
+            y = rel[k, 4 if c & 2 else 1]
+            z = rel[k, 5 if c & 4 else 2]
+            cf[k, c] = x * fwx + y * fwy + z * fwz
+            cr[k, c] = x * rx + z * rz
+            cu[k, c] = x * upx + y * upy + z * upz
+    slb[nc] = _INF
+
+    B = _BLOCK
+    hv = H * 0.5 - 0.5
+    dep = np.empty(H)
+    code = np.empty(H, np.int64)
+    ivx = np.empty(H)
+    ivz = np.empty(H)
+    ot = np.empty((B, H), np.float32)
+    oi = np.empty((B, H), np.int32)
+    oc = np.empty((B, H), np.uint32)
+    for u0 in range(0, W, B):
+        nb = min(B, W - u0)
+        for bi in range(nb):
+            xc = (u0 + bi + 0.5 - W * 0.5) / f
+            ax = fwx + xc * rx
+            az = fwz + xc * rz
+            q = 1.0 + xc * xc
+            nx, ny, nz = nfx + xc * nrx, nfy + xc * nry, nfz + xc * nrz
+            zx = ax == 0.0 and upx == 0.0  # the whole column has no x (z) component
+            zz = az == 0.0 and upz == 0.0
+            for v in range(H):
+                uv = np.uint64(v)
+                dx = ax + yc[uv] * upx
+                dz = az + yc[uv] * upz
+                ivx[uv] = 1.0 / dx if dx != 0.0 else _BIG
+                ivz[uv] = 1.0 / dz if dz != 0.0 else _BIG
+                dep[uv] = base_t[uv]
+                code[uv] = base_c[uv]
+            lo = 0
+            hi = H - 1
+            for k in range(nc):
+                lb = slb[k]
+                while lo <= hi and dep[np.uint64(lo)] < lb:
+                    lo += 1
+                while hi >= lo and dep[np.uint64(hi)] < lb:
+                    hi -= 1
+                if lo > hi:
+                    break
+                lox, loy, loz, hix, hiy, hiz = rel[k, 0], rel[k, 1], rel[k, 2], rel[k, 3], rel[k, 4], rel[k, 5]
+                # does the column plane cut the box?
+                smin = min(lox * nx, hix * nx) + min(loy * ny, hiy * ny) + min(loz * nz, hiz * nz)
+                smax = max(lox * nx, hix * nx) + max(loy * ny, hiy * ny) + max(loz * nz, hiz * nz)
+                if smin > 0.0 or smax < 0.0:
+                    continue
+                if zx:
+                    if lox > 0.0 or hix < 0.0:
+                        continue
+                    if hix == 0.0:
+                        hix = 1e-280  # inclusive slab when the ray runs in the box's max-x face
+                if zz:
+                    if loz > 0.0 or hiz < 0.0:
+                        continue
+                    if hiz == 0.0:
+                        hiz = 1e-280
+                # rows the box's projection onto the plane can cover
+                va = lo
+                vb = hi
+                ymn = _INF
+                ymx = -_INF
+                front = True
+                for c in range(8):
+                    al = cf[k, c] + xc * cr[k, c]
+                    if al <= 0.0:
+                        front = False
+                        break
+                    yy = cu[k, c] * q / al
+                    ymn = min(ymn, yy)
+                    ymx = max(ymx, yy)
+                if front:
+                    fa = hv - ymx * f
+                    fb = hv - ymn * f
+                    if fb < lo or fa > hi:
+                        continue
+                    va = lo if fa < lo else max(int(fa), lo)
+                    vb = hi if fb > hi - 1 else min(int(fb) + 1, hi)
+                b = sid[k]
+                cb = (b + 3) * 8
+                for kk in range(vb - va + 1):
+                    vv = np.uint64(va + kk)
+                    x1 = lox * ivx[vv]
+                    x2 = hix * ivx[vv]
+                    y1 = loy * ivy[vv]
+                    y2 = hiy * ivy[vv]
+                    z1 = loz * ivz[vv]
+                    z2 = hiz * ivz[vv]
+                    txn = min(x1, x2)
+                    tzn = min(z1, z2)
+                    tn = max(txn, max(min(y1, y2), tzn))
+                    tf = min(max(x1, x2), min(max(y1, y2), max(z1, z2)))
+                    d = dep[vv]
+                    oc0 = code[vv]
+                    ok = (tn <= tf) & (tn > 0.0) & ((tn < d) | ((tn == d) & (cb < (oc0 & -8))))
+                    fc = _F_X if tn == txn else (_F_Z if tn == tzn else rowface[vv])
+                    dep[vv] = tn if ok else d
+                    code[vv] = cb + fc if ok else oc0
+            # resolve materials and shade this column
+            ub = np.uint64(bi)
+            for v in range(H):
+                uv = np.uint64(v)
+                t = dep[uv]
+                c = code[uv]
+                m = (c >> 3) - 3
+                if m == _M_NONE:
+                    ot[ub, uv] = _INF
+                    oi[ub, uv] = 0
+                    oc[ub, uv] = 0
+                    continue
+                x = px + t * (ax + yc[uv] * upx)
+                z = pz + t * (az + yc[uv] * upz)
+                if m == _M_FLOOR:
+                    m = void_mat
+                    fi = math.floor((x - fx0) * fires)
+                    fj = math.floor((z - fz0) * fires)
+                    if fi >= 0.0 and fj >= 0.0 and fi < fnx and fj < fnz:
+                        r = floor_room[np.uint64(fi), np.uint64(fj)]
+                        if r >= 0:
+                            m = nbox + r
+                elif m == _M_CEIL:
+                    m = ceil_mat
+                ot[ub, uv] = t
+                oi[ub, uv] = mat_inst[m]
+                if do_rgb:
+                    face = c & 7
+                    a = z if face == _F_X else x
+                    bb = z if face >= _F_TOP else py + t * (fwy + yc[uv] * upy)
+                    kn = mat_kn[m]
+                    lv = np.uint64(tex[np.uint64(mat_tex[m]) + _texel(a, kn) * np.uint64(TEX_SIZE) + _texel(bb, kn)])
+                    oc[ub, uv] = _apply_shade(mat_pal[np.uint64(m * NUM_LEVELS) + lv], _shade8(face, t))
+        _store_block(rgb, depth_out, inst_out, do_rgb, u0, nb, ot, oi, oc)
+
+
+# ------------------------------------------------------------------------------------------
+# General rays: per-ray 2D DDA with 3D slab tests (cast_rays, render_general)
+# ------------------------------------------------------------------------------------------
 @njit(cache=True, fastmath=_FM)
 def _trace_rays(ox, oy, oz, dirs, tmax, out_t, out_m, out_f, stamp, tag0,
                 boxes, cell_start, cell_items, gridf, gridi, hc):
@@ -965,20 +1207,22 @@ class Renderer:
             raise ValueError(f"yaw must be finite, got {yaw!r}")
         if not (abs(pitch) <= math.pi / 2):
             raise ValueError(f"pitch must be in [-pi/2, pi/2] radians, got {pitch!r}")
-        return self._render(px, py, pz, yaw, pitch, rgb, pitch == 0.0)
+        return self._render(px, py, pz, yaw, pitch, rgb, 0 if pitch == 0.0 else 1)
 
     def render_general(self, position, yaw: float, pitch: float = 0.0, rgb: bool = True) -> RenderOutput:
-        """Same as ``render`` but always through the per-pixel path (for tests and comparisons)."""
+        """Same as ``render`` but through the slow per-pixel ray caster (for tests and comparisons)."""
         px, py, pz = (float(c) for c in position)
-        return self._render(px, py, pz, float(yaw), float(pitch), rgb, False)
+        return self._render(px, py, pz, float(yaw), float(pitch), rgb, 2)
 
-    def _render(self, px, py, pz, yaw, pitch, rgb, level) -> RenderOutput:
+    def _render(self, px, py, pz, yaw, pitch, rgb, mode) -> RenderOutput:
         with self._lock:
             depth = self._buffer(0)
             inst = self._buffer(1)
             img = self._buffer(2) if rgb else self._no_rgb
-            if level:
+            if mode == 0:
                 _render_level(img, depth, inst, rgb, px, py, pz, yaw, self.focal, *self._args)
+            elif mode == 1:
+                _render_tilted(img, depth, inst, rgb, px, py, pz, yaw, pitch, self.focal, *self._args)
             else:
                 _render_general(img, depth, inst, rgb, px, py, pz, yaw, pitch, self.focal, *self._args)
         return RenderOutput(img if rgb else None, depth, inst)
