@@ -62,8 +62,8 @@ distance falloff ``max(0.6, 1 - 0.025 depth)``. Deterministic; no lighting beyon
 Speed (one core, 640x480, ~150-box apartments, level camera, RGB + depth + instance): ~500 frames/s;
 128x128 ~8000 frames/s; tilted 640x480 ~200 frames/s (see ``beyond.sim.bench_render``). Output
 arrays are recycled from earlier frames only once nothing references them any more, which avoids
-page-faulting fresh memory every frame; a ``Renderer`` is safe to share between threads (calls are
-serialised).
+page-faulting fresh memory every frame. The kernels release the GIL: renderers in different threads
+run in parallel; calls on one ``Renderer`` from several threads are serialised.
 """
 
 from __future__ import annotations
@@ -346,7 +346,7 @@ def _store_block(rgb, depth_out, inst_out, do_rgb, u0, nb, ot, oi, oc):
                     rgb[uv, u, 2] = c >> 16
 
 
-@njit(cache=True, fastmath=_FM)
+@njit(cache=True, fastmath=_FM, nogil=True)
 def _render_level(rgb, depth_out, inst_out, do_rgb, px, py, pz, yaw, f,
                   boxes, cell_start, cell_items, gridf, gridi, floor_room, floorf,
                   mat_pal, mat_kn, mat_tex, mat_inst, mati, tex):
@@ -629,7 +629,7 @@ def _render_level(rgb, depth_out, inst_out, do_rgb, px, py, pz, yaw, f,
 # ------------------------------------------------------------------------------------------
 # Tilted camera: column planes
 # ------------------------------------------------------------------------------------------
-@njit(cache=True, fastmath=_FM)
+@njit(cache=True, fastmath=_FM, nogil=True)
 def _render_tilted(rgb, depth_out, inst_out, do_rgb, px, py, pz, yaw, pitch, f,
                    boxes, cell_start, cell_items, gridf, gridi, floor_room, floorf,
                    mat_pal, mat_kn, mat_tex, mat_inst, mati, tex):
@@ -850,7 +850,7 @@ def _render_tilted(rgb, depth_out, inst_out, do_rgb, px, py, pz, yaw, pitch, f,
 # ------------------------------------------------------------------------------------------
 # General rays: per-ray 2D DDA with 3D slab tests (cast_rays, render_general)
 # ------------------------------------------------------------------------------------------
-@njit(cache=True, fastmath=_FM)
+@njit(cache=True, fastmath=_FM, nogil=True)
 def _trace_rays(ox, oy, oz, dirs, tmax, out_t, out_m, out_f, stamp, tag0,
                 boxes, cell_start, cell_items, gridf, gridi, hc):
     """Nearest hit with t in (0, tmax[r]] of each ray (ox, oy, oz)[r] + t dirs[r]: writes t (inf if
@@ -979,7 +979,7 @@ def _trace_rays(ox, oy, oz, dirs, tmax, out_t, out_m, out_f, stamp, tag0,
         out_f[r] = bf
 
 
-@njit(cache=True, fastmath=_FM)
+@njit(cache=True, fastmath=_FM, nogil=True)
 def _render_general(rgb, depth_out, inst_out, do_rgb, px, py, pz, yaw, pitch, f,
                     boxes, cell_start, cell_items, gridf, gridi, floor_room, floorf,
                     mat_pal, mat_kn, mat_tex, mat_inst, mati, tex):
@@ -1050,7 +1050,7 @@ def _render_general(rgb, depth_out, inst_out, do_rgb, px, py, pz, yaw, pitch, f,
                 rgb[v, u, 2] = col >> 16
 
 
-@njit(cache=True, fastmath=_FM)
+@njit(cache=True, fastmath=_FM, nogil=True)
 def _cast_rays(origins, directions, max_t, t_out, inst_out,
                boxes, cell_start, cell_items, gridf, gridi, floor_room, floorf, mat_inst, mati):
     n = origins.shape[0]
