@@ -460,3 +460,19 @@ def test_acceleration_grid_is_cached_per_scene():
                 j = min(int((z - g.gridf[1]) / g.cell_size), g.gridi[1] - 1)
                 k = i * g.gridi[1] + j
                 assert b in g.cell_items[g.cell_start[k]:g.cell_start[k + 1]]
+
+
+def test_bench_render_smoke():
+    from beyond.sim.bench_render import bench_render, dense_apartment_scene
+    from beyond.sim.bench_render import random_poses as bench_poses
+
+    scene = dense_apartment_scene(0)
+    cs = scene.compile()
+    assert cs.box_min.shape[0] >= 120
+    r = Renderer(cs, 48, 36, 79.0)
+    for pos, yaw in bench_poses(cs, 10, np.random.default_rng(0)):  # closed: every pixel hits something
+        out = r.render(pos, yaw)
+        assert np.all(out.instance > 0) and np.all(np.isfinite(out.depth))
+    res = bench_render(resolutions=((32, 24),), frames=5, repeats=2, scene=scene, tilted_frames=2)
+    assert res["num_boxes"] == [cs.box_min.shape[0]] and res["numba_threads"] >= 1
+    assert res["resolutions"]["32x24"]["fps"] > 0 and res["tilted_640x480_fps"] > 0

@@ -110,21 +110,31 @@ def dense_apartment_scene(seed: int = 0) -> Scene:
 
 
 def random_poses(scene: CompiledScene, n: int, rng: np.random.Generator, clearance: float = 0.25) -> list:
-    """``n`` level camera poses ((x, y, z), yaw): inside rooms, at least ``clearance`` from every box
-    below 1.5 m (a navigable-ish agent position), camera at CAMERA_HEIGHT."""
-    rooms = [r for r in scene.scene.rooms]
+    """``n`` level camera poses ((x, y, z), yaw) inside rooms, camera at CAMERA_HEIGHT, at least
+    ``clearance`` from every box below 1.5 m (a navigable-ish agent position). In scenes too
+    cluttered for that the clearance shrinks, down to "not inside a box"."""
+    rooms = list(scene.scene.rooms)
+    if not rooms:
+        raise ValueError("the scene has no rooms to put the camera in")
     low = scene.box_min[:, 1] < 1.5
     bmin, bmax = scene.box_min[low], scene.box_max[low]
+    inside = (scene.box_min[:, 1] <= CAMERA_HEIGHT) & (CAMERA_HEIGHT <= scene.box_max[:, 1])
+    imin, imax = scene.box_min[inside], scene.box_max[inside]
     out = []
     tries = 0
     while len(out) < n:
         tries += 1
-        if tries > 10000 * max(n, 1):
-            raise RuntimeError("could not find free camera poses in the scene")
+        if tries % (2000 * n) == 0:
+            if clearance <= 0.0:
+                raise RuntimeError("could not find free camera poses in the scene")
+            clearance = clearance / 2 if clearance > 0.02 else 0.0
         x0, z0, x1, z1 = rooms[int(rng.integers(len(rooms)))].rect
-        x, z = rng.uniform(x0 + clearance, x1 - clearance), rng.uniform(z0 + clearance, z1 - clearance)
-        near = ((bmin[:, 0] - clearance < x) & (x < bmax[:, 0] + clearance)
-                & (bmin[:, 2] - clearance < z) & (z < bmax[:, 2] + clearance))
+        x, z = rng.uniform(x0 + 0.05, x1 - 0.05), rng.uniform(z0 + 0.05, z1 - 0.05)
+        if clearance > 0.0:
+            near = ((bmin[:, 0] - clearance < x) & (x < bmax[:, 0] + clearance)
+                    & (bmin[:, 2] - clearance < z) & (z < bmax[:, 2] + clearance))
+        else:
+            near = (imin[:, 0] <= x) & (x <= imax[:, 0]) & (imin[:, 2] <= z) & (z <= imax[:, 2])
         if near.any():
             continue
         out.append(((float(x), CAMERA_HEIGHT, float(z)), float(rng.uniform(-math.pi, math.pi))))
