@@ -1126,6 +1126,19 @@ def cast_rays(scene: CompiledScene, origins, directions, max_t=np.inf) -> tuple[
     return t, inst
 
 
+def _free_refcount() -> int:
+    """What ``Renderer._buffer`` sees for a pooled array nobody else holds (the list, the loop
+    variable, the call's argument: 3 on CPython 3.11), measured the same way so that an
+    interpreter counting differently can only make recycling less eager, never unsafe."""
+    pool = [np.empty(1)]
+    for a in pool:
+        return sys.getrefcount(a)
+    return -1
+
+
+_FREE_REFCOUNT = _free_refcount()
+
+
 def _check_int(name: str, value) -> int:
     if isinstance(value, bool) or not isinstance(value, numbers.Integral) or int(value) <= 0:
         raise ValueError(f"{name} must be a positive integer, got {value!r}")
@@ -1228,13 +1241,12 @@ class Renderer:
         return RenderOutput(img if rgb else None, depth, inst)
 
     _POOL_SIZE = 4
-    _FREE_REFCOUNT = 3  # the pool list, the loop variable and getrefcount's argument
 
     def _buffer(self, kind: int) -> np.ndarray:
         """An output array nobody else references (recycled: avoids page-faulting fresh memory)."""
         pool = self._pools[kind]
         for a in pool:
-            if sys.getrefcount(a) == self._FREE_REFCOUNT:
+            if sys.getrefcount(a) == _FREE_REFCOUNT:
                 return a
         shape = (self.height, self.width, 3) if kind == 2 else (self.height, self.width)
         a = np.empty(shape, dtype=(np.float32, np.int32, np.uint8)[kind])
