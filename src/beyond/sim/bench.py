@@ -21,8 +21,8 @@ def _median_rate(fn, count: int, repeats: int) -> float:
 
 
 def bench_env(resolutions=((640, 480), (128, 128)), steps: int = 200, repeats: int = 3, num_envs: int = 4) -> dict:
-    """Steps/s of ObjectNavEnv, SyncVectorEnv(ObjectNavEnv) and BatchedObjectNavEnv (random
-    forward/turn actions, autoreset included) per resolution."""
+    """Steps/s of ObjectNavEnv, SyncVectorEnv(ObjectNavEnv) and BatchedObjectNavEnv (one thread,
+    and one render thread per core) with random forward/turn actions, autoreset included."""
     import gymnasium as gym
 
     from beyond.sim.config import EnvConfig, EpisodeConfig, SensorConfig
@@ -48,6 +48,9 @@ def bench_env(resolutions=((640, 480), (128, 128)), steps: int = 200, repeats: i
         sync.reset(seed=0)
         batched = BatchedObjectNavEnv(num_envs, cfg, dataset=dataset)
         batched.reset(seed=0)
+        threads = max(2, os.cpu_count() or 2)
+        threaded = BatchedObjectNavEnv(num_envs, cfg, dataset=dataset, threads=threads)
+        threaded.reset(seed=0)
         vec_steps = max(1, steps // num_envs)
 
         def run_vec(v):
@@ -61,11 +64,13 @@ def bench_env(resolutions=((640, 480), (128, 128)), steps: int = 200, repeats: i
             "single_steps_per_s": _median_rate(run_single, steps, repeats),
             "sync_vector_steps_per_s": _median_rate(run_vec(sync), vec_steps * num_envs, repeats),
             "batched_steps_per_s": _median_rate(run_vec(batched), vec_steps * num_envs, repeats),
+            f"batched_{threads}_threads_steps_per_s": _median_rate(run_vec(threaded), vec_steps * num_envs, repeats),
         }
         res["batched_over_sync"] = res["batched_steps_per_s"] / res["sync_vector_steps_per_s"]
         out[f"{w}x{h}"] = res
         sync.close()
         batched.close()
+        threaded.close()
     out["num_envs"] = num_envs
     return out
 

@@ -11,11 +11,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 
-from beyond.sim.assets import SceneAssets, load_assets
+from beyond.sim.assets import load_assets
 from beyond.sim.categories import require_category
 from beyond.sim.config import EnvConfig
 from beyond.sim.dataset import ObjectGoal, ObjectNavEpisode
@@ -57,17 +56,13 @@ class AgentState:
     pitch: float = 0.0
 
 
-@lru_cache(maxsize=32)
-def _renderer(assets: SceneAssets, width: int, height: int, hfov: float) -> Renderer:
-    return Renderer(assets.compiled, width, height, hfov)
-
-
 class ObjectNavTask:
     def __init__(self, config: EnvConfig = EnvConfig(), scene_dir: str | None = None):
         self.config = config
         self.scene_dir = scene_dir
         self._field_cache: dict[tuple, object] = {}
         self.episode: ObjectNavEpisode | None = None
+        self.renderer: Renderer | None = None
         self.episode_over = True
 
     # ---- episode lifecycle -----------------------------------------------------------------
@@ -91,7 +86,11 @@ class ObjectNavTask:
         self.episode = episode
         self.agent_state = AgentState(start.copy(), yaw, 0.0)
         self.start_xz, self.start_yaw = (start[0], start[2]), yaw
-        self.renderer = _renderer(self.assets, self.config.sensor.width, self.config.sensor.height, self.config.sensor.hfov)
+        if self.renderer is None or self.renderer.scene is not self.assets.compiled:
+            # One renderer per task (cheap: the acceleration grid is cached per scene), so that
+            # tasks on different threads never wait for each other.
+            sensor = self.config.sensor
+            self.renderer = Renderer(self.assets.compiled, sensor.width, sensor.height, sensor.hfov)
         self.num_steps = 0
         self.num_collisions = 0
         self.collided = False
@@ -135,12 +134,14 @@ class ObjectNavTask:
         sensor, s = self.config.sensor, self.agent_state
         cam = np.array([s.position[0], s.position[1] + sensor.sensor_height, s.position[2]])
         frame = self.renderer.render(cam, s.yaw, s.pitch)
-        depth = np.clip(frame.depth, sensor.min_depth, sensor.max_depth)
+        depth = frame.depth  # a fresh float32 array that belongs to us: normalise in place
+        np.clip(depth, sensor.min_depth, sensor.max_depth, out=depth)
         if sensor.normalize_depth:
-            depth = (depth - sensor.min_depth) / (sensor.max_depth - sensor.min_depth)
+            depth -= np.float32(sensor.min_depth)
+            depth *= np.float32(1.0 / (sensor.max_depth - sensor.min_depth))
         obs = {
             "rgb": frame.rgb,
-            "depth": depth.astype(np.float32)[..., None],
+            "depth": depth[..., None],
             "objectgoal": np.array([self.target], dtype=np.int64),
             "gps": episodic_gps(self.start_xz, self.start_yaw, (s.position[0], s.position[2])),
             "compass": episodic_compass(self.start_yaw, s.yaw),
