@@ -9,6 +9,7 @@ env:
     max_depth: 5.0
     normalize_depth: true
     semantic: false
+    semantic_category: false
   task:
     max_steps: 500
     success_distance: 0.1

@@ -206,3 +206,14 @@ def test_oracle_on_a_full_generated_val_split():
     env = ObjectNavEnv(EnvConfig(sensor=SensorConfig(width=32, height=24)), dataset=ds)
     s = summarize(run_oracle(env, progress=False))
     assert s["episodes"] == 100 and s["success"] >= 0.99 and s["spl"] >= 0.9
+
+
+def test_semantic_category_sensor_matches_instances(val_dataset):
+    cfg = EnvConfig(sensor=SensorConfig(width=64, height=48, semantic=True, semantic_category=True))
+    env = ObjectNavEnv(cfg, dataset=val_dataset)
+    obs, _ = env.reset(seed=0)
+    assert env.observation_space.contains(obs)
+    lookup = env.task.assets.compiled.instance_task_id
+    assert obs["semantic_category"].dtype == np.int16
+    assert np.array_equal(obs["semantic_category"][..., 0], lookup[obs["semantic"][..., 0]])
+    assert obs["semantic_category"].min() >= -1 and obs["semantic_category"].max() <= 20

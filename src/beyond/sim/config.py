@@ -19,6 +19,7 @@ class SensorConfig:
     max_depth: float = 5.0
     normalize_depth: bool = True
     semantic: bool = False  # ground-truth instance ids; off in the challenge
+    semantic_category: bool = False  # ground-truth per-pixel goal category (task id, -1 none); off in the challenge
 
     def __post_init__(self):
         if not isinstance(self.width, int) or not isinstance(self.height, int) or self.width < 1 or self.height < 1:

@@ -62,6 +62,8 @@ def observation_space(config: EnvConfig) -> spaces.Dict:
     }
     if s.semantic:
         d["semantic"] = spaces.Box(0, np.iinfo(np.int32).max, (s.height, s.width, 1), np.int32)
+    if s.semantic_category:
+        d["semantic_category"] = spaces.Box(-1, NUM_CATEGORIES - 1, (s.height, s.width, 1), np.int16)
     return spaces.Dict(d)
 
 

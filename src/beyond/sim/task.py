@@ -147,7 +147,9 @@ class ObjectNavTask:
             "compass": episodic_compass(self.start_yaw, s.yaw),
         }
         if sensor.semantic:
-            obs["semantic"] = frame.instance.astype(np.int32)[..., None]
+            obs["semantic"] = frame.instance[..., None]
+        if sensor.semantic_category:
+            obs["semantic_category"] = self.assets.compiled.instance_task_id[frame.instance].astype(np.int16)[..., None]
         return obs
 
     def distance_to_goal(self) -> float:
