@@ -1,0 +1,1 @@
+"""Habitat-style agents: ``reset()`` before each episode, ``act(observations) -> {"action": id}``."""

@@ -1,0 +1,1 @@
+"""Perception: per-pixel goal-category labels from observations."""
