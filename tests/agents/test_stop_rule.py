@@ -1,0 +1,66 @@
+import math
+
+import numpy as np
+import pytest
+
+from beyond.agents.stop_rule import StopRule, StopRuleConfig, target_horizontal_distances
+from beyond.sim.config import EnvConfig, EpisodeConfig, SensorConfig
+from beyond.sim.env import ObjectNavEnv
+from beyond.sim.episodes import generate_dataset
+
+
+def frame(depth_m, target_rect, target=5, shape=(48, 64)):
+    d = np.full(shape, 1.0, np.float32)
+    lab = np.full(shape, -1, np.int16)
+    r0, r1, c0, c1 = target_rect
+    d[r0:r1, c0:c1] = (depth_m - 0.5) / 4.5
+    lab[r0:r1, c0:c1] = target
+    return d[..., None], lab
+
+
+def test_stops_only_near_and_in_view():
+    rule = StopRule()
+    assert rule.should_stop(*frame(0.6, (10, 30, 20, 40)), target=5, hfov_deg=79)
+    assert not rule.should_stop(*frame(2.0, (10, 30, 20, 40)), target=5, hfov_deg=79)  # too far
+    assert not rule.should_stop(*frame(0.6, (10, 30, 20, 40)), target=3, hfov_deg=79)  # other category
+    assert not rule.should_stop(*frame(0.6, (10, 11, 20, 21)), target=5, hfov_deg=79)  # one pixel: noise
+    d, lab = frame(0.6, (10, 30, 20, 40))
+    d[...] = 0.0  # closer than the depth sensor's minimum: within reach
+    assert rule.should_stop(d, lab, target=5, hfov_deg=79)
+
+
+def test_horizontal_distance_accounts_for_the_column_angle():
+    depth = np.full((1, 2), 1.0)
+    dist = target_horizontal_distances(depth, np.ones((1, 2), bool), hfov_deg=90.0)
+    # f = 1 pixel: columns at x_c = -0.5 and +0.5; z-depth 1 -> sqrt(1.25)
+    assert np.allclose(dist, math.sqrt(1.25))
+
+
+def test_bad_input():
+    with pytest.raises(ValueError, match="reach"):
+        StopRuleConfig(reach=1.5)
+    with pytest.raises(ValueError, match="differ in shape"):
+        StopRule().should_stop(np.zeros((4, 4, 1)), np.zeros((4, 5), np.int16), 1, 79)
+
+
+def test_never_stops_outside_the_success_region():
+    """Precision on the simulator: whenever the rule fires, STOP there would be a success."""
+    ds = generate_dataset(EpisodeConfig(split="val", num_scenes=2, episodes_per_scene=3), progress=False)
+    env = ObjectNavEnv(EnvConfig(sensor=SensorConfig(width=160, height=120, semantic_category=True)), dataset=ds)
+    rule, rng = StopRule(), np.random.default_rng(0)
+    fired = 0
+    for k in range(len(ds.episodes)):
+        obs, _ = env.reset(options={"episode_index": k})
+        t, target = env.task, int(obs["objectgoal"][0])
+        for _ in range(40):
+            g = t.goals[rng.integers(len(t.goals))]
+            x, z = g.position[0] + rng.uniform(-2, 2), g.position[2] + rng.uniform(-2, 2)
+            if not t.assets.navgrid.is_navigable(x, z):
+                continue
+            t.agent_state.position[:] = (x, 0.0, z)
+            t.agent_state.yaw = math.atan2(-(g.position[0] - x), -(g.position[2] - z)) + rng.uniform(-0.6, 0.6)
+            o = t.observations()
+            if rule.should_stop(o["depth"], o["semantic_category"][..., 0], target, 79.0):
+                fired += 1
+                assert t.distance_to_goal() < 0.1
+    assert fired >= 10
