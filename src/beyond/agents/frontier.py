@@ -1,0 +1,86 @@
+"""The classical frontier-exploration agent: explore the nearest frontier until the target
+category is on the map, then go to it; the shared stop rule ends the episode."""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from beyond.agents.modular import GoalSelector, ModularAgent, ModularAgentConfig
+from beyond.mapping.semantic_map import OCCUPIED, TRAJECTORY, SemanticMap, category_channel
+from beyond.perception.base import Perception
+from beyond.perception.ground_truth import GroundTruthPerception
+from beyond.planning.astar import inflate
+
+
+@njit(cache=True)
+def _nearest_by_bfs(free, targets, sr, sc):
+    """4-connected BFS over ``free`` from (sr, sc); the first ``targets`` cell reached, or (-1, -1)."""
+    h, w = free.shape
+    seen = np.zeros((h, w), np.uint8)
+    qr = np.empty(h * w, np.int32)
+    qc = np.empty(h * w, np.int32)
+    head, tail = 0, 0
+    qr[0], qc[0] = sr, sc
+    tail = 1
+    seen[sr, sc] = 1
+    while head < tail:
+        r, c = qr[head], qc[head]
+        head += 1
+        if targets[r, c]:
+            return r, c
+        for dr, dc in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+            nr, nc = r + dr, c + dc
+            if 0 <= nr < h and 0 <= nc < w and seen[nr, nc] == 0 and (free[nr, nc] or targets[nr, nc]):
+                seen[nr, nc] = 1
+                qr[tail], qc[tail] = nr, nc
+                tail += 1
+    return -1, -1
+
+
+class FrontierGoalSelector(GoalSelector):
+    """The nearest mapped cell of the target category if any, else the nearest (by BFS over the
+    free space) frontier: a known-free cell next to an unexplored one. Cells within
+    ``seen_radius`` of the trajectory count as explored (the floor right around the camera is
+    below its field of view)."""
+
+    def __init__(self, seen_radius: float = 1.0, escape_radius: float = 0.3):
+        self.seen_radius = seen_radius
+        self.escape_radius = escape_radius
+
+    def select(self, semantic_map: SemanticMap, target: int, obstacles: np.ndarray):
+        grid = semantic_map.grid
+        start = semantic_map.agent_cell()
+        free = ~obstacles
+        # The agent may stand inside the inflation margin (it is wider than the agent's radius):
+        # let the search leave through cells near the start that are not actually occupied.
+        res = semantic_map.config.resolution
+        margin = int(np.ceil(self.escape_radius / res))
+        r0, r1 = max(start[0] - margin, 0), start[0] + margin + 1
+        c0, c1 = max(start[1] - margin, 0), start[1] + margin + 1
+        free[r0:r1, c0:c1] |= grid[OCCUPIED, r0:r1, c0:c1] == 0
+        target_cells = grid[category_channel(target)] > 0
+        if target_cells.any():
+            # Nearest by straight-line distance: the planner gets as close as it can.
+            rr, cc = np.nonzero(target_cells)
+            k = int(np.argmin((rr - start[0]) ** 2 + (cc - start[1]) ** 2))
+            return int(rr[k]), int(cc[k])
+        explored = (semantic_map.explored > 0) | inflate(grid[TRAJECTORY] > 0, self.seen_radius / res)
+        unknown = ~explored
+        near_unknown = np.zeros_like(unknown)
+        near_unknown[1:] |= unknown[:-1]
+        near_unknown[:-1] |= unknown[1:]
+        near_unknown[:, 1:] |= unknown[:, :-1]
+        near_unknown[:, :-1] |= unknown[:, 1:]
+        frontier = free & explored & near_unknown
+        r, c = _nearest_by_bfs(free, frontier, start[0], start[1])
+        if r < 0:
+            return None
+        return int(r), int(c)
+
+
+class FrontierAgent(ModularAgent):
+    name = "frontier"
+
+    def __init__(self, perception: Perception | None = None, config: ModularAgentConfig = ModularAgentConfig()):
+        super().__init__(perception or GroundTruthPerception(), FrontierGoalSelector(), config=config)
