@@ -12,7 +12,7 @@ from beyond.sim.env import ObjectNavEnv
 from beyond.sim.geometry import yaw_to_quaternion
 from beyond.sim.oracle_rollout import run_oracle, summarize
 
-from .conftest import SMALL, angle_close
+from tests.conftest import SMALL, angle_close
 
 F, L, R, STOP = 1, 2, 3, 0
 

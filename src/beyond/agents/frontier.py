@@ -7,10 +7,9 @@ import numpy as np
 from numba import njit
 
 from beyond.agents.modular import GoalSelector, ModularAgent, ModularAgentConfig
-from beyond.mapping.semantic_map import OCCUPIED, TRAJECTORY, SemanticMap, category_channel
+from beyond.mapping.semantic_map import OCCUPIED, SemanticMap, category_channel, shift_cells
 from beyond.perception.base import Perception
 from beyond.perception.ground_truth import GroundTruthPerception
-from beyond.planning.astar import inflate
 
 
 @njit(cache=True)
@@ -47,10 +46,32 @@ class FrontierGoalSelector(GoalSelector):
     def __init__(self, seen_radius: float = 1.0, escape_radius: float = 0.3):
         self.seen_radius = seen_radius
         self.escape_radius = escape_radius
+        self.reset()
+
+    def reset(self) -> None:
+        self._near = None  # cells within seen_radius of where the agent has been, map-aligned
+        self._origin = None
+
+    def _near_trajectory(self, semantic_map: SemanticMap, start) -> np.ndarray:
+        n = semantic_map.config.size
+        if self._near is None or self._near.shape != (n, n):
+            self._near = np.zeros((n, n), dtype=bool)
+            self._origin = semantic_map.origin
+        dr, dc = semantic_map.origin[0] - self._origin[0], semantic_map.origin[1] - self._origin[1]
+        if dr or dc:
+            shift_cells(self._near, dr, dc)
+            self._origin = semantic_map.origin
+        k = int(np.ceil(self.seen_radius / semantic_map.config.resolution))
+        r0, r1 = max(start[0] - k, 0), min(start[0] + k + 1, n)
+        c0, c1 = max(start[1] - k, 0), min(start[1] + k + 1, n)
+        rr, cc = np.ogrid[r0:r1, c0:c1]
+        self._near[r0:r1, c0:c1] |= (rr - start[0]) ** 2 + (cc - start[1]) ** 2 <= k * k
+        return self._near
 
     def select(self, semantic_map: SemanticMap, target: int, obstacles: np.ndarray):
         grid = semantic_map.grid
         start = semantic_map.agent_cell()
+        near = self._near_trajectory(semantic_map, start)
         free = ~obstacles
         # The agent may stand inside the inflation margin (it is wider than the agent's radius):
         # let the search leave through cells near the start that are not actually occupied.
@@ -65,7 +86,7 @@ class FrontierGoalSelector(GoalSelector):
             rr, cc = np.nonzero(target_cells)
             k = int(np.argmin((rr - start[0]) ** 2 + (cc - start[1]) ** 2))
             return int(rr[k]), int(cc[k])
-        explored = (semantic_map.explored > 0) | inflate(grid[TRAJECTORY] > 0, self.seen_radius / res)
+        explored = (semantic_map.explored > 0) | near
         unknown = ~explored
         near_unknown = np.zeros_like(unknown)
         near_unknown[1:] |= unknown[:-1]

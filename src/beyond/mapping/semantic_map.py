@@ -262,6 +262,26 @@ def _frame(name: str, a) -> np.ndarray:
     return a
 
 
+def shift_cells(a: np.ndarray, dr: int, dc: int) -> None:
+    """In place: ``a[..., r + dr, c + dc] = a[..., r, c]`` over the last two axes, zeros where
+    nothing moves in. Layers kept beside the map follow its shifts with this."""
+    n_r, n_c = a.shape[-2:]
+    if abs(dr) >= n_r or abs(dc) >= n_c:
+        a.fill(0)
+        return
+    src_r, dst_r = (slice(0, n_r - dr), slice(dr, n_r)) if dr >= 0 else (slice(-dr, n_r), slice(0, n_r + dr))
+    src_c, dst_c = (slice(0, n_c - dc), slice(dc, n_c)) if dc >= 0 else (slice(-dc, n_c), slice(0, n_c + dc))
+    a[..., dst_r, dst_c] = a[..., src_r, src_c].copy()
+    if dr > 0:
+        a[..., :dr, :] = 0
+    elif dr < 0:
+        a[..., n_r + dr:, :] = 0
+    if dc > 0:
+        a[..., :, :dc] = 0
+    elif dc < 0:
+        a[..., :, n_c + dc:] = 0
+
+
 class SemanticMap:
     """A top-down 25-channel map in the episodic frame, updated from one frame at a time."""
 
@@ -386,23 +406,8 @@ class SemanticMap:
 
     def _shift(self, dr: int, dc: int) -> None:
         """Moves the contents by (dr, dc) cells (new[r + dr, c + dc] = old[r, c]) and the origin with them."""
-        n = self.config.size
-        for a in (self.grid, self.explored[None]):
-            if abs(dr) >= n or abs(dc) >= n:
-                a.fill(0)
-                continue
-            src_r, dst_r = (slice(0, n - dr), slice(dr, n)) if dr >= 0 else (slice(-dr, n), slice(0, n + dr))
-            src_c, dst_c = (slice(0, n - dc), slice(dc, n)) if dc >= 0 else (slice(-dc, n), slice(0, n + dc))
-            a[:, dst_r, dst_c] = a[:, src_r, src_c].copy()
-            # zero the strips uncovered by the move
-            if dr > 0:
-                a[:, :dr, :] = 0
-            elif dr < 0:
-                a[:, n + dr:, :] = 0
-            if dc > 0:
-                a[:, :, :dc] = 0
-            elif dc < 0:
-                a[:, :, n + dc:] = 0
+        shift_cells(self.grid, dr, dc)
+        shift_cells(self.explored[None], dr, dc)
         self.origin_row += dr
         self.origin_col += dc
         self.num_shifts += 1

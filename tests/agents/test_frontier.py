@@ -1,0 +1,64 @@
+import math
+
+import numpy as np
+
+from beyond.agents.controller import GreedyController
+from beyond.agents.frontier import FrontierAgent, FrontierGoalSelector
+from beyond.mapping.semantic_map import OCCUPIED, MapConfig, SemanticMap, category_channel
+from beyond.sim.config import EnvConfig, SensorConfig
+from beyond.sim.env import ObjectNavEnv
+
+
+def test_controller_turns_toward_the_goal_then_walks():
+    c = GreedyController()
+    assert c.act([2.0, math.radians(60)]) == 2  # goal to the left: TURN_LEFT
+    assert c.act([2.0, math.radians(-60)]) == 3
+    assert c.act([2.0, math.radians(5)]) == 1
+
+
+def _map_with_room():
+    m = SemanticMap(MapConfig(size=64, crop=32, edge_margin=8))
+    m.explored[:] = 0
+    m.explored[20:44, 20:44] = 1  # a seen square around the start (32, 32)
+    m.grid[OCCUPIED, 20:44, 20] = 1
+    return m
+
+
+def test_frontier_is_the_nearest_reachable_edge_of_the_explored_area():
+    m = _map_with_room()
+    sel = FrontierGoalSelector(seen_radius=0.1)
+    goal = sel.select(m, target=3, obstacles=m.grid[OCCUPIED] > 0)
+    # The wall on column 20 closes the left side: the nearest frontier is on another side.
+    r, c = goal
+    assert m.explored[r, c] and not m.grid[OCCUPIED, r, c]
+    assert r in (20, 43) or c == 43
+    assert abs(r - 32) + abs(c - 32) <= 12 + 11
+
+
+def test_target_on_the_map_wins_over_frontiers():
+    m = _map_with_room()
+    m.grid[category_channel(3), 25, 40] = 1
+    sel = FrontierGoalSelector()
+    assert sel.select(m, target=3, obstacles=m.grid[OCCUPIED] > 0) == (25, 40)
+
+
+def test_nothing_left_to_explore_gives_none():
+    m = SemanticMap(MapConfig(size=64, crop=32, edge_margin=8))
+    m.explored[:] = 1
+    assert FrontierGoalSelector().select(m, target=0, obstacles=np.zeros((64, 64), bool)) is None
+
+
+def test_frontier_agent_finds_the_bed_in_an_open_room(open_room):
+    cfg = EnvConfig(sensor=SensorConfig(width=160, height=120, semantic_category=True))
+    env = ObjectNavEnv(cfg, dataset=open_room(start_xz=(9.0, 9.0), yaw=0.0), scene_dir=open_room.scene_dir)
+    agent = FrontierAgent()
+    agent.reset()
+    obs, info = env.reset()
+    done = False
+    while not done:
+        obs, _, term, trunc, info = env.step(agent.act(obs)["action"])
+        done = term or trunc
+    assert term and info["success"] == 1.0
+    assert info["num_steps"] < 150
+    state = agent.debug_state()
+    assert state["map"].shape == (25, 512, 512) and state["global_goal"] is not None
