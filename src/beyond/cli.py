@@ -1,4 +1,4 @@
-"""The ``beyond`` command line: scenes, episode datasets, demos, the oracle check and benchmarks."""
+"""The ``beyond`` command line: scenes, episode datasets, demos, the oracle check, evaluation and benchmarks."""
 
 from __future__ import annotations
 
@@ -141,12 +141,141 @@ def cmd_oracle(args) -> int:
     return 0
 
 
+# ---- beyond eval --------------------------------------------------------------------------------
+def cmd_eval(args) -> int:
+    import time
+
+    from beyond.agents.factory import build_agent
+    from beyond.eval.results import render_table, results_json, summarize
+    from beyond.eval.runner import eval_dataset, evaluate, parse_shard
+
+    agents = list(args.agent)
+    for name in agents:
+        build_agent(name, args.seed)  # unknown names: ValueError, exit 2, before any work
+    if len(set(agents)) != len(agents):
+        raise ValueError(f"an agent is named twice in --agent {' --agent '.join(agents)}")
+    if args.workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {args.workers}")
+    shard = parse_shard(args.shard)
+    cfg = _env_config(args)
+    dataset, indices, identity = eval_dataset(cfg, args.split, args.episodes, args.dataset)
+    out_dir = Path(args.out)
+    suffix = f".shard-{shard[0]}-of-{shard[1]}" if shard else ""
+    summaries = {}
+    for name in agents:
+        path = out_dir / f"{name}{suffix}.jsonl"
+        t0 = time.perf_counter()
+        res = evaluate(name, dataset, cfg, path, indices=indices, identity=identity, shard=shard,
+                       workers=args.workers, seed=args.seed, video_dir=args.video, progress=not args.quiet)
+        s = summarize(res.records, agent=name)
+        s.update(results=str(path), evaluated=len(res.evaluated), skipped=res.skipped,
+                 wall_s=round(time.perf_counter() - t0, 3),
+                 mean_episode_s=(sum(r["time_s"] for r in res.records) / len(res.records)) if res.records else None)
+        summaries[name] = s
+    source = args.dataset or f"generated {identity['split']} episodes"
+    if args.json:
+        print(json.dumps(results_json(summaries, dataset=source, episodes=len(indices),
+                                      shard=list(shard) if shard else None)))
+    else:
+        from rich.console import Console
+
+        console = Console()
+        console.print(render_table(summaries, title=f"ObjectNav on {source}"
+                                   + (f", shard {shard[0]}/{shard[1]}" if shard else "")))
+        for name, s in summaries.items():
+            console.print(f"{name}: {s['results']} ({s['evaluated']} evaluated, {s['skipped']} resumed)")
+    return 0
+
+
+# ---- beyond show --------------------------------------------------------------------------------
+def cmd_show(args) -> int:
+    import math
+
+    import imageio.v3 as iio
+
+    from beyond.eval.runner import dataset_from_header, env_config_from_header, read_results
+    from beyond.eval.video import EpisodeFrames
+    from beyond.sim.env import ObjectNavEnv
+
+    if args.every < 1:
+        raise ValueError(f"--every must be >= 1, got {args.every}")
+    header, records = read_results(args.results)
+    if header is None:
+        raise ValueError(f"{args.results} holds no results")
+    matches = [r for r in records if str(r["episode_id"]) == str(args.episode)]
+    if not matches:
+        ids = ", ".join(sorted({str(r["episode_id"]) for r in records})[:20])
+        raise ValueError(f"{args.results} has no episode {args.episode!r} (episodes: {ids})")
+    rec = matches[0]
+    dataset, _ = dataset_from_header(header, args.dataset)
+    env = ObjectNavEnv(env_config_from_header(header, semantic=True), dataset=dataset)
+    obs, info = env.reset(options={"episode_index": int(rec["episode_index"])})
+    if info["episode_id"] != rec["episode_id"]:
+        raise ValueError(f"episode index {rec['episode_index']} is {info['episode_id']!r} in the dataset, "
+                         f"not {rec['episode_id']!r}")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    frames = EpisodeFrames(env)
+    written = []
+
+    def write(t, o):
+        path = out / f"frame_{t:04d}.png"
+        iio.imwrite(path, frames.frame(o))
+        written.append(path.name)
+
+    write(0, obs)
+    actions = rec["actions"]
+    done = False
+    for t, a in enumerate(actions, 1):
+        if done:
+            raise ValueError(f"replay of episode {rec['episode_id']} ended after {t - 1} of {len(actions)} actions "
+                             f"(non-deterministic simulation or a different config)")
+        obs, _, term, trunc, info = env.step(int(a))
+        done = term or trunc
+        if t % args.every == 0 or t == len(actions):
+            write(t, obs)
+        else:
+            s = env.task.agent_state
+            frames.canvas.draw(s.position[0], s.position[2], s.yaw)  # keep the trail complete
+    traj = frames.trajectory_image()
+    k = max(1, 480 // max(traj.shape[:2]))  # integer upscaling: at least ~480 px on the long side
+    iio.imwrite(out / "trajectory.png", traj.repeat(k, axis=0).repeat(k, axis=1))
+    metrics = {k: info[k] for k in ("success", "spl", "softspl", "distance_to_goal", "num_steps", "num_collisions")}
+    diffs = [f"{k}: recorded {rec[k]!r}, replayed {v!r}" for k, v in metrics.items()
+             if not math.isclose(float(v), float(rec[k]), rel_tol=1e-9, abs_tol=1e-9)]
+    if diffs or not done:
+        if not done:
+            diffs.append("the episode did not end with the recorded actions")
+        raise ValueError(f"replay of episode {rec['episode_id']} differs from the record (non-determinism?): "
+                         + "; ".join(diffs))
+    print(json.dumps({"out": str(out), "episode_id": rec["episode_id"], "agent": header.get("agent"),
+                      "frames": written, "trajectory": "trajectory.png", "metrics": metrics}))
+    return 0
+
+
 # ---- beyond bench ------------------------------------------------------------------------------
+def _call_with_supported(fn, **kwargs):
+    import inspect
+
+    params = inspect.signature(fn).parameters
+    if any(p.kind is p.VAR_KEYWORD for p in params.values()):
+        return fn(**kwargs)
+    return fn(**{k: v for k, v in kwargs.items() if k in params})
+
+
 def cmd_bench(args) -> int:
     if args.target == "sim":
         from beyond.sim.bench import bench_sim
 
         result = bench_sim(frames=args.frames, quick=args.quick)
+    elif args.target == "map":
+        from beyond.mapping.bench import bench_map
+
+        result = _call_with_supported(bench_map, **({"frames": 10, "repeats": 1} if args.quick else {}))
+    elif args.target == "plan":
+        from beyond.planning.bench import bench_plan
+
+        result = _call_with_supported(bench_plan, **({"repeats": 2} if args.quick else {}))
     else:  # pragma: no cover - argparse restricts choices
         raise ValueError(args.target)
     print(json.dumps(result, indent=None if args.json else 2))
@@ -196,11 +325,36 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_oracle)
 
     s = sub.add_parser("bench", help="benchmarks, printed as JSON")
-    s.add_argument("target", choices=["sim"])
+    s.add_argument("target", choices=["sim", "map", "plan"])
     s.add_argument("--json", action="store_true", help="one JSON object on one line")
-    s.add_argument("--frames", type=int, default=300, help="frames per measurement")
+    s.add_argument("--frames", type=int, default=300, help="frames per measurement (sim)")
     s.add_argument("--quick", action="store_true", help="fewer repeats (for tests)")
     s.set_defaults(func=cmd_bench)
+
+    s = sub.add_parser("eval", help="evaluate agents on episodes (resumable, parallel): success, SPL, SoftSPL, DTG")
+    s.add_argument("--agent", action="append", required=True,
+                   help="agent to evaluate: random, oracle or frontier (repeatable; all on the same episodes)")
+    s.add_argument("--split", choices=["train", "val", "test"],
+                   help="split of the generated episodes (default: the config's); with --dataset, a check")
+    s.add_argument("--episodes", type=int, help="only the first N episodes")
+    s.add_argument("--dataset", help="episode dataset json.gz (default: generated from the config)")
+    s.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
+    s.add_argument("--shard", help="i/n: only the episodes k with k %% n == i")
+    s.add_argument("--out", default="runs/eval", help="directory of the results, <agent>.jsonl (default runs/eval)")
+    s.add_argument("--video", metavar="DIR", help="also write one MP4 per episode to DIR/<agent>/<episode_id>.mp4")
+    s.add_argument("--seed", type=int, default=0, help="base seed of the agents' random numbers (default 0)")
+    s.add_argument("--json", action="store_true", help="print one JSON object: summaries and ranking")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_config_args(s)
+    s.set_defaults(func=cmd_eval)
+
+    s = sub.add_parser("show", help="replay one recorded episode: PNG frames and its trajectory")
+    s.add_argument("results", help="results file written by beyond eval (<agent>.jsonl)")
+    s.add_argument("--episode", required=True, help="episode id")
+    s.add_argument("--out", required=True, help="output directory for frame_NNNN.png and trajectory.png")
+    s.add_argument("--every", type=int, default=1, help="write every K-th frame (the first and last always)")
+    s.add_argument("--dataset", help="the episode dataset, if it moved since the evaluation")
+    s.set_defaults(func=cmd_show)
     return p
 
 

@@ -1,0 +1,209 @@
+"""Summaries of evaluation records: means with 95 % confidence intervals, ranking, tables.
+
+Pure functions over the per-episode records the runner writes (dicts with ``success``, ``spl``,
+``softspl``, ``distance_to_goal``, ``num_steps``, ``num_collisions``, ``episode_index``).
+
+Confidence intervals: the two-sided 95 % **Student t interval of the mean**,
+``mean +- t_{0.975, n-1} * s / sqrt(n)`` with ``s`` the sample standard deviation (ddof 1). It is
+exact for normal data and the usual choice for means of bounded per-episode scores at the sample
+sizes reported here (100-2000 episodes, where t is ~1.96). No resampling, so it is a pure function
+of the records. With n = 1 there is no spread to estimate: the interval is reported as ``None``
+("degenerate") rather than infinite; with n = 0 the mean is ``None`` too.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping
+
+METRICS = ("success", "spl", "softspl", "distance_to_goal", "num_steps", "num_collisions")
+TABLE_METRICS = (("success", "Success"), ("spl", "SPL"), ("softspl", "SoftSPL"),
+                 ("distance_to_goal", "Distance to goal"))
+CI_METHOD = "Student t 95% interval of the mean (mean +- t_{0.975,n-1} * s / sqrt(n), s with ddof=1)"
+CONFIDENCE = 0.95
+
+
+# ---- Student t quantile (no scipy) --------------------------------------------------------------
+def _betacf(a: float, b: float, x: float) -> float:
+    """Continued fraction of the regularised incomplete beta function (modified Lentz)."""
+    tiny, eps = 1e-300, 1e-16
+    qab, qap, qam = a + b, a + 1.0, a - 1.0
+    c, d = 1.0, 1.0 - qab * x / qap
+    d = 1.0 / (d if abs(d) > tiny else tiny)
+    h = d
+    for m in range(1, 10000):
+        m2 = 2 * m
+        aa = m * (b - m) * x / ((qam + m2) * (a + m2))
+        d = 1.0 + aa * d
+        d = 1.0 / (d if abs(d) > tiny else tiny)
+        c = 1.0 + aa / c
+        c = c if abs(c) > tiny else tiny
+        h *= d * c
+        aa = -(a + m) * (qab + m) * x / ((a + m2) * (qap + m2))
+        d = 1.0 + aa * d
+        d = 1.0 / (d if abs(d) > tiny else tiny)
+        c = 1.0 + aa / c
+        c = c if abs(c) > tiny else tiny
+        delta = d * c
+        h *= delta
+        if abs(delta - 1.0) < eps:
+            break
+    return h
+
+
+def _betainc(a: float, b: float, x: float) -> float:
+    """The regularised incomplete beta function I_x(a, b)."""
+    if x <= 0.0:
+        return 0.0
+    if x >= 1.0:
+        return 1.0
+    ln = math.lgamma(a + b) - math.lgamma(a) - math.lgamma(b) + a * math.log(x) + b * math.log1p(-x)
+    front = math.exp(ln)
+    if x < (a + 1.0) / (a + b + 2.0):
+        return front * _betacf(a, b, x) / a
+    return 1.0 - front * _betacf(b, a, 1.0 - x) / b
+
+
+def t_cdf(t: float, df: float) -> float:
+    """P(T <= t) for Student's t with ``df`` degrees of freedom."""
+    if df <= 0:
+        raise ValueError(f"degrees of freedom must be positive, got {df}")
+    tail = 0.5 * _betainc(df / 2.0, 0.5, df / (df + t * t))
+    return 1.0 - tail if t > 0 else tail
+
+
+def t_ppf(p: float, df: float) -> float:
+    """The ``p`` quantile of Student's t with ``df`` degrees of freedom (closed forms for df 1
+    and 2, else bisection on the CDF; relative error about 1e-10)."""
+    if not 0.0 < p < 1.0:
+        raise ValueError(f"p must be in (0, 1), got {p}")
+    if df == 1:
+        return math.tan(math.pi * (p - 0.5))
+    if df == 2:
+        return (2 * p - 1) / math.sqrt(2 * p * (1 - p))
+    if p < 0.5:
+        return -t_ppf(1.0 - p, df)
+    lo, hi = 0.0, 1.0
+    while t_cdf(hi, df) < p:
+        hi *= 2.0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if t_cdf(mid, df) < p:
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo <= 1e-15 * max(1.0, hi):
+            break
+    return 0.5 * (lo + hi)
+
+
+# ---- summaries ----------------------------------------------------------------------------------
+def mean_ci(values: Iterable[float], confidence: float = CONFIDENCE) -> dict:
+    """``{"mean", "ci95", "std", "n"}``: ``ci95`` is the half-width of the Student t interval,
+    ``None`` when n < 2 (degenerate: one value says nothing about the spread)."""
+    v = [float(x) for x in values]
+    n = len(v)
+    if n == 0:
+        return {"mean": None, "ci95": None, "std": None, "n": 0}
+    mean = math.fsum(v) / n
+    if n == 1:
+        return {"mean": mean, "ci95": None, "std": None, "n": 1}
+    std = math.sqrt(math.fsum((x - mean) ** 2 for x in v) / (n - 1))
+    half = t_ppf(0.5 + confidence / 2.0, n - 1) * std / math.sqrt(n)
+    return {"mean": mean, "ci95": half, "std": std, "n": n}
+
+
+def summarize(records: Iterable[Mapping], agent: str | None = None, metrics=METRICS) -> dict:
+    """Mean and 95 % interval of each metric over the episode records.
+
+    Records are taken in ``episode_index`` order (sums are exact, ``math.fsum``), so the summary
+    does not depend on the order episodes finished in.
+    """
+    recs = sorted(records, key=lambda r: (r.get("episode_index", 0), str(r.get("episode_id", ""))))
+    out: dict = {}
+    if agent is not None:
+        out["agent"] = agent
+    n = len(recs)
+    out["episodes"] = n
+    out["metrics"] = {m: mean_ci(r[m] for r in recs) for m in metrics}
+    out["ci_method"] = CI_METHOD
+    if n == 1:
+        out["note"] = "one episode: the confidence intervals are degenerate (not computed)"
+    elif n == 0:
+        out["note"] = "no episodes"
+    return out
+
+
+def _metric(summary: Mapping, key: str) -> float:
+    v = summary["metrics"][key]["mean"]
+    return -math.inf if v is None else v
+
+
+def leaderboard(summaries) -> list[dict]:
+    """Agents ranked by SPL, ties broken by success (then by name, for a stable order); agents
+    equal on both share a rank. ``summaries``: a mapping name -> summary or a list of summaries
+    with an ``agent`` key."""
+    items = _named(summaries)
+    order = sorted(items, key=lambda kv: (-_metric(kv[1], "spl"), -_metric(kv[1], "success"), kv[0]))
+    out, prev, rank = [], None, 0
+    for i, (name, s) in enumerate(order):
+        key = (_metric(s, "spl"), _metric(s, "success"))
+        if key != prev:
+            rank, prev = i + 1, key
+        out.append({"rank": rank, "agent": name, "spl": s["metrics"]["spl"]["mean"],
+                    "success": s["metrics"]["success"]["mean"], "episodes": s["episodes"]})
+    return out
+
+
+def _named(summaries) -> list[tuple[str, Mapping]]:
+    if isinstance(summaries, Mapping):
+        return [(str(k), v) for k, v in summaries.items()]
+    out = []
+    for i, s in enumerate(summaries):
+        out.append((str(s.get("agent", f"agent{i}")), s))
+    return out
+
+
+def format_metric(m: Mapping, digits: int = 3) -> str:
+    """``"0.612 ± 0.095"``; ``"1.000 ± n/a"`` when the interval is degenerate, ``"—"`` for no data."""
+    if m["mean"] is None:
+        return "—"
+    if m["ci95"] is None:
+        return f"{m['mean']:.{digits}f} ± n/a"
+    return f"{m['mean']:.{digits}f} ± {m['ci95']:.{digits}f}"
+
+
+def table_rows(summaries) -> list[list[str]]:
+    """The rows of the paper's table (ranked by SPL): Agent, Success, SPL, SoftSPL, Distance to goal."""
+    named = dict(_named(summaries))
+    rows = []
+    for entry in leaderboard(summaries):
+        s = named[entry["agent"]]
+        rows.append([entry["agent"], *(format_metric(s["metrics"][k]) for k, _ in TABLE_METRICS)])
+    return rows
+
+
+def render_table(summaries, title: str | None = None):
+    """A rich ``Table`` in the paper's format (Agent | Success | SPL | SoftSPL | Distance to goal),
+    ranked by SPL, each cell ``mean ± 95 % half-width``."""
+    from rich.table import Table
+
+    named = _named(summaries)
+    counts = sorted({s["episodes"] for _, s in named})
+    caption = f"{'/'.join(map(str, counts))} episodes; ± = 95% Student t interval of the mean"
+    if any(s["episodes"] == 1 for _, s in named):
+        caption += " (n/a: one episode, degenerate)"
+    t = Table(title=title, caption=caption)
+    t.add_column("Agent")
+    for _, label in TABLE_METRICS:
+        t.add_column(label, justify="right")
+    for row in table_rows(summaries):
+        t.add_row(*row)
+    return t
+
+
+def results_json(summaries, **extra) -> dict:
+    """The ``--json`` form: per-agent summaries and the ranking, one JSON-serialisable object."""
+    named = _named(summaries)
+    return {"agents": {k: dict(v) for k, v in named}, "ranking": leaderboard(summaries),
+            "ci_method": CI_METHOD, **extra}

@@ -1,0 +1,141 @@
+import gzip
+import json
+
+import imageio.v3 as iio
+import pytest
+
+from beyond.cli import main
+from beyond.sim.config import EpisodeConfig
+from beyond.sim.episodes import generate_dataset
+
+SMALL = ["--set", "sensor.width=64", "--set", "sensor.height=48"]
+
+
+def run(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@pytest.fixture(scope="module")
+def dataset_file(tmp_path_factory):
+    ds = generate_dataset(EpisodeConfig(split="val", num_scenes=1, episodes_per_scene=3), progress=False)
+    return str(ds.save(tmp_path_factory.mktemp("data") / "val.json.gz"))
+
+
+def test_eval_two_agents_json_and_table(dataset_file, tmp_path, capsys):
+    out = tmp_path / "runs"
+    code, text, _ = run(capsys, "eval", "--agent", "random", "--agent", "oracle", "--dataset", dataset_file,
+                        "--out", out, "--json", "--quiet", *SMALL)
+    assert code == 0
+    obj = json.loads(text)
+    assert [e["agent"] for e in obj["ranking"]] == ["oracle", "random"]
+    assert obj["ranking"][0]["rank"] == 1 and obj["episodes"] == 3
+    o = obj["agents"]["oracle"]
+    assert o["episodes"] == 3 and o["metrics"]["success"]["mean"] == 1.0 and o["evaluated"] == 3
+    assert o["metrics"]["spl"]["ci95"] > 0
+    for name in ("random", "oracle"):
+        lines = (out / f"{name}.jsonl").read_text().splitlines()
+        assert len(lines) == 4 and json.loads(lines[0])["agent"] == name
+        assert json.loads(lines[0])["dataset"]["path"].endswith("val.json.gz")
+    # the same call again resumes: nothing evaluated, same figures, printed as the paper's table
+    code, text, _ = run(capsys, "eval", "--agent", "oracle", "--agent", "random", "--dataset", dataset_file,
+                        "--out", out, "--quiet", *SMALL)
+    assert code == 0
+    lines = text.splitlines()
+    header = next(line for line in lines if "Agent" in line)
+    for col in ("Success", "SPL", "SoftSPL", "Distance to goal"):
+        assert col in header
+    oracle_row = next(i for i, line in enumerate(lines) if line.startswith("│ oracle"))
+    random_row = next(i for i, line in enumerate(lines) if line.startswith("│ random"))
+    assert oracle_row < random_row
+    assert "1.000 ± 0.000" in lines[oracle_row]
+    spl = o["metrics"]["spl"]
+    assert f"{spl['mean']:.3f} ± {spl['ci95']:.3f}" in lines[oracle_row]
+    assert "0 evaluated, 3 resumed" in text
+
+
+def test_eval_generated_episodes_and_show(tmp_path, capsys):
+    out = tmp_path / "runs"
+    argv = ["eval", "--agent", "oracle", "--split", "val", "--episodes", "2", "--out", out, "--json", "--quiet",
+            "--set", "episodes.episodes_per_scene=2", *SMALL]
+    code, text, err = run(capsys, *argv)
+    assert code == 0, err
+    assert json.loads(text)["agents"]["oracle"]["episodes"] == 2
+    results = out / "oracle.jsonl"
+    header = json.loads(results.read_text().splitlines()[0])
+    assert header["dataset"]["path"] is None and header["dataset"]["split"] == "val"
+    assert header["dataset"]["generated"]["episodes_per_scene"] == 2
+    record = json.loads(results.read_text().splitlines()[2])
+
+    # show regenerates the episodes from the header and replays the recorded actions
+    shown = tmp_path / "show"
+    code, text, err = run(capsys, "show", results, "--episode", record["episode_id"], "--out", shown, "--every", "4")
+    assert code == 0, err
+    obj = json.loads(text)
+    n = record["num_steps"]
+    expected = sorted({f"frame_{t:04d}.png" for t in [*range(0, n + 1, 4), n]})
+    assert sorted(obj["frames"]) == expected
+    assert sorted(p.name for p in shown.glob("frame_*.png")) == expected
+    frame = iio.imread(shown / expected[-1])
+    assert frame.shape[0] == 240 and frame.shape[1] > 3 * 240 * 64 / 48
+    assert iio.imread(shown / "trajectory.png").ndim == 3
+    assert obj["metrics"]["spl"] == record["spl"] and obj["metrics"]["num_steps"] == n
+
+    # a record the simulator cannot reproduce is reported as such
+    lines = results.read_text().splitlines()
+    tampered = json.loads(lines[2])
+    tampered["actions"] = [3] * (len(tampered["actions"]) - 1) + [0]
+    lines[2] = json.dumps(tampered)
+    results.write_text("\n".join(lines) + "\n")
+    code, _, err = run(capsys, "show", results, "--episode", record["episode_id"], "--out", tmp_path / "s2")
+    assert code == 2 and "differs from the record" in err and "success" in err
+
+    code, _, err = run(capsys, "show", results, "--episode", "no-such", "--out", tmp_path / "s3")
+    assert code == 2 and "no episode 'no-such'" in err
+
+
+def test_eval_shards_and_video(dataset_file, tmp_path, capsys):
+    out = tmp_path / "runs"
+    code, text, _ = run(capsys, "eval", "--agent", "oracle", "--dataset", dataset_file, "--out", out,
+                        "--shard", "1/2", "--video", tmp_path / "video", "--json", "--quiet", *SMALL)
+    assert code == 0
+    recs = [json.loads(x) for x in (out / "oracle.shard-1-of-2.jsonl").read_text().splitlines()[1:]]
+    assert [r["episode_index"] for r in recs] == [1]
+    assert json.loads(text)["shard"] == [1, 2]
+    frames = list(iio.imiter(tmp_path / "video" / "oracle" / f"{recs[0]['episode_id']}.mp4"))
+    assert len(frames) == recs[0]["num_steps"] + 1
+
+
+@pytest.mark.parametrize("extra,message", [
+    (["--agent", "walker"], "unknown agent 'walker'; expected one of random, oracle, frontier"),
+    (["--agent", "oracle", "--shard", "2/2"], "shard"),
+    (["--agent", "oracle", "--agent", "oracle"], "twice"),
+    (["--agent", "oracle", "--workers", "0"], "workers"),
+    (["--agent", "oracle", "--split", "test"], "split 'val', not 'test'"),
+])
+def test_eval_errors_exit_2(dataset_file, tmp_path, capsys, extra, message):
+    code, _, err = run(capsys, "eval", "--dataset", dataset_file, "--out", tmp_path, "--quiet", *extra, *SMALL)
+    assert code == 2 and message in err
+
+
+def test_eval_bad_dataset_and_resume_mismatch(dataset_file, tmp_path, capsys):
+    bad = tmp_path / "bad.json.gz"
+    with gzip.open(bad, "wt") as f:
+        json.dump({"episodes": [{"scene_id": "x"}], "goals_by_category": {}}, f)
+    code, _, err = run(capsys, "eval", "--agent", "oracle", "--dataset", bad, "--out", tmp_path, "--quiet", *SMALL)
+    assert code == 2 and "malformed episode" in err
+    (tmp_path / "plain.json.gz").write_text("not gzip")
+    code, _, err = run(capsys, "eval", "--agent", "oracle", "--dataset", tmp_path / "plain.json.gz",
+                       "--out", tmp_path, "--quiet", *SMALL)
+    assert code == 2 and "not a readable json.gz" in err
+
+    out = tmp_path / "runs"
+    base = ["eval", "--agent", "random", "--dataset", dataset_file, "--out", out, "--quiet", "--json"]
+    assert run(capsys, *base, *SMALL)[0] == 0
+    code, _, err = run(capsys, *base, *SMALL, "--set", "task.max_steps=50")
+    assert code == 2 and "config" in err and "max_steps" in err
+    code, _, err = run(capsys, *base, "--set", "sensor.width=32", "--set", "sensor.height=48")
+    assert code == 2 and "resolution" in err
+    code, _, err = run(capsys, *base, *SMALL, "--seed", "9")
+    assert code == 2 and "seed" in err
