@@ -135,8 +135,8 @@ def test_height_band():
         assert m.grid[k + 1].sum() > 100
         assert {r for r, _ in on(m.grid[k + 1])} == row
     assert m.grid[CUSHION + 1].sum() == 0
-    # unlabelled points are kept from min_height (0.1) to obstacle_max_height (1.9) only
-    for lo, hi, kept in ((0.0, 0.09, False), (0.11, 1.89, True), (1.91, 2.29, False), (2.31, 3.0, False)):
+    # unlabelled points are kept from min_height (0.04) to obstacle_max_height (1.9) only
+    for lo, hi, kept in ((0.0, 0.035, False), (0.045, 1.89, True), (1.91, 2.29, False), (2.31, 3.0, False)):
         zz = np.where((h > lo) & (h < hi), z, np.inf)
         m = SemanticMap()
         m.update(normalise(zz), np.full((H, W), -1, np.int32), [0.0, 0.0], [0.0], HFOV)
@@ -150,7 +150,7 @@ def test_pitched_camera():
     h = heights(z, pitch)
     m = SemanticMap()
     m.update(normalise(z), np.full((H, W), -1, np.int32), [0.0, 0.0], [0.0], HFOV, pitch=pitch)
-    band = (h >= 0.1) & (h <= 1.9) & (z > 0.5) & (z < 5.0)
+    band = (h >= MapConfig().min_height) & (h <= 1.9) & (z > 0.5) & (z < 5.0)
     right = (z * XC[None, :])[band]
     assert on(m.grid[OBSTACLE]) == cells(d + 0 * right, right)
     # a level frame of the same depths would put the wall elsewhere: pitch is really used

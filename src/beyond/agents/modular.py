@@ -11,22 +11,26 @@ import numpy as np
 
 from beyond.agents.base import Agent
 from beyond.agents.controller import GreedyController
-from beyond.agents.stop_rule import StopRule
+from beyond.agents.stop_rule import StopRule, mapped_target_within_reach
 from beyond.mapping.semantic_map import OBSTACLE, OCCUPIED, MapConfig, SemanticMap, category_channel
 from beyond.perception.base import Perception
 from beyond.planning.astar import inflate, plan
 from beyond.planning.local_goal import episodic_polar, local_goal_cell
 
-STOP, MOVE_FORWARD, TURN_LEFT = 0, 1, 2
+STOP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT, LOOK_UP, LOOK_DOWN = range(6)
 
 
 @dataclass(frozen=True)
 class ModularAgentConfig:
     hfov: float = 79.0
     inflation: float = 0.23  # metres: the agent's radius (0.18) plus a margin
+    tight_inflation: float = 0.12  # fallback when nothing is reachable (the agent among chair legs)
     local_goal_distance: float = 0.75  # metres along the A* path
     initial_turns: int = 12  # look around (360 deg) before moving
     forward_step: float = 0.25
+    tilt_angle: float = 30.0  # degrees per LOOK_UP / LOOK_DOWN
+    look_cooldown: int = 20  # steps between two looks up at a target within reach
+    stuck_collisions: int = 3  # consecutive blocked steps that trigger a recovery manoeuvre
 
     def __post_init__(self):
         if not 0 < self.hfov < 180:
@@ -71,20 +75,24 @@ class ModularAgent(Agent):
         self.global_goal = None
         self.local_goal = None
         self.path = None
+        self.pitch = 0.0  # the camera tilt this agent's LOOK_UP / LOOK_DOWN actions have set
+        self.collisions_in_a_row = 0
+        self.recovery: list[int] = []
+        self._last_look = -10**9
 
-    def _mark_collision(self, gps, compass) -> None:
-        """A blocked forward step is evidence of an obstacle ahead that depth may have missed."""
+    def _mark_collision(self, last_gps, gps, compass) -> None:
+        """A blocked forward step is evidence of an obstacle that depth may have missed: mark the
+        cells just beyond the contact point (the agent's radius past where it stopped)."""
         th = float(compass)
-        res = self.map.config.resolution
-        for ahead in (0.25, 0.3):
+        moved = float(np.hypot(*(gps - last_gps)))
+        for ahead in (moved + 0.2, moved + 0.25):
             for side in np.linspace(-0.15, 0.15, 5):
-                f = gps[0] + ahead * math.cos(th) + side * math.sin(th)
-                r = gps[1] - ahead * math.sin(th) + side * math.cos(th)
+                f = last_gps[0] + ahead * math.cos(th) + side * math.sin(th)
+                r = last_gps[1] - ahead * math.sin(th) + side * math.cos(th)
                 row, col = self.map.episodic_to_cell(f, r)
                 if self.map.in_map(row, col):
                     self.map.grid[OBSTACLE, row, col] = 1
                     self.map.grid[OCCUPIED, row, col] = 1
-        del res
 
     def act(self, observations: dict) -> dict:
         c = self.config
@@ -94,28 +102,62 @@ class ModularAgent(Agent):
         labels = self.perception.labels(observations)
         if (self.last_action == MOVE_FORWARD and self.last_gps is not None
                 and np.hypot(*(gps - self.last_gps)) < 0.5 * c.forward_step):
-            self._mark_collision(self.last_gps, compass)
-        self.map.update(observations["depth"], labels, gps, compass, c.hfov)
+            self._mark_collision(self.last_gps, gps, compass)
+            self.collisions_in_a_row += 1
+        elif self.last_action == MOVE_FORWARD:
+            self.collisions_in_a_row = 0
+        self.map.update(observations["depth"], labels, gps, compass, c.hfov, self.pitch)
         self.last_gps = gps
         self.steps += 1
         action = self._decide(observations, labels, target, gps, compass)
+        if action in (LOOK_UP, LOOK_DOWN):
+            self.pitch += math.radians(c.tilt_angle) * (1 if action == LOOK_UP else -1)
         self.last_action = action
         return {"action": action}
 
     def _decide(self, observations, labels, target, gps, compass) -> int:
         c = self.config
-        if self.stop_rule.should_stop(observations["depth"], labels, target, c.hfov):
+        if self.stop_rule.should_stop(observations["depth"], labels, target, c.hfov, self.pitch):
             return STOP
+        if self.recovery:
+            return self.recovery.pop(0)
+        if self.collisions_in_a_row >= c.stuck_collisions:
+            # Still blocked after marking the map: turn away (alternating sides) and step.
+            self.collisions_in_a_row = 0
+            side = TURN_LEFT if (self.steps // 7) % 2 == 0 else TURN_RIGHT
+            self.recovery = [side, side, MOVE_FORWARD]
+            return side
+        if self.pitch != 0.0:  # looked up at a target within reach and it was not there: back to level
+            return LOOK_DOWN if self.pitch > 0 else LOOK_UP
+        res = self.map.config.resolution
+        if (self.steps - self._last_look > c.look_cooldown and mapped_target_within_reach(
+                self.map.grid[category_channel(target)] > 0, self.map.grid[OCCUPIED] > 0, self.map.agent_cell(),
+                self.stop_rule.config.reach / res)):
+            # Within reach of a mapped target the level camera does not see (a picture above, seen
+            # from close by): look up so the stop rule can check it.
+            self._last_look = self.steps
+            return LOOK_UP
         if self.steps <= c.initial_turns:
             return TURN_LEFT
-        res = self.map.config.resolution
-        obstacles = inflate(self.map.grid[OCCUPIED] > 0, c.inflation / res)
-        goal = self.goal_selector.select(self.map, target, obstacles)
-        self.global_goal = goal
-        if goal is None:
-            return TURN_LEFT
         start = self.map.agent_cell()
-        result = plan(obstacles, start, goal)
+        reach_cells = self.stop_rule.config.reach / res
+        choice = None
+        for inflation in (c.inflation, c.tight_inflation):
+            # The tight inflation is the fallback for an agent hemmed in by furniture (a pocket
+            # between chair legs or gym equipment) where the comfortable margin leaves no way out.
+            obstacles = inflate(self.map.grid[OCCUPIED] > 0, inflation / res)
+            goal = self.goal_selector.select(self.map, target, obstacles)
+            if goal is None:
+                continue
+            result = plan(obstacles, start, goal)
+            choice = (goal, result, obstacles)
+            if result.reached_goal or math.hypot(result.target[0] - goal[0], result.target[1] - goal[1]) <= reach_cells:
+                break
+        if choice is None:
+            self.global_goal = None
+            return TURN_LEFT
+        goal, result, obstacles = choice
+        self.global_goal = goal
         self.path = result.path
         if len(result.path) < 2:
             # At the reachable cell nearest the goal: face the goal itself.
@@ -130,6 +172,3 @@ class ModularAgent(Agent):
         return {"map": self.map.grid, "agent_cell": self.map.agent_cell(), "global_goal": self.global_goal,
                 "local_goal": self.local_goal, "path": self.path, "explored": self.map.explored}
 
-
-def target_channel(target: int) -> int:
-    return category_channel(target)

@@ -17,7 +17,7 @@ import numpy as np
 
 @dataclass(frozen=True)
 class StopRuleConfig:
-    reach: float = 0.8  # metres; below the 1.0 m view-point radius, for margin
+    reach: float = 0.9  # metres; below the 1.0 m view-point radius (lattice spacing 0.1 m), for margin
     min_pixels: int = 30  # target pixels within reach needed (at 640x480; scaled by frame area)
     min_depth: float = 0.5
     max_depth: float = 5.0
@@ -29,22 +29,28 @@ class StopRuleConfig:
             raise ValueError(f"min_pixels must be >= 1, got {self.min_pixels}")
 
 
-def target_horizontal_distances(depth_m: np.ndarray, mask: np.ndarray, hfov_deg: float) -> np.ndarray:
-    """Horizontal distances from a level camera to the points seen by the pixels in ``mask``."""
+def target_horizontal_distances(depth_m: np.ndarray, mask: np.ndarray, hfov_deg: float, pitch: float = 0.0) -> np.ndarray:
+    """Horizontal distances from the camera (tilted up by ``pitch`` rad) to the points seen by
+    the pixels in ``mask``: a pixel's camera ray (x_c, y_c, 1) scaled by its z-depth d has
+    horizontal components d (cos p - y_c sin p) forward and d x_c sideways."""
     h, w = depth_m.shape
     f = (w / 2) / math.tan(math.radians(hfov_deg) / 2)
     v, u = np.nonzero(mask)
     x_c = (u + 0.5 - w / 2) / f
+    y_c = (h / 2 - v - 0.5) / f
     d = depth_m[v, u]
-    return d * np.sqrt(1.0 + x_c * x_c)
+    ahead = math.cos(pitch) - y_c * math.sin(pitch)
+    return d * np.sqrt(ahead * ahead + x_c * x_c)
 
 
 class StopRule:
     def __init__(self, config: StopRuleConfig = StopRuleConfig()):
         self.config = config
 
-    def should_stop(self, depth: np.ndarray, labels: np.ndarray, target: int, hfov_deg: float) -> bool:
-        """``depth``: the normalised depth observation (H, W[, 1]); ``labels``: (H, W) task ids."""
+    def should_stop(self, depth: np.ndarray, labels: np.ndarray, target: int, hfov_deg: float,
+                    pitch: float = 0.0) -> bool:
+        """``depth``: the normalised depth observation (H, W[, 1]); ``labels``: (H, W) task ids;
+        ``pitch``: the camera's tilt (rad, up positive) when the frame was taken."""
         c = self.config
         d = np.asarray(depth, dtype=np.float32)
         d = d[..., 0] if d.ndim == 3 else d
@@ -56,5 +62,31 @@ class StopRule:
             return False
         # A normalised 0 means "closer than min_depth": count it as min_depth (within reach).
         metres = c.min_depth + d * (c.max_depth - c.min_depth)
-        near = target_horizontal_distances(metres, mask, hfov_deg) <= c.reach
+        near = target_horizontal_distances(metres, mask, hfov_deg, pitch) <= c.reach
         return int(np.count_nonzero(near)) >= needed
+
+
+def mapped_target_within_reach(target_cells: np.ndarray, occupied: np.ndarray, agent_cell, reach_cells: float,
+                               max_checks: int = 64) -> bool:
+    """Whether a mapped cell of the target lies within ``reach_cells`` of the agent with a clear
+    straight line to it on the map (so not behind a wall). Used to decide when looking up or down
+    could bring a target that is within reach, but outside the camera's field of view, into view."""
+    from beyond.planning.local_goal import line_of_sight
+
+    r, c = int(agent_cell[0]), int(agent_cell[1])
+    k = int(math.ceil(reach_cells))
+    h, w = target_cells.shape
+    r0, r1, c0, c1 = max(r - k, 0), min(r + k + 1, h), max(c - k, 0), min(c + k + 1, w)
+    rr, cc = np.nonzero(target_cells[r0:r1, c0:c1])
+    if len(rr) == 0:
+        return False
+    rr, cc = rr + r0, cc + c0
+    d2 = (rr - r) ** 2 + (cc - c) ** 2
+    order = np.argsort(d2, kind="stable")
+    free = ~occupied | target_cells
+    for i in order[:max_checks]:
+        if d2[i] > reach_cells * reach_cells:
+            break
+        if line_of_sight(free, (r, c), (int(rr[i]), int(cc[i]))):
+            return True
+    return False

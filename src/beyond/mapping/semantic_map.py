@@ -95,7 +95,7 @@ class MapConfig:
     size: int = 512  # cells per side (25.6 m at 5 cm)
     resolution: float = 0.05
     crop: int = 256  # side of the policy's agent-centred crop
-    min_height: float = 0.1  # drops the floor
+    min_height: float = 0.04  # drops the floor (and 1 cm rugs) but keeps the 5-10 cm bases the agent bumps into
     max_height: float = 2.3  # keeps wall-mounted pictures / TVs, drops the ceiling (walls 2.5-3 m)
     obstacle_max_height: float = 1.9  # label -1 points only: below door lintels (>= 2.0 m)
     camera_height: float = 0.88
