@@ -64,3 +64,23 @@ def test_never_stops_outside_the_success_region():
                 fired += 1
                 assert t.distance_to_goal() < 0.1
     assert fired >= 10
+
+
+def test_pitch_changes_the_horizontal_distance():
+    # A pixel on the optical axis at z-depth 1 m: level camera -> 1 m; tilted up 60 deg -> 0.5 m.
+    depth = np.ones((1, 1))
+    mask = np.ones((1, 1), bool)
+    assert np.allclose(target_horizontal_distances(depth, mask, 90.0), 1.0)
+    assert np.allclose(target_horizontal_distances(depth, mask, 90.0, pitch=math.radians(60)), 0.5)
+
+
+def test_mapped_target_within_reach_needs_a_clear_line():
+    from beyond.agents.stop_rule import mapped_target_within_reach
+
+    target = np.zeros((40, 40), bool)
+    occupied = np.zeros((40, 40), bool)
+    target[20, 30] = True
+    assert mapped_target_within_reach(target, occupied, (20, 20), reach_cells=12)
+    assert not mapped_target_within_reach(target, occupied, (20, 20), reach_cells=8)  # too far
+    occupied[15:26, 25] = True  # a wall between the agent and the target
+    assert not mapped_target_within_reach(target, occupied, (20, 20), reach_cells=12)
