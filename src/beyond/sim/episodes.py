@@ -32,7 +32,7 @@ def scene_episodes(scene_id: str, num_episodes: int, rng: np.random.Generator, m
     # Candidate start cells per category: navigable, in range of the nearest view point.
     candidates = {}
     for category, field in fields.items():
-        d = field_array(field)
+        d = field.field
         ok = grid.navigable & np.isfinite(d) & (d >= min_geodesic) & (d <= max_geodesic)
         cells = np.argwhere(ok)
         if len(cells):
@@ -67,14 +67,6 @@ def scene_episodes(scene_id: str, num_episodes: int, rng: np.random.Generator, m
                   "closest_goal_object_id": int(best.object_id)},
         ))
     return episodes, {goals_key(scene_id, c): g for c, g in goals.items() if c in usable}
-
-
-def field_array(field) -> np.ndarray:
-    """The per-cell distance array of a DistanceField."""
-    for name in ("array", "distances_grid", "field", "values", "grid"):
-        if hasattr(field, name) and isinstance(getattr(field, name), np.ndarray):
-            return getattr(field, name)
-    raise AttributeError("DistanceField exposes no per-cell array")
 
 
 def generate_dataset(config: EpisodeConfig, seeds=None, progress: bool = True) -> ObjectNavDataset:
