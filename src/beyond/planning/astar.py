@@ -40,6 +40,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from beyond.heap import heap_pop, heap_push
+
 __all__ = ["inflate", "plan", "path_length", "PlanResult", "SQRT2"]
 
 SQRT2 = math.sqrt(2.0)
@@ -147,54 +149,6 @@ def _nearest_free(free, Wp, H, W, r0, c0):
                             best_d2 = d2
                 c += step
     return best, best_d2
-
-
-# 4-ary min-heap on parallel arrays (keys float64, nodes int32), inlined into the search: half
-# the depth of a binary heap, and one key per entry (see TIE_EPS), which roughly halves the cost
-# of a pop (branch mispredictions in the sift-down dominate A* on this grid).
-@njit(cache=True, inline="always")
-def _heap_push(keys, nodes, n, key, node):
-    i = n
-    while i > 0:
-        p = (i - 1) >> 2
-        if keys[p] <= key:
-            break
-        keys[i] = keys[p]
-        nodes[i] = nodes[p]
-        i = p
-    keys[i] = key
-    nodes[i] = node
-
-
-@njit(cache=True, inline="always")
-def _heap_pop(keys, nodes, n):
-    """Removes the root of a heap of size n > 0 and returns its node."""
-    node = nodes[0]
-    n -= 1
-    lk = keys[n]
-    ln = nodes[n]
-    i = 0
-    while True:
-        c = 4 * i + 1
-        if c >= n:
-            break
-        m = c
-        mk = keys[c]
-        e = min(c + 4, n)
-        for j in range(c + 1, e):
-            kj = keys[j]
-            if kj < mk:
-                mk = kj
-                m = j
-        if mk >= lk:
-            break
-        keys[i] = mk
-        nodes[i] = nodes[m]
-        i = m
-    if n > 0:
-        keys[i] = lk
-        nodes[i] = ln
-    return node
 
 
 @njit(cache=True)
@@ -452,7 +406,7 @@ def _plan_kernel(obst, sr, sc, gr, gc):
     DC = np.array([0, 0, -1, 1, -1, 1, -1, 1])
     OFF = DR * Wp + DC
     while n > 0:
-        u = _heap_pop(keys, nodes, n)
+        _, u = heap_pop(keys, nodes, n)
         n -= 1
         if closed[u]:
             continue  # stale entry (lazy deletion)
@@ -484,7 +438,7 @@ def _plan_kernel(obst, sr, sc, gr, gc):
                 hb = (SQRT2 - 1.0) * a4 + (2.0 - SQRT2) * a8
                 if hb > h:
                     h = hb
-                _heap_push(keys, nodes, n, gv + h + TIE_EPS * h, v)
+                heap_push(keys, nodes, n, gv + h + TIE_EPS * h, v)
                 n += 1
 
     tr = t // Wp

@@ -18,6 +18,8 @@ import math
 import numpy as np
 from numba import njit
 
+from beyond.heap import heap_grow, heap_pop, heap_push
+
 from beyond.sim.scene import CompiledScene, Scene
 
 AGENT_RADIUS = 0.18
@@ -508,56 +510,6 @@ def _node_edges(nodes, nav, near, rects, r, ox, oz, res, cell_reach, node_reach)
     return ptr, edst, ew
 
 
-# Binary min-heap on parallel arrays (keys float64, values int64).
-@njit(cache=True)
-def _heap_push(keys, vals, n, key, val):
-    i = n
-    while i > 0:
-        p = (i - 1) >> 1
-        if keys[p] <= key:
-            break
-        keys[i] = keys[p]
-        vals[i] = vals[p]
-        i = p
-    keys[i] = key
-    vals[i] = val
-
-
-@njit(cache=True)
-def _heap_pop(keys, vals, n):
-    """Removes the minimum of a heap of size n (> 0); returns it. The heap then has n - 1 items."""
-    key = keys[0]
-    val = vals[0]
-    n -= 1
-    lk = keys[n]
-    lv = vals[n]
-    i = 0
-    while True:
-        c = 2 * i + 1
-        if c >= n:
-            break
-        if c + 1 < n and keys[c + 1] < keys[c]:
-            c += 1
-        if keys[c] >= lk:
-            break
-        keys[i] = keys[c]
-        vals[i] = vals[c]
-        i = c
-    if n > 0:
-        keys[i] = lk
-        vals[i] = lv
-    return key, val
-
-
-@njit(cache=True)
-def _grow(keys, vals):
-    nk = np.empty(keys.shape[0] * 2, dtype=keys.dtype)
-    nv = np.empty(vals.shape[0] * 2, dtype=vals.dtype)
-    nk[: keys.shape[0]] = keys
-    nv[: vals.shape[0]] = vals
-    return nk, nv
-
-
 @njit(cache=True)
 def _dijkstra(init, n_nodes, masks, off_i, off_j, cost, eptr, edst, ew):
     """Multi-source Dijkstra over the cells (grid moves allowed by ``masks``, costs in metres) and
@@ -578,11 +530,11 @@ def _dijkstra(init, n_nodes, masks, off_i, off_j, cost, eptr, edst, ew):
     for u in range(n_cells):
         if dist[u] < np.inf:
             if n == keys.shape[0]:
-                keys, vals = _grow(keys, vals)
-            _heap_push(keys, vals, n, dist[u], u)
+                keys, vals = heap_grow(keys, vals)
+            heap_push(keys, vals, n, dist[u], u)
             n += 1
     while n > 0:
-        d, u = _heap_pop(keys, vals, n)
+        d, u = heap_pop(keys, vals, n)
         n -= 1
         if d > dist[u]:
             continue
@@ -596,8 +548,8 @@ def _dijkstra(init, n_nodes, masks, off_i, off_j, cost, eptr, edst, ew):
                         if nd < dist[v]:
                             dist[v] = nd
                             if n == keys.shape[0]:
-                                keys, vals = _grow(keys, vals)
-                            _heap_push(keys, vals, n, nd, v)
+                                keys, vals = heap_grow(keys, vals)
+                            heap_push(keys, vals, n, nd, v)
                             n += 1
         for e in range(eptr[u], eptr[u + 1]):
             v = edst[e]
@@ -605,8 +557,8 @@ def _dijkstra(init, n_nodes, masks, off_i, off_j, cost, eptr, edst, ew):
             if nd < dist[v]:
                 dist[v] = nd
                 if n == keys.shape[0]:
-                    keys, vals = _grow(keys, vals)
-                _heap_push(keys, vals, n, nd, v)
+                    keys, vals = heap_grow(keys, vals)
+                heap_push(keys, vals, n, nd, v)
                 n += 1
     return dist[:n_cells].reshape(nx, nz)
 

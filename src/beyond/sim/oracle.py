@@ -26,8 +26,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from beyond.sim.navigation import (DistanceField, NavGrid, _compiled, _field_at, _heap_pop, _heap_push,
-                                   _move_forward)
+from beyond.heap import heap_pop, heap_push
+from beyond.sim.navigation import DistanceField, NavGrid, _compiled, _field_at, _move_forward
 from beyond.sim.scene import CompiledScene, Scene
 
 STOP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT = 0, 1, 2, 3
@@ -101,11 +101,11 @@ def _astar_first_action(rects, radius, fld, nav, ox, oz, res, sptr, sxy, x, z, y
     tk[s] = 0
     tg[s] = 0
     nh = 0
-    _heap_push(hk, hv, nh, float(h0), 0)
+    heap_push(hk, hv, nh, float(h0), 0)
     nh += 1
     expanded = 0
     while nh > 0:
-        key, u = _heap_pop(hk, hv, nh)
+        key, u = heap_pop(hk, hv, nh)
         nh -= 1
         if pd[u] < goal_radius:
             return pf[u]
@@ -162,7 +162,7 @@ def _astar_first_action(rects, radius, fld, nav, ox, oz, res, sptr, sxy, x, z, y
             else:
                 pf[nn] = pf[u]
             # f = g + h, ties broken toward deeper nodes
-            _heap_push(hk, hv, nh, (g + h) - 1e-3 * g, nn)
+            heap_push(hk, hv, nh, (g + h) - 1e-3 * g, nn)
             nh += 1
             nn += 1
     return -1
