@@ -272,7 +272,8 @@ def acceleration_grid(scene: CompiledScene) -> AccelerationGrid:
 
 
 # ------------------------------------------------------------------------------------------
-# Kernels. Hot loops call no helper that takes arrays: numba would incref/decref them per call.
+# Kernels. Hot loops call only inline="always" helpers (spliced in at numba IR level, no call and
+# no refcounting left; an ordinary call taking arrays would incref/decref them every time).
 # ------------------------------------------------------------------------------------------
 @njit(inline="always", cache=True, fastmath=_FM)
 def _texel(a, k):
@@ -304,6 +305,213 @@ def _apply_shade(c64, sh8):
     q = c64 * sh8 + _RND
     return np.uint32(((q >> np.uint64(8)) & np.uint64(0xFF)) | ((q >> np.uint64(21)) & np.uint64(0xFF00))
                      | ((q >> np.uint64(34)) & np.uint64(0xFF0000)))
+
+
+@njit(inline="always", cache=True, fastmath=_FM)
+def _tex_index(tb, a, b, k):
+    """Index in the flat texture array of the texel at coordinates (a, b) metres of the tile at
+    offset tb, k texels per metre."""
+    return np.uint64(tb) + _texel(a, k) * np.uint64(TEX_SIZE) + _texel(b, k)
+
+
+@njit(inline="always", cache=True, fastmath=_FM)
+def _surface_color(tex, mat_pal, mat_kn, mat_tex, m, face, t, x, z, py, dy):
+    """Packed colour (r | g << 8 | b << 16) of material m's face ``face`` at depth t along a ray
+    from height py with vertical component dy, hitting at (x, z)."""
+    a = z if face == _F_X else x
+    b = z if face >= _F_TOP else py + t * dy
+    lv = np.uint64(tex[_tex_index(mat_tex[m], a, b, mat_kn[m])])
+    return _apply_shade(mat_pal[np.uint64(m * NUM_LEVELS) + lv], _shade8(face, t))
+
+
+# ---- per-frame setup
+@njit(inline="always", cache=True, fastmath=_FM)
+def _scene_scalars(mati, floorf):
+    """(nbox, ceiling material, void floor material, fx0, fz0, 1 / floor resolution, ceiling height)."""
+    return mati[0], mati[2], mati[3], floorf[0], floorf[1], floorf[2], floorf[3]
+
+
+@njit(inline="always", cache=True, fastmath=_FM)
+def _grid_scalars(gridf, gridi):
+    """(gx0, gz0, cell size, 1 / cell size, gnx, gnz) of the acceleration grid."""
+    return gridf[0], gridf[1], gridf[2], gridf[3], gridi[0], gridi[1]
+
+
+@njit(inline="always", cache=True, fastmath=_FM)
+def _camera_frame(yaw, pitch):
+    """World camera axes: forward (fwx, fwy, fwz), right (rx, 0, rz), up (upx, upy, upz)."""
+    sy, cy = math.sin(yaw), math.cos(yaw)
+    sp, cp = math.sin(pitch), math.cos(pitch)
+    hx, hz = -sy, -cy  # level forward
+    return cp * hx, sp, cp * hz, cy, -sy, -sp * hx, cp, -sp * hz
+
+
+@njit(inline="always", cache=True, fastmath=_FM)
+def _code(m, face):
+    """z-buffer code of material (or sentinel) m seen on face ``face``: (m + 3) * 8 + face."""
+    return (m + 3) * 8 + face
+
+
+@njit(inline="always", cache=True, fastmath=_FM)
+def _row_setup(H, f, py, hc, fwy, upy):
+    """Per image row, the same for every column: (yc, the row's y_c; ivy, 1 / the rays' vertical
+    component fwy + yc upy, or _BIG when 0; rowface, the face code of a box's horizontal face seen
+    by the row; base_t, base_c: the z-buffer prefill, nearest floor / ceiling hit and its code)."""
+    yc = np.empty(H)
+    ivy = np.empty(H)
+    rowface = np.empty(H, np.int64)
+    base_t = np.empty(H)
+    base_c = np.empty(H, np.int64)
+    for v in range(H):
+        y = (H * 0.5 - v - 0.5) / f
+        yc[v] = y
+        dy = fwy + y * upy
+        rowface[v] = _F_TOP if dy < 0.0 else _F_BOTTOM
+        best = _INF
+        bc = _code(_M_NONE, 0)
+        inv = _BIG
+        if dy != 0.0:
+            inv = 1.0 / dy
+            tfl = -py * inv
+            tce = (hc - py) * inv
+            if tfl > 0.0:
+                best = tfl
+                bc = _code(_M_FLOOR, _F_TOP)
+            if tce > 0.0 and tce < best:
+                best = tce
+                bc = _code(_M_CEIL, _F_CEIL)
+        ivy[v] = inv
+        base_t[v] = best
+        base_c[v] = bc
+    return yc, ivy, rowface, base_t, base_c
+
+
+# ---- materials of floor and ceiling hits
+@njit(inline="always", cache=True, fastmath=_FM)
+def _floor_room(floor_room, x, z, fx0, fz0, fires):
+    """Room index of the floor raster cell under (x, z), -1 outside every room (or the raster)."""
+    fi = math.floor((x - fx0) * fires)
+    fj = math.floor((z - fz0) * fires)
+    if fi >= 0.0 and fj >= 0.0 and fi < floor_room.shape[0] and fj < floor_room.shape[1]:
+        return np.int64(floor_room[np.uint64(fi), np.uint64(fj)])
+    return np.int64(-1)
+
+
+@njit(inline="always", cache=True, fastmath=_FM)
+def _floor_material(floor_room, x, z, fx0, fz0, fires, nbox, void_mat):
+    """Material of the floor at (x, z): its room's, or the void material outside every room."""
+    r = _floor_room(floor_room, x, z, fx0, fz0, fires)
+    return nbox + r if r >= 0 else void_mat
+
+
+@njit(inline="always", cache=True, fastmath=_FM)
+def _hit_material(m, x, z, floor_room, fx0, fz0, fires, nbox, ceil_mat, void_mat):
+    """Material of a hit at (x, z) on z-buffer material m: a box index, _M_FLOOR or _M_CEIL."""
+    if m == _M_FLOOR:
+        return _floor_material(floor_room, x, z, fx0, fz0, fires, nbox, void_mat)
+    if m == _M_CEIL:
+        return ceil_mat
+    return m
+
+
+# ---- 2D DDA over the acceleration grid and slab tests
+@njit(inline="always", cache=True, fastmath=_FM)
+def _inverse(d):
+    """(is the direction component d zero, 1 / d or _BIG if so)."""
+    zero = abs(d) <= 1e-300
+    return zero, 1.0 / d if not zero else _BIG
+
+
+@njit(inline="always", cache=True, fastmath=_FM)
+def _slab(lo, hi, p, inv):
+    """Entry and exit t of the line p + t d (inv = 1 / d) through the slab [lo, hi]."""
+    t1 = (lo - p) * inv
+    t2 = (hi - p) * inv
+    return min(t1, t2), max(t1, t2)
+
+
+@njit(inline="always", cache=True, fastmath=_FM)
+def _slab_hit(lo, hi, p, inv, zero):
+    """Entry and exit t of the line p + t d through the slab [lo, hi]. A line with no component
+    along the axis (``zero``) is inside it for all t, (-inf, inf), if lo <= p <= hi, and else
+    never: the empty (inf, -inf), which every caller's entry <= exit test rejects."""
+    if zero:
+        if lo <= p <= hi:
+            return -_INF, _INF
+        return _INF, -_INF
+    return _slab(lo, hi, p, inv)
+
+
+@njit(inline="always", cache=True, fastmath=_FM)
+def _dda_axis(p, d, inv, t, g0, cs, icell, n):
+    """DDA start along one grid axis at ray parameter t: (cell index, step, t of the next cell
+    boundary, t per cell); step 0 and infinite t when the ray has no component along the axis."""
+    i = int(min(max(math.floor((p + t * d - g0) * icell), 0.0), n - 1.0))
+    if abs(d) > 1e-300:
+        return i, 1 if d > 0 else -1, (g0 + (i + (1 if d > 0 else 0)) * cs - p) * inv, cs * abs(inv)
+    return i, 0, _INF, _INF
+
+
+@njit(inline="always", cache=True, fastmath=_FM)
+def _dda_start(px, pz, dx, dz, gx0, gz0, cs, icell, gnx, gnz):
+    """2D DDA of the ray (px, pz) + t (dx, dz) over the grid: (zx, idx, zz, idz: see ``_inverse``;
+    tcur, the t where the walk starts, max(entry t, 0); tg1, the t where the ray leaves the grid
+    (it misses the grid if tcur > tg1); the start cell i, j; the steps si, sj; the t of the next
+    x / z cell boundaries tmx, tmz; the t per cell tdx, tdz)."""
+    zx, idx = _inverse(dx)
+    zz, idz = _inverse(dz)
+    axn, axf = _slab(gx0, gx0 + gnx * cs, px, idx)
+    azn, azf = _slab(gz0, gz0 + gnz * cs, pz, idz)
+    tcur = max(max(axn, azn), 0.0)
+    i, si, tmx, tdx = _dda_axis(px, dx, idx, tcur, gx0, cs, icell, gnx)
+    j, sj, tmz, tdz = _dda_axis(pz, dz, idz, tcur, gz0, cs, icell, gnz)
+    return zx, idx, zz, idz, tcur, min(axf, azf), i, j, si, sj, tmx, tmz, tdx, tdz
+
+
+@njit(inline="always", cache=True, fastmath=_FM)
+def _dda_step(i, j, si, sj, tmx, tmz, tdx, tdz, gnx, gnz):
+    """Into the next cell along the ray: (i, j, tmx, tmz, still on the grid)."""
+    if tmx < tmz:
+        i += si
+        tmx += tdx
+        return i, j, tmx, tmz, not (i < 0 or i >= gnx)
+    j += sj
+    tmz += tdz
+    return i, j, tmx, tmz, not (j < 0 or j >= gnz)
+
+
+@njit(inline="always", cache=True, fastmath=_FM)
+def _footprint_hit(stamp, tag, boxes, b, px, pz, idx, idz, zx, zz):
+    """Slab test of box b's footprint against the 2D ray (px, pz) + t (dx, dz), once per ray
+    ``tag`` (a box spans several cells; ``stamp`` marks it tested): (False if already tested,
+    else True and txn, txf, tzn, tzf, the ``_slab_hit`` entry and exit t of the x and z slabs)."""
+    if stamp[b] == tag:
+        return False, 0.0, 0.0, 0.0, 0.0
+    stamp[b] = tag
+    txn, txf = _slab_hit(boxes[b, 0], boxes[b, 3], px, idx, zx)
+    tzn, tzf = _slab_hit(boxes[b, 2], boxes[b, 5], pz, idz, zz)
+    return True, txn, txf, tzn, tzf
+
+
+# ---- per-column z-buffer rows
+@njit(inline="always", cache=True, fastmath=_FM)
+def _row_span(ymin, ymax, hv, f, lo, hi):
+    """Rows within [lo, hi] whose y_c can be in [ymin, ymax] (with a margin of a row): (any, va, vb)."""
+    fa = hv - ymax * f
+    fb = hv - ymin * f
+    if fb < lo or fa > hi:
+        return False, lo, hi
+    return True, lo if fa < lo else max(int(fa), lo), hi if fb > hi - 1 else min(int(fb) + 1, hi)
+
+
+@njit(inline="always", cache=True, fastmath=_FM)
+def _unresolved_rows(dep, lo, hi, t):
+    """Shrink the row range [lo, hi] (empty: lo > hi) past its rows already nearer than t."""
+    while lo <= hi and dep[np.uint64(lo)] < t:
+        lo += 1
+    while hi >= lo and dep[np.uint64(hi)] < t:
+        hi -= 1
+    return lo, hi
 
 
 _BLOCK = 16  # columns walked together, then copied out row by row (row-major friendly)
@@ -351,41 +559,11 @@ def _render_level(rgb, depth_out, inst_out, do_rgb, px, py, pz, yaw, f,
                   boxes, cell_start, cell_items, gridf, gridi, floor_room, floorf,
                   mat_pal, mat_kn, mat_tex, mat_inst, mati, tex):
     H, W = depth_out.shape
-    nbox = mati[0]
-    ceil_mat = mati[2]
-    void_mat = mati[3]
-    fx0, fz0, fires, hc = floorf[0], floorf[1], floorf[2], floorf[3]
-    fnx, fnz = floor_room.shape
+    nbox, ceil_mat, void_mat, fx0, fz0, fires, hc = _scene_scalars(mati, floorf)
     sy = math.sin(yaw)
     cy = math.cos(yaw)
-
-    # per-row slopes and the floor / ceiling z-buffer prefill (identical for every column)
-    s = np.empty(H)
-    inv_s = np.empty(H)
-    rowface = np.empty(H, np.int64)
-    base_t = np.empty(H)
-    base_c = np.empty(H, np.int64)
-    for v in range(H):
-        sv = (H * 0.5 - v - 0.5) / f
-        s[v] = sv
-        rowface[v] = _F_TOP if sv < 0.0 else _F_BOTTOM
-        best = _INF
-        bc = (_M_NONE + 3) * 8
-        if sv != 0.0:
-            inv = 1.0 / sv
-            inv_s[v] = inv
-            tfl = -py * inv
-            tce = (hc - py) * inv
-            if tfl > 0.0:
-                best = tfl
-                bc = (_M_FLOOR + 3) * 8 + _F_TOP
-            if tce > 0.0 and tce < best:
-                best = tce
-                bc = (_M_CEIL + 3) * 8 + _F_CEIL
-        else:
-            inv_s[v] = _BIG
-        base_t[v] = best
-        base_c[v] = bc
+    # per-row slopes s (rays (dx, s, dz)) and the floor / ceiling z-buffer prefill
+    s, inv_s, rowface, base_t, base_c = _row_setup(H, f, py, hc, 0.0, 1.0)
 
     B = _BLOCK
     dep = np.empty(H)
@@ -395,9 +573,7 @@ def _render_level(rgb, depth_out, inst_out, do_rgb, px, py, pz, yaw, f,
     oi = np.empty((B, H), np.int32)
     oc = np.empty((B, H), np.uint32)
     stamp = np.zeros(max(nbox, 1), np.int64)
-    gx0, gz0, cs = gridf[0], gridf[1], gridf[2]
-    gnx, gnz = gridi[0], gridi[1]
-    icell = gridf[3]
+    gx0, gz0, cs, icell, gnx, gnz = _grid_scalars(gridf, gridi)
     hv = H * 0.5 - 0.5
     vh = H // 2 if H % 2 == 1 else -1  # the exactly horizontal row, if any
 
@@ -414,67 +590,18 @@ def _render_level(rgb, depth_out, inst_out, do_rgb, px, py, pz, yaw, f,
                 uv = np.uint64(v)
                 dep[uv] = base_t[uv]
                 code[uv] = base_c[uv]
-            walking = nbox > 0
-            zx = abs(dx) <= 1e-300
-            zz = abs(dz) <= 1e-300
-            idx = 1.0 / dx if not zx else _BIG
-            idz = 1.0 / dz if not zz else _BIG
             lo = 0
             hi = H - 1
-            # clip the ray to the grid rectangle
-            a1 = (gx0 - px) * idx
-            a2 = (gx0 + gnx * cs - px) * idx
-            b1 = (gz0 - pz) * idz
-            b2 = (gz0 + gnz * cs - pz) * idz
-            tg0 = max(min(a1, a2), min(b1, b2))
-            tg1 = min(max(a1, a2), max(b1, b2))
-            tcur = max(tg0, 0.0)
-            if tcur > tg1:
-                walking = False
-            i = int(min(max(math.floor((px + tcur * dx - gx0) * icell), 0.0), gnx - 1.0))
-            j = int(min(max(math.floor((pz + tcur * dz - gz0) * icell), 0.0), gnz - 1.0))
-            if abs(dx) > 1e-300:
-                si = 1 if dx > 0 else -1
-                tmx = (gx0 + (i + (1 if dx > 0 else 0)) * cs - px) * idx
-                tdx = cs * abs(idx)
-            else:
-                si = 0
-                tmx = _INF
-                tdx = _INF
-            if abs(dz) > 1e-300:
-                sj = 1 if dz > 0 else -1
-                tmz = (gz0 + (j + (1 if dz > 0 else 0)) * cs - pz) * idz
-                tdz = cs * abs(idz)
-            else:
-                sj = 0
-                tmz = _INF
-                tdz = _INF
+            zx, idx, zz, idz, tcur, tg1, i, j, si, sj, tmx, tmz, tdx, tdz = _dda_start(px, pz, dx, dz, gx0, gz0, cs,
+                                                                                     icell, gnx, gnz)
+            walking = nbox > 0 and not tcur > tg1
             while walking:
                 cell = i * gnz + j
                 for k in range(cell_start[cell], cell_start[cell + 1]):
                     b = cell_items[k]
-                    if stamp[b] == tag:
+                    new, txn, txf, tzn, tzf = _footprint_hit(stamp, tag, boxes, b, px, pz, idx, idz, zx, zz)
+                    if not new:
                         continue
-                    stamp[b] = tag
-                    # footprint slab test
-                    if zx:  # the column is parallel to the z axis: inside or outside the x slab
-                        if boxes[b, 0] <= px <= boxes[b, 3]:
-                            txn, txf = -_INF, _INF
-                        else:
-                            continue
-                    else:
-                        x1 = (boxes[b, 0] - px) * idx
-                        x2 = (boxes[b, 3] - px) * idx
-                        txn, txf = min(x1, x2), max(x1, x2)
-                    if zz:
-                        if boxes[b, 2] <= pz <= boxes[b, 5]:
-                            tzn, tzf = -_INF, _INF
-                        else:
-                            continue
-                    else:
-                        z1 = (boxes[b, 2] - pz) * idz
-                        z2 = (boxes[b, 5] - pz) * idz
-                        tzn, tzf = min(z1, z2), max(z1, z2)
                     tout = min(txf, tzf)
                     if txn > tzn:
                         tin = txn
@@ -482,7 +609,7 @@ def _render_level(rgb, depth_out, inst_out, do_rgb, px, py, pz, yaw, f,
                     else:
                         tin = tzn
                         side = _F_Z
-                    if tout < tin or tout <= 0.0:
+                    if tout < tin or tout <= 0.0:  # misses the footprint (or runs beside it), or behind
                         continue
                     ylo = boxes[b, 1] - py
                     yhi = boxes[b, 4] - py
@@ -500,13 +627,10 @@ def _render_level(rgb, depth_out, inst_out, do_rgb, px, py, pz, yaw, f,
                         shi = _BIG
                     else:
                         continue  # the camera is inside the box
-                    fa = hv - shi * f
-                    fb = hv - slo * f
-                    if fb < lo or fa > hi:
+                    rows, va, vb = _row_span(slo, shi, hv, f, lo, hi)
+                    if not rows:
                         continue
-                    va = lo if fa < lo else max(int(fa), lo)
-                    vb = hi if fb > hi - 1 else min(int(fb) + 1, hi)
-                    cb = (b + 3) * 8
+                    cb = _code(b, 0)
                     cside = cb + side
                     for kk in range(vb - va + 1):
                         vv = np.uint64(va + kk)
@@ -530,22 +654,10 @@ def _render_level(rgb, depth_out, inst_out, do_rgb, px, py, pz, yaw, f,
                             dep[np.uint64(vh)] = tin
                             code[np.uint64(vh)] = cside
                 texit = min(tmx, tmz)
-                while lo <= hi and dep[np.uint64(lo)] < texit:
-                    lo += 1
-                while hi >= lo and dep[np.uint64(hi)] < texit:
-                    hi -= 1
+                lo, hi = _unresolved_rows(dep, lo, hi, texit)
                 if lo > hi or texit >= tg1:
                     break
-                if tmx < tmz:
-                    i += si
-                    tmx += tdx
-                    if i < 0 or i >= gnx:
-                        break
-                else:
-                    j += sj
-                    tmz += tdz
-                    if j < 0 or j >= gnz:
-                        break
+                i, j, tmx, tmz, walking = _dda_step(i, j, si, sj, tmx, tmz, tdx, tdz, gnx, gnz)
 
             # resolve materials and shade, in column order, run by run of equal codes (coherent)
             ub = np.uint64(bi)
@@ -605,11 +717,7 @@ def _render_level(rgb, depth_out, inst_out, do_rgb, px, py, pz, yaw, f,
                         x = px + t * dx
                         z = pz + t * dz
                         if m == _M_FLOOR:  # the room under the hit point
-                            r = -1
-                            fi = math.floor((x - fx0) * fires)
-                            fj = math.floor((z - fz0) * fires)
-                            if fi >= 0.0 and fj >= 0.0 and fi < fnx and fj < fnz:
-                                r = floor_room[np.uint64(fi), np.uint64(fj)]
+                            r = _floor_room(floor_room, x, z, fx0, fz0, fires)
                             if r != room:
                                 room = r
                                 mf = nbox + r if r >= 0 else void_mat
@@ -620,7 +728,7 @@ def _render_level(rgb, depth_out, inst_out, do_rgb, px, py, pz, yaw, f,
                         ot[ub, uw] = t
                         oi[ub, uw] = inst
                         if do_rgb:
-                            lv = np.uint64(tex[tb + _texel(x, kn) * np.uint64(TEX_SIZE) + _texel(z, kn)])
+                            lv = np.uint64(tex[_tex_index(tb, x, z, kn)])
                             oc[ub, uw] = _apply_shade(mat_pal[pb + lv], _shade8(face, t))
                 v = e
         _store_block(rgb, depth_out, inst_out, do_rgb, u0, nb, ot, oi, oc)
@@ -638,49 +746,14 @@ def _render_tilted(rgb, depth_out, inst_out, do_rgb, px, py, pz, yaw, pitch, f,
     the column plane cuts fill the rows their projection can cover (exact per-row slab tests into
     a z-buffer), until every row is nearer than the next box's bound."""
     H, W = depth_out.shape
-    nbox = mati[0]
-    ceil_mat = mati[2]
-    void_mat = mati[3]
-    fx0, fz0, fires, hc = floorf[0], floorf[1], floorf[2], floorf[3]
-    fnx, fnz = floor_room.shape
-    sy, cy = math.sin(yaw), math.cos(yaw)
-    sp, cp = math.sin(pitch), math.cos(pitch)
-    hx, hz = -sy, -cy  # level forward
-    fwx, fwy, fwz = cp * hx, sp, cp * hz  # forward
-    rx, rz = cy, -sy  # right (ry = 0)
-    upx, upy, upz = -sp * hx, cp, -sp * hz  # camera up
+    nbox, ceil_mat, void_mat, fx0, fz0, fires, hc = _scene_scalars(mati, floorf)
+    fwx, fwy, fwz, rx, rz, upx, upy, upz = _camera_frame(yaw, pitch)
     # column plane normals: (forward + xc right) x up = nf + xc nr
     nfx, nfy, nfz = fwy * upz - fwz * upy, fwz * upx - fwx * upz, fwx * upy - fwy * upx
     nrx, nry, nrz = -rz * upy, rz * upx - rx * upz, rx * upy
 
     # rows: the vertical ray component does not depend on the column
-    yc = np.empty(H)
-    ivy = np.empty(H)
-    rowface = np.empty(H, np.int64)
-    base_t = np.empty(H)
-    base_c = np.empty(H, np.int64)
-    for v in range(H):
-        y = (H * 0.5 - v - 0.5) / f
-        yc[v] = y
-        dy = fwy + y * upy
-        rowface[v] = _F_TOP if dy < 0.0 else _F_BOTTOM
-        best = _INF
-        bc = (_M_NONE + 3) * 8
-        if dy != 0.0:
-            inv = 1.0 / dy
-            ivy[v] = inv
-            tfl = -py * inv
-            tce = (hc - py) * inv
-            if tfl > 0.0:
-                best = tfl
-                bc = (_M_FLOOR + 3) * 8 + _F_TOP
-            if tce > 0.0 and tce < best:
-                best = tce
-                bc = (_M_CEIL + 3) * 8 + _F_CEIL
-        else:
-            ivy[v] = _BIG
-        base_t[v] = best
-        base_c[v] = bc
+    yc, ivy, rowface, base_t, base_c = _row_setup(H, f, py, hc, fwy, upy)
 
     # boxes in front of the camera, sorted by a lower bound of their z-depth
     lbs = np.empty(nbox)
@@ -747,11 +820,7 @@ def _render_tilted(rgb, depth_out, inst_out, do_rgb, px, py, pz, yaw, pitch, f,
             lo = 0
             hi = H - 1
             for k in range(nc):
-                lb = slb[k]
-                while lo <= hi and dep[np.uint64(lo)] < lb:
-                    lo += 1
-                while hi >= lo and dep[np.uint64(hi)] < lb:
-                    hi -= 1
+                lo, hi = _unresolved_rows(dep, lo, hi, slb[k])
                 if lo > hi:
                     break
                 lox, loy, loz, hix, hiy, hiz = rel[k, 0], rel[k, 1], rel[k, 2], rel[k, 3], rel[k, 4], rel[k, 5]
@@ -785,14 +854,11 @@ def _render_tilted(rgb, depth_out, inst_out, do_rgb, px, py, pz, yaw, pitch, f,
                     ymn = min(ymn, yy)
                     ymx = max(ymx, yy)
                 if front:
-                    fa = hv - ymx * f
-                    fb = hv - ymn * f
-                    if fb < lo or fa > hi:
+                    rows, va, vb = _row_span(ymn, ymx, hv, f, lo, hi)
+                    if not rows:
                         continue
-                    va = lo if fa < lo else max(int(fa), lo)
-                    vb = hi if fb > hi - 1 else min(int(fb) + 1, hi)
                 b = sid[k]
-                cb = (b + 3) * 8
+                cb = _code(b, 0)
                 for kk in range(vb - va + 1):
                     vv = np.uint64(va + kk)
                     x1 = lox * ivx[vv]
@@ -825,25 +891,12 @@ def _render_tilted(rgb, depth_out, inst_out, do_rgb, px, py, pz, yaw, pitch, f,
                     continue
                 x = px + t * (ax + yc[uv] * upx)
                 z = pz + t * (az + yc[uv] * upz)
-                if m == _M_FLOOR:
-                    m = void_mat
-                    fi = math.floor((x - fx0) * fires)
-                    fj = math.floor((z - fz0) * fires)
-                    if fi >= 0.0 and fj >= 0.0 and fi < fnx and fj < fnz:
-                        r = floor_room[np.uint64(fi), np.uint64(fj)]
-                        if r >= 0:
-                            m = nbox + r
-                elif m == _M_CEIL:
-                    m = ceil_mat
+                m = _hit_material(m, x, z, floor_room, fx0, fz0, fires, nbox, ceil_mat, void_mat)
                 ot[ub, uv] = t
                 oi[ub, uv] = mat_inst[m]
                 if do_rgb:
-                    face = c & 7
-                    a = z if face == _F_X else x
-                    bb = z if face >= _F_TOP else py + t * (fwy + yc[uv] * upy)
-                    kn = mat_kn[m]
-                    lv = np.uint64(tex[np.uint64(mat_tex[m]) + _texel(a, kn) * np.uint64(TEX_SIZE) + _texel(bb, kn)])
-                    oc[ub, uv] = _apply_shade(mat_pal[np.uint64(m * NUM_LEVELS) + lv], _shade8(face, t))
+                    oc[ub, uv] = _surface_color(tex, mat_pal, mat_kn, mat_tex, m, c & 7, t, x, z,
+                                                py, fwy + yc[uv] * upy)
         _store_block(rgb, depth_out, inst_out, do_rgb, u0, nb, ot, oi, oc)
 
 
@@ -857,9 +910,7 @@ def _trace_rays(ox, oy, oz, dirs, tmax, out_t, out_m, out_f, stamp, tag0,
     none), the material index or a sentinel (_M_NONE / _M_FLOOR / _M_CEIL) and the face code."""
     n = dirs.shape[0]
     nbox = boxes.shape[0]
-    gx0, gz0, cs = gridf[0], gridf[1], gridf[2]
-    icell = gridf[3]
-    gnx, gnz = gridi[0], gridi[1]
+    gx0, gz0, cs, icell, gnx, gnz = _grid_scalars(gridf, gridi)
     for r in range(n):
         tag = tag0 + r
         dx, dy, dz = dirs[r, 0], dirs[r, 1], dirs[r, 2]
@@ -879,98 +930,35 @@ def _trace_rays(ox, oy, oz, dirs, tmax, out_t, out_m, out_f, stamp, tag0,
                 bf = _F_CEIL
         if nbox > 0 and (dx != 0.0 or dy != 0.0 or dz != 0.0):
             rx, ry, rz = ox[r], oy[r], oz[r]
-            zx = abs(dx) <= 1e-300
-            zy = abs(dy) <= 1e-300
-            zz = abs(dz) <= 1e-300
-            idx = 1.0 / dx if not zx else _BIG
-            idy = 1.0 / dy if not zy else _BIG
-            idz = 1.0 / dz if not zz else _BIG
-            a1 = (gx0 - rx) * idx
-            a2 = (gx0 + gnx * cs - rx) * idx
-            b1 = (gz0 - rz) * idz
-            b2 = (gz0 + gnz * cs - rz) * idz
-            tg0 = max(min(a1, a2), min(b1, b2))
-            tg1 = min(max(a1, a2), max(b1, b2))
-            tcur = max(tg0, 0.0)
-            if tcur <= tg1 and tcur < min(best, tm):
-                i = int(min(max(math.floor((rx + tcur * dx - gx0) * icell), 0.0), gnx - 1.0))
-                j = int(min(max(math.floor((rz + tcur * dz - gz0) * icell), 0.0), gnz - 1.0))
-                if abs(dx) > 1e-300:
-                    si = 1 if dx > 0 else -1
-                    tmx = (gx0 + (i + (1 if dx > 0 else 0)) * cs - rx) * idx
-                    tdx = cs * abs(idx)
-                else:
-                    si = 0
-                    tmx = _INF
-                    tdx = _INF
-                if abs(dz) > 1e-300:
-                    sj = 1 if dz > 0 else -1
-                    tmz = (gz0 + (j + (1 if dz > 0 else 0)) * cs - rz) * idz
-                    tdz = cs * abs(idz)
-                else:
-                    sj = 0
-                    tmz = _INF
-                    tdz = _INF
-                while True:
-                    cell = i * gnz + j
-                    for k in range(cell_start[cell], cell_start[cell + 1]):
-                        b = cell_items[k]
-                        if stamp[b] == tag:
-                            continue
-                        stamp[b] = tag
-                        if zx:  # a zero direction component: inside or outside that slab
-                            if boxes[b, 0] <= rx <= boxes[b, 3]:
-                                txn, txf = -_INF, _INF
-                            else:
-                                continue
+            zy, idy = _inverse(dy)
+            zx, idx, zz, idz, tcur, tg1, i, j, si, sj, tmx, tmz, tdx, tdz = _dda_start(rx, rz, dx, dz, gx0, gz0, cs,
+                                                                                     icell, gnx, gnz)
+            walking = tcur <= tg1 and tcur < min(best, tm)
+            while walking:
+                cell = i * gnz + j
+                for k in range(cell_start[cell], cell_start[cell + 1]):
+                    b = cell_items[k]
+                    new, txn, txf, tzn, tzf = _footprint_hit(stamp, tag, boxes, b, rx, rz, idx, idz, zx, zz)
+                    if not new:
+                        continue
+                    tyn, tyf = _slab_hit(boxes[b, 1], boxes[b, 4], ry, idy, zy)
+                    tn = max(txn, max(tyn, tzn))
+                    tf = min(txf, min(tyf, tzf))
+                    if tn <= tf and tn > 0.0 and (tn < best or (tn == best and 0 <= bm and b < bm)):
+                        best = tn
+                        bm = b
+                        if tn == txn:
+                            bf = _F_X
+                        elif tn == tzn:
+                            bf = _F_Z
+                        elif dy < 0.0:
+                            bf = _F_TOP
                         else:
-                            x1 = (boxes[b, 0] - rx) * idx
-                            x2 = (boxes[b, 3] - rx) * idx
-                            txn, txf = min(x1, x2), max(x1, x2)
-                        if zy:
-                            if boxes[b, 1] <= ry <= boxes[b, 4]:
-                                tyn, tyf = -_INF, _INF
-                            else:
-                                continue
-                        else:
-                            y1 = (boxes[b, 1] - ry) * idy
-                            y2 = (boxes[b, 4] - ry) * idy
-                            tyn, tyf = min(y1, y2), max(y1, y2)
-                        if zz:
-                            if boxes[b, 2] <= rz <= boxes[b, 5]:
-                                tzn, tzf = -_INF, _INF
-                            else:
-                                continue
-                        else:
-                            z1 = (boxes[b, 2] - rz) * idz
-                            z2 = (boxes[b, 5] - rz) * idz
-                            tzn, tzf = min(z1, z2), max(z1, z2)
-                        tn = max(txn, max(tyn, tzn))
-                        tf = min(txf, min(tyf, tzf))
-                        if tn <= tf and tn > 0.0 and (tn < best or (tn == best and 0 <= bm and b < bm)):
-                            best = tn
-                            bm = b
-                            if tn == txn:
-                                bf = _F_X
-                            elif tn == tzn:
-                                bf = _F_Z
-                            elif dy < 0.0:
-                                bf = _F_TOP
-                            else:
-                                bf = _F_BOTTOM
-                    texit = min(tmx, tmz)
-                    if best < texit or texit >= tg1 or texit >= tm:
-                        break
-                    if tmx < tmz:
-                        i += si
-                        tmx += tdx
-                        if i < 0 or i >= gnx:
-                            break
-                    else:
-                        j += sj
-                        tmz += tdz
-                        if j < 0 or j >= gnz:
-                            break
+                            bf = _F_BOTTOM
+                texit = min(tmx, tmz)
+                if best < texit or texit >= tg1 or texit >= tm:
+                    break
+                i, j, tmx, tmz, walking = _dda_step(i, j, si, sj, tmx, tmz, tdx, tdz, gnx, gnz)
         if best > tm:
             best = _INF
             bm = _M_NONE
@@ -984,17 +972,8 @@ def _render_general(rgb, depth_out, inst_out, do_rgb, px, py, pz, yaw, pitch, f,
                     boxes, cell_start, cell_items, gridf, gridi, floor_room, floorf,
                     mat_pal, mat_kn, mat_tex, mat_inst, mati, tex):
     H, W = depth_out.shape
-    nbox = mati[0]
-    ceil_mat = mati[2]
-    void_mat = mati[3]
-    fx0, fz0, fires, hc = floorf[0], floorf[1], floorf[2], floorf[3]
-    fnx, fnz = floor_room.shape
-    sy, cy = math.sin(yaw), math.cos(yaw)
-    sp, cp = math.sin(pitch), math.cos(pitch)
-    hx, hz = -sy, -cy  # level forward
-    rx, rz = cy, -sy  # right
-    fwx, fwy, fwz = cp * hx, sp, cp * hz  # forward
-    upx, upy, upz = -sp * hx, cp, -sp * hz  # camera up
+    nbox, ceil_mat, void_mat, fx0, fz0, fires, hc = _scene_scalars(mati, floorf)
+    fwx, fwy, fwz, rx, rz, upx, upy, upz = _camera_frame(yaw, pitch)
     stamp = np.zeros(max(nbox, 1), np.int64)
     ox = np.full(W, px)
     oy = np.full(W, py)
@@ -1026,25 +1005,11 @@ def _render_general(rgb, depth_out, inst_out, do_rgb, px, py, pz, yaw, pitch, f,
                 continue
             x = px + t * dirs[u, 0]
             z = pz + t * dirs[u, 2]
-            if m == _M_FLOOR:
-                m = void_mat
-                fi = math.floor((x - fx0) * fires)
-                fj = math.floor((z - fz0) * fires)
-                if fi >= 0.0 and fj >= 0.0 and fi < fnx and fj < fnz:
-                    r = floor_room[np.uint64(fi), np.uint64(fj)]
-                    if r >= 0:
-                        m = nbox + r
-            elif m == _M_CEIL:
-                m = ceil_mat
+            m = _hit_material(m, x, z, floor_room, fx0, fz0, fires, nbox, ceil_mat, void_mat)
             depth_out[v, u] = t
             inst_out[v, u] = mat_inst[m]
             if do_rgb:
-                face = rf[u]
-                a = z if face == _F_X else x
-                bb = z if face >= _F_TOP else py + t * dirs[u, 1]
-                k = mat_kn[m]
-                lv = np.uint64(tex[np.uint64(mat_tex[m]) + _texel(a, k) * np.uint64(TEX_SIZE) + _texel(bb, k)])
-                col = _apply_shade(mat_pal[np.uint64(m * NUM_LEVELS) + lv], _shade8(face, t))
+                col = _surface_color(tex, mat_pal, mat_kn, mat_tex, m, rf[u], t, x, z, py, dirs[u, 1])
                 rgb[v, u, 0] = col
                 rgb[v, u, 1] = col >> 8
                 rgb[v, u, 2] = col >> 16
@@ -1054,9 +1019,7 @@ def _render_general(rgb, depth_out, inst_out, do_rgb, px, py, pz, yaw, pitch, f,
 def _cast_rays(origins, directions, max_t, t_out, inst_out,
                boxes, cell_start, cell_items, gridf, gridi, floor_room, floorf, mat_inst, mati):
     n = origins.shape[0]
-    nbox = mati[0]
-    fx0, fz0, fires, hc = floorf[0], floorf[1], floorf[2], floorf[3]
-    fnx, fnz = floor_room.shape
+    nbox, ceil_mat, void_mat, fx0, fz0, fires, hc = _scene_scalars(mati, floorf)
     stamp = np.zeros(max(nbox, 1), np.int64)
     rm = np.empty(n, np.int64)
     rf = np.empty(n, np.int64)
@@ -1071,16 +1034,10 @@ def _cast_rays(origins, directions, max_t, t_out, inst_out,
             inst_out[r] = 0
         elif m == _M_FLOOR:
             t = t_out[r]
-            mm = mati[3]
-            fi = math.floor((ox[r] + t * directions[r, 0] - fx0) * fires)
-            fj = math.floor((oz[r] + t * directions[r, 2] - fz0) * fires)
-            if fi >= 0.0 and fj >= 0.0 and fi < fnx and fj < fnz:
-                rr = floor_room[np.uint64(fi), np.uint64(fj)]
-                if rr >= 0:
-                    mm = nbox + rr
-            inst_out[r] = mat_inst[mm]
+            x, z = ox[r] + t * directions[r, 0], oz[r] + t * directions[r, 2]
+            inst_out[r] = mat_inst[_floor_material(floor_room, x, z, fx0, fz0, fires, nbox, void_mat)]
         elif m == _M_CEIL:
-            inst_out[r] = mat_inst[mati[2]]
+            inst_out[r] = mat_inst[ceil_mat]
         else:
             inst_out[r] = mat_inst[m]
 
