@@ -66,3 +66,12 @@ def heap_grow(keys, nodes):
     nk[: keys.shape[0]] = keys
     nn[: nodes.shape[0]] = nodes
     return nk, nn
+
+
+@njit(cache=True, inline="always")
+def heap_push_grow(keys, nodes, n, key, node):
+    """``heap_push`` that first doubles full arrays; returns the (possibly new) arrays."""
+    if n == keys.shape[0]:
+        keys, nodes = heap_grow(keys, nodes)
+    heap_push(keys, nodes, n, key, node)
+    return keys, nodes

@@ -18,7 +18,7 @@ import math
 import numpy as np
 from numba import njit
 
-from beyond.heap import heap_grow, heap_pop, heap_push
+from beyond.heap import heap_pop, heap_push_grow
 
 from beyond.sim.scene import CompiledScene, Scene
 
@@ -529,9 +529,7 @@ def _dijkstra(init, n_nodes, masks, off_i, off_j, cost, eptr, edst, ew):
     n = 0
     for u in range(n_cells):
         if dist[u] < np.inf:
-            if n == keys.shape[0]:
-                keys, vals = heap_grow(keys, vals)
-            heap_push(keys, vals, n, dist[u], u)
+            keys, vals = heap_push_grow(keys, vals, n, dist[u], u)
             n += 1
     while n > 0:
         d, u = heap_pop(keys, vals, n)
@@ -547,18 +545,14 @@ def _dijkstra(init, n_nodes, masks, off_i, off_j, cost, eptr, edst, ew):
                         nd = d + cost[k]
                         if nd < dist[v]:
                             dist[v] = nd
-                            if n == keys.shape[0]:
-                                keys, vals = heap_grow(keys, vals)
-                            heap_push(keys, vals, n, nd, v)
+                            keys, vals = heap_push_grow(keys, vals, n, nd, v)
                             n += 1
         for e in range(eptr[u], eptr[u + 1]):
             v = edst[e]
             nd = d + ew[e]
             if nd < dist[v]:
                 dist[v] = nd
-                if n == keys.shape[0]:
-                    keys, vals = heap_grow(keys, vals)
-                heap_push(keys, vals, n, nd, v)
+                keys, vals = heap_push_grow(keys, vals, n, nd, v)
                 n += 1
     return dist[:n_cells].reshape(nx, nz)
 
