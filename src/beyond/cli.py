@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import replace
 import sys
 from pathlib import Path
 
@@ -55,8 +56,6 @@ def cmd_scene(args) -> int:
 
 # ---- beyond generate ---------------------------------------------------------------------------
 def cmd_generate(args) -> int:
-    from dataclasses import replace
-
     from beyond.sim.episodes import generate_dataset
     from beyond.sim.splits import parse_seed_range
 
@@ -81,8 +80,6 @@ def cmd_demo(args) -> int:
     from beyond.sim.goals import view_point_array
     from beyond.sim.oracle_rollout import oracle_for
     from beyond.sim.visualize import TopDownCanvas, depth_image, instance_image, side_by_side
-
-    from dataclasses import replace
 
     cfg = _env_config(args)
     cfg = replace(cfg, sensor=replace(cfg.sensor, semantic=True))
@@ -117,8 +114,6 @@ def cmd_demo(args) -> int:
 def cmd_oracle(args) -> int:
     from beyond.sim.env import ObjectNavEnv
     from beyond.sim.oracle_rollout import run_oracle, summarize
-
-    from dataclasses import replace
 
     cfg = _env_config(args)
     # The oracle reads ground truth, not pixels: a tiny frame keeps the check fast.

@@ -7,9 +7,7 @@ from gymnasium.utils.env_checker import check_env
 
 import beyond  # noqa: F401  (registers the environment)
 from beyond.sim.config import EnvConfig, SensorConfig, TaskConfig
-from beyond.sim.dataset import ObjectNavDataset, ObjectNavEpisode
 from beyond.sim.env import ObjectNavEnv
-from beyond.sim.geometry import yaw_to_quaternion
 from beyond.sim.oracle_rollout import run_oracle, summarize
 
 from tests.conftest import SMALL, angle_close

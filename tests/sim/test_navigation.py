@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from beyond.sim.builder import SceneBuilder, single_room_scene, wall_with_gap_scene
+from beyond.sim.builder import single_room_scene, two_closed_rooms_scene, wall_with_gap_scene
 from beyond.sim.navigation import (
     AGENT_RADIUS, CONTACT_EPS, NavGrid, _label_components, is_navigable_point, move_forward, obstacle_rects,
 )
@@ -34,13 +34,6 @@ def cluttered_room(seed: int, n: int = 10, width: float = 8.0, depth: float = 6.
     return single_room_scene(width, depth, objects=objs)
 
 
-def two_closed_rooms():
-    b = SceneBuilder("two_rooms", 0, (-0.1, -0.1, 8.1, 4.1), 2.6)
-    b.add_room("bedroom", (0, 0, 4, 4))
-    b.add_room("office", (4, 0, 8, 4))
-    for w in ((0, 0, 8, 0), (0, 4, 8, 4), (0, 0, 0, 4), (8, 0, 8, 4), (4, 0, 4, 4)):
-        b.add_wall(*w)
-    return b.build()
 
 
 def seg_rect_dist(p, q, rect):
@@ -248,7 +241,7 @@ def test_navgrid_matches_exact_circle_test():
 
 
 def test_components_and_sampling():
-    g = NavGrid.build(two_closed_rooms())
+    g = NavGrid.build(two_closed_rooms_scene())
     assert len(g.component_sizes) == 2 and g.component_sizes.sum() == g.navigable.sum()
     a, b = g.component_at(2.0, 2.0), g.component_at(6.0, 2.0)
     assert a >= 0 and b >= 0 and a != b
@@ -404,7 +397,7 @@ def test_many_sources_is_min_of_parts():
 
 
 def test_unreachable_is_inf_and_bad_sources_raise():
-    g = NavGrid.build(two_closed_rooms())
+    g = NavGrid.build(two_closed_rooms_scene())
     f = g.distance_field([(2.0, 2.0)])
     assert f.distance(6.0, 2.0) == math.inf and f.distance(3.0, 2.0) == pytest.approx(1.0, rel=0.02)
     assert f.distance(100.0, 100.0) == math.inf

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from beyond.sim.builder import SceneBuilder, single_room_scene, wall_with_gap_scene
+from beyond.sim.builder import SceneBuilder, single_room_scene, two_closed_rooms_scene, wall_with_gap_scene
 from beyond.sim.navigation import NavGrid
 from beyond.sim.oracle import (
     MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT, GreedyOracle, apply_action, oracle_action_for,
@@ -106,12 +106,7 @@ def test_first_actions_and_stop():
 
 
 def test_unreachable_goal_stops():
-    b = SceneBuilder("two_rooms", 0, (-0.1, -0.1, 8.1, 4.1), 2.6)
-    b.add_room("bedroom", (0, 0, 4, 4))
-    b.add_room("office", (4, 0, 8, 4))
-    for w in ((0, 0, 8, 0), (0, 4, 8, 4), (0, 0, 0, 4), (8, 0, 8, 4), (4, 0, 4, 4)):
-        b.add_wall(*w)
-    g = NavGrid.build(b.build())
+    g = NavGrid.build(two_closed_rooms_scene())
     f = g.distance_field([(6.0, 2.0)])
     ep = GreedyOracle(g.scene, g, f).rollout(2.0, 2.0, 0.0)
     assert ep.actions == [STOP] and not ep.success and ep.spl == 0.0

@@ -184,10 +184,10 @@ def _assign_room_types(rooms: list[PlanRoom], rng: np.random.Generator) -> None:
         k = int(rng.integers(len(rest)))
         rooms[rest[k]].room_type = "kitchen"
         rest.pop(k)
-    extras = ["bedroom", "bathroom", "office", "dining_room", "gym", "bedroom"]
-    weights = np.array([3.0, 1.2, 1.2, 1.0, 0.8, 0.0])[:5]
+    extras = ["bedroom", "bathroom", "office", "dining_room", "gym"]
+    weights = np.array([3.0, 1.2, 1.2, 1.0, 0.8])
     for i in rest:
-        rooms[i].room_type = extras[int(rng.choice(5, p=weights / weights.sum()))]
+        rooms[i].room_type = extras[int(rng.choice(len(extras), p=weights / weights.sum()))]
 
 
 def _doors(rooms: list[PlanRoom], rng: np.random.Generator) -> list[Door]:

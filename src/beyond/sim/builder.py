@@ -84,3 +84,13 @@ def wall_with_gap_scene(width: float = 8.0, depth: float = 6.0, gap_z: tuple[flo
     if gap_z[1] < depth:
         b.add_wall(mid, gap_z[1] + h, mid, depth)
     return b.build()
+
+
+def two_closed_rooms_scene() -> Scene:
+    """Two 4 m x 4 m rooms side by side with no door between them (unreachable goals in tests)."""
+    b = SceneBuilder("two_rooms", 0, (-0.1, -0.1, 8.1, 4.1), 2.6)
+    b.add_room("bedroom", (0, 0, 4, 4))
+    b.add_room("office", (4, 0, 8, 4))
+    for w in ((0, 0, 8, 0), (0, 4, 8, 4), (0, 0, 0, 4), (8, 0, 8, 4), (4, 0, 4, 4)):
+        b.add_wall(*w)
+    return b.build()

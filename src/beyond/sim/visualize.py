@@ -6,8 +6,6 @@ import numpy as np
 
 from beyond.sim.topdown import topdown_image
 
-INSTANCE_GOLDEN = 0.618033988749895
-
 
 def depth_image(depth: np.ndarray) -> np.ndarray:
     """A normalised depth frame (H, W[, 1]) in [0, 1] as grey RGB, near = bright."""
