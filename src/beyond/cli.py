@@ -144,7 +144,9 @@ def cmd_eval(args) -> int:
     from beyond.eval.results import render_table, results_json, summarize
     from beyond.eval.runner import eval_dataset, evaluate, parse_shard
 
-    agents = list(args.agent)
+    from beyond.agents.factory import with_perception
+
+    agents = [with_perception(name, args.perception) for name in args.agent]
     for name in agents:
         build_agent(name, args.seed)  # unknown names: ValueError, exit 2, before any work
     if len(set(agents)) != len(agents):
@@ -258,6 +260,63 @@ def _call_with_supported(fn, **kwargs):
     return fn(**{k: v for k, v in kwargs.items() if k in params})
 
 
+# ---- beyond seg-data / train-seg / eval-seg ----------------------------------------------------
+def cmd_seg_data(args) -> int:
+    import math
+
+    from beyond.perception.seg_data import SegDataConfig, generate_seg_data
+
+    if args.frames < 1:
+        raise ValueError(f"--frames must be >= 1, got {args.frames}")
+    per_scene = min(args.frames_per_scene, args.frames)
+    cfg = SegDataConfig(split=args.split, num_scenes=math.ceil(args.frames / per_scene), first_scene=args.first_scene,
+                        frames_per_scene=per_scene, scenes_per_shard=args.scenes_per_shard, scale=args.scale,
+                        seed=args.seed, sensor=_env_config(args).sensor)
+    out = generate_seg_data(cfg, args.out, progress=not args.quiet, workers=args.workers)
+    print(f"{cfg.num_scenes * cfg.frames_per_scene} frames of {cfg.num_scenes} {cfg.split} scenes "
+          f"({cfg.frame_shape[1]}x{cfg.frame_shape[0]}) in {out}")
+    return 0
+
+
+DEFAULT_SEG_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "segmentation.yaml"
+
+
+def _train_seg_config(args):
+    from beyond.perception.train_seg import TrainSegConfig
+
+    path = args.config if args.config else (DEFAULT_SEG_CONFIG if DEFAULT_SEG_CONFIG.is_file() else None)
+    overrides = list(args.set or [])
+    for key in ("train_data", "val_data", "steps", "seed"):
+        value = getattr(args, key, None)
+        if value is not None:
+            overrides.append(f"{key}={value}")
+    return load_config(TrainSegConfig, path, overrides)
+
+
+def cmd_train_seg(args) -> int:
+    from beyond.perception.train_seg import train_segmentation
+
+    cfg = _train_seg_config(args)
+    result = train_segmentation(cfg, args.out, device=args.device, progress=not args.quiet)
+    if result["finished"]:
+        print(f"done: {args.out}/model.pt (step {result['step']}, val mIoU {result.get('miou', float('nan')):.3f})")
+    else:
+        print(f"stopped at step {result['step']}; rerun the same command to resume")
+    return 0
+
+
+def cmd_eval_seg(args) -> int:
+    from beyond.perception.seg_eval import evaluate_segmentation, render_seg_table
+
+    result = evaluate_segmentation(args.data, weights=args.weights, threshold=args.threshold,
+                                   max_frames=args.frames, progress=not args.quiet, label_scale=args.label_scale)
+    if args.json:
+        print(json.dumps({k: v for k, v in result.items() if k != "confusion"}))
+    else:
+        render_seg_table(result)
+    return 0
+
+
 def cmd_bench(args) -> int:
     if args.target == "sim":
         from beyond.sim.bench import bench_sim
@@ -267,6 +326,10 @@ def cmd_bench(args) -> int:
         from beyond.mapping.bench import bench_map
 
         result = _call_with_supported(bench_map, **({"frames": 10, "repeats": 1} if args.quick else {}))
+    elif args.target == "seg":
+        from beyond.perception.bench import bench_seg
+
+        result = bench_seg(repeats=10 if args.quick else 50)
     elif args.target == "plan":
         from beyond.planning.bench import bench_plan
 
@@ -319,8 +382,46 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config_args(s)
     s.set_defaults(func=cmd_oracle)
 
+    s = sub.add_parser("seg-data", help="render RGB-D frames with ground-truth category masks (segmentation data)")
+    s.add_argument("--split", required=True, choices=["train", "val", "test"])
+    s.add_argument("--frames", type=int, required=True, help="number of frames (rounded up to whole scenes)")
+    s.add_argument("--frames-per-scene", type=int, default=100)
+    s.add_argument("--first-scene", type=int, default=0, help="index of the first scene within the split")
+    s.add_argument("--scenes-per-shard", type=int, default=5)
+    s.add_argument("--scale", type=int, default=1,
+                   help="store frames downsampled by this factor (default 1: the challenge's resolution)")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--workers", type=int, default=1, help="rendering processes")
+    s.add_argument("--out", required=True, help="output directory (a rerun completes it)")
+    s.add_argument("--quiet", action="store_true")
+    _add_config_args(s)
+    s.set_defaults(func=cmd_seg_data)
+
+    s = sub.add_parser("train-seg", help="train the segmentation network (seeded, resumable, TensorBoard)")
+    s.add_argument("--config", help="YAML config (default: configs/segmentation.yaml)")
+    s.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config value (repeatable)")
+    s.add_argument("--train-data", dest="train_data", help="data set from 'beyond seg-data --split train'")
+    s.add_argument("--val-data", dest="val_data", help="data set from 'beyond seg-data --split val'")
+    s.add_argument("--steps", type=int)
+    s.add_argument("--seed", type=int)
+    s.add_argument("--device", default="auto", help="cpu, cuda or auto (default: cuda if available)")
+    s.add_argument("--out", default="runs/seg", help="run directory (a rerun resumes it; default runs/seg)")
+    s.add_argument("--quiet", action="store_true")
+    s.set_defaults(func=cmd_train_seg)
+
+    s = sub.add_parser("eval-seg", help="segmentation figures on a data set: mIoU and per-category IoU")
+    s.add_argument("--data", required=True, help="data set from 'beyond seg-data --split val'")
+    s.add_argument("--weights", help="weights file (default: the shipped model)")
+    s.add_argument("--threshold", type=float, default=0.55, help="confidence below which pixels are unlabelled")
+    s.add_argument("--frames", type=int, help="only the first N frames")
+    s.add_argument("--label-scale", type=int, dest="label_scale",
+                   help="threshold at frame size / this (default: the perception's)")
+    s.add_argument("--json", action="store_true")
+    s.add_argument("--quiet", action="store_true")
+    s.set_defaults(func=cmd_eval_seg)
+
     s = sub.add_parser("bench", help="benchmarks, printed as JSON")
-    s.add_argument("target", choices=["sim", "map", "plan"])
+    s.add_argument("target", choices=["sim", "map", "plan", "seg"])
     s.add_argument("--json", action="store_true", help="one JSON object on one line")
     s.add_argument("--frames", type=int, default=300, help="frames per measurement (sim)")
     s.add_argument("--quick", action="store_true", help="fewer repeats (for tests)")
@@ -329,6 +430,9 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("eval", help="evaluate agents on episodes (resumable, parallel): success, SPL, SoftSPL, DTG")
     s.add_argument("--agent", action="append", required=True,
                    help="agent to evaluate: random, oracle or frontier (repeatable; all on the same episodes)")
+    s.add_argument("--perception", choices=["gt", "learned"], default="gt",
+                   help="segmentation of the agents that map categories: the simulator's ground truth (gt, "
+                        "default) or the shipped network (learned); results go to <agent>+learned.jsonl")
     s.add_argument("--split", choices=["train", "val", "test"],
                    help="split of the generated episodes (default: the config's); with --dataset, a check")
     s.add_argument("--episodes", type=int, help="only the first N episodes")

@@ -150,3 +150,11 @@ def test_compiled_scene_floor_raster_is_exact():
     for o in s.objects:
         assert ids[o.instance_id] == o.task_id
     assert np.count_nonzero(ids >= 0) == sum(o.task_id >= 0 for o in s.objects)
+
+
+def test_a_shared_wall_just_long_enough_for_a_door():
+    """Seed 165: the snapped door width used to leave a negative range for the door's start."""
+    scene = generate_apartment(165, "train")
+    assert len(scene.rooms) >= 3
+    grid = NavGrid.build(scene)
+    assert grid.component_sizes.max() > 0.9 * grid.navigable.sum()

@@ -8,11 +8,39 @@ from __future__ import annotations
 from beyond.agents.base import Agent
 
 AGENT_NAMES = ("random", "oracle", "frontier")
+PERCEPTIONS = ("gt", "learned")
+# Agents that segment the RGB frame; "<name>+learned" is the agent with learned segmentation.
+PERCEIVING_AGENTS = ("frontier",)
+
+
+def with_perception(name: str, perception: str) -> str:
+    """The agent spec of ``name`` with ``perception`` ("gt" or "learned"); agents that do not
+    segment (random, the oracle) are returned unchanged."""
+    if perception not in PERCEPTIONS:
+        raise ValueError(f"unknown perception {perception!r}; expected one of {', '.join(PERCEPTIONS)}")
+    return f"{name}+learned" if perception == "learned" and name in PERCEIVING_AGENTS else name
+
+
+def build_perception(perception: str):
+    if perception == "gt":
+        from beyond.perception.ground_truth import GroundTruthPerception
+
+        return GroundTruthPerception()
+    if perception == "learned":
+        from beyond.perception.learned import LearnedPerception
+
+        return LearnedPerception()
+    raise ValueError(f"unknown perception {perception!r}; expected one of {', '.join(PERCEPTIONS)}")
 
 
 def build_agent(name: str, seed: int = 0) -> Agent:
-    """A fresh agent called ``name`` (one of ``AGENT_NAMES``); ``seed`` seeds agents that draw
-    random numbers (the others ignore it)."""
+    """A fresh agent called ``name``: one of ``AGENT_NAMES``, or ``"<agent>+learned"`` for an
+    agent of ``PERCEIVING_AGENTS`` with learned segmentation (default: ground-truth labels).
+    ``seed`` seeds agents that draw random numbers (the others ignore it)."""
+    name, _, perception = name.partition("+")
+    if perception and (name not in PERCEIVING_AGENTS or perception != "learned"):
+        raise ValueError(f"unknown agent {name + '+' + perception!r}; '+learned' applies to "
+                         f"{', '.join(PERCEIVING_AGENTS)}")
     if name == "random":
         from beyond.agents.random_agent import RandomAgent
 
@@ -28,5 +56,5 @@ def build_agent(name: str, seed: int = 0) -> Agent:
             if e.name != "beyond.agents.frontier":
                 raise
             raise ValueError("agent 'frontier' is not available yet (beyond.agents.frontier is missing)") from e
-        return FrontierAgent()
+        return FrontierAgent(perception=build_perception(perception or "gt"))
     raise ValueError(f"unknown agent {name!r}; expected one of {', '.join(AGENT_NAMES)}")

@@ -249,6 +249,9 @@ _WORKER_ERROR: BaseException | None = None
 
 def _worker_init(kwargs: dict) -> None:
     global _WORKER, _WORKER_ERROR
+    import torch
+
+    torch.set_num_threads(1)  # one process per core: intra-op threads would only oversubscribe
     try:
         _WORKER = EpisodeRunner(**kwargs)
     except Exception as e:  # noqa: BLE001 - reported by the first task, with its message

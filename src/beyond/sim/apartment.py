@@ -221,7 +221,8 @@ def _doors(rooms: list[PlanRoom], rng: np.random.Generator) -> list[Door]:
     for i, j, (axis, line, lo, hi) in chosen:
         w = snap(rng.uniform(*DOOR_WIDTH))
         w = min(w, snap(hi - lo - 0.5))
-        start = snap(rng.uniform(lo + 0.25, hi - 0.25 - w))
+        # snap() may round w up past the room left for it: then the door starts at the margin.
+        start = snap(rng.uniform(lo + 0.25, max(lo + 0.25, hi - 0.25 - w)))
         doors.append(Door((i, j), axis, line, start, start + w, snap(rng.uniform(2.0, 2.15))))
     return doors
 

@@ -1,0 +1,103 @@
+"""Learned segmentation behind the Perception interface: RGB-D observation -> task-id labels.
+
+The frame is area-averaged by the network's ``input_scale`` (640x480 -> 160x120) and segmented;
+the logits are bilinearly upsampled to the frame's resolution divided by ``label_scale``, turned
+into probabilities and thresholded there (pixels whose best class probability is below
+``threshold`` are unlabelled, as in the paper), and the labels are repeated back to the frame's
+resolution.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.nn import functional as F
+
+from beyond.perception.base import Perception
+from beyond.perception.seg_metrics import DEFAULT_THRESHOLD, labels_from_probabilities
+from beyond.perception.seg_model import SegmentationNet
+from beyond.perception.seg_weights import SHIPPED_WEIGHTS, load_weights
+
+
+def check_frame(rgb, depth, scale: int) -> tuple[np.ndarray, np.ndarray]:
+    """Validated (H, W, 3) uint8 RGB and (H, W) float32 depth; errors name the problem."""
+    rgb = np.asarray(rgb)
+    depth = np.asarray(depth)
+    if rgb.ndim != 3 or rgb.shape[2] != 3:
+        raise ValueError(f"rgb must have shape (H, W, 3), got {rgb.shape}")
+    if rgb.dtype != np.uint8:
+        raise ValueError(f"rgb must be uint8, got {rgb.dtype}")
+    if depth.ndim == 3 and depth.shape[2] == 1:
+        depth = depth[..., 0]
+    if depth.shape != rgb.shape[:2]:
+        raise ValueError(f"depth shape {depth.shape} does not match rgb {rgb.shape[:2]}")
+    if depth.dtype.kind != "f":
+        raise ValueError(f"depth must be a float array (normalised to [0, 1]), got {depth.dtype}")
+    if not np.isfinite(depth).all():
+        raise ValueError("depth contains NaN or inf")
+    h, w = rgb.shape[:2]
+    if h % scale or w % scale:
+        raise ValueError(f"frame size {w}x{h} must be a multiple of the network's input scale {scale}")
+    return rgb, depth.astype(np.float32, copy=False)
+
+
+def network_input(rgb: np.ndarray, depth: np.ndarray, scale: int, in_channels: int) -> torch.Tensor:
+    """(1, C, H/scale, W/scale) float tensor: RGB in [0, 1] (+ depth), area-averaged by ``scale``."""
+    x = torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1).float().mul_(1.0 / 255.0)
+    if in_channels == 4:
+        x = torch.cat([x, torch.from_numpy(depth)[None]], 0)
+    x = x[None]
+    if scale > 1:
+        x = F.avg_pool2d(x, scale)
+    return x
+
+
+@lru_cache(maxsize=4)
+def cached_weights(path: str) -> SegmentationNet:
+    """The model of a weights file, loaded once per process (agents are built per episode; the
+    model is only ever run in inference mode, so they can share it)."""
+    model, _ = load_weights(path)
+    return model.to(memory_format=torch.channels_last)
+
+
+class LearnedPerception(Perception):
+    """The shipped segmentation network (or the weights at ``weights``) as a Perception."""
+
+    def __init__(self, weights: str | Path | None = None, threshold: float = DEFAULT_THRESHOLD,
+                 device: str = "cpu", model: SegmentationNet | None = None, label_scale: int | None = None):
+        if not 0.0 <= threshold <= 1.0:
+            raise ValueError(f"threshold must be in [0, 1], got {threshold}")
+        if model is None:
+            model = cached_weights(str(Path(weights if weights is not None else SHIPPED_WEIGHTS).resolve()))
+        self.device = torch.device(device)
+        self.model = model.eval().to(self.device).to(memory_format=torch.channels_last)
+        self.threshold = float(threshold)
+        self.scale = model.config.input_scale
+        self.label_scale = self.scale if label_scale is None else int(label_scale)
+        if self.label_scale < 1 or self.scale % self.label_scale:
+            raise ValueError(f"label_scale must divide the network's input scale {self.scale}, got {label_scale}")
+
+    def probabilities(self, rgb, depth) -> torch.Tensor:
+        """(num_classes, H/label_scale, W/label_scale) class probabilities of one frame."""
+        rgb, depth = check_frame(rgb, depth, self.scale)
+        x = network_input(rgb, depth, self.scale, self.model.config.in_channels).to(self.device)
+        with torch.inference_mode():
+            logits = self.model(x.contiguous(memory_format=torch.channels_last)).float()
+            if self.label_scale != self.scale:
+                size = (rgb.shape[0] // self.label_scale, rgb.shape[1] // self.label_scale)
+                logits = F.interpolate(logits, size=size, mode="bilinear", align_corners=False)
+            return torch.softmax(logits[0], dim=0)
+
+    def labels(self, observations: dict) -> np.ndarray:
+        if "rgb" not in observations or "depth" not in observations:
+            raise KeyError("LearnedPerception needs the 'rgb' and 'depth' sensors")
+        probs = self.probabilities(observations["rgb"], observations["depth"])
+        low = labels_from_probabilities(probs.cpu().numpy(), self.threshold)
+        s = self.label_scale
+        if s == 1:
+            return low
+        # Nearest-neighbour back to the frame's resolution: each low-res pixel covers an s x s block.
+        return np.repeat(np.repeat(low, s, axis=0), s, axis=1)

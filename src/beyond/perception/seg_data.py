@@ -1,0 +1,321 @@
+"""Segmentation data: RGB-D frames of the simulator with their ground-truth category masks.
+
+Frames are rendered with the challenge's camera (640x480, 79 deg HFOV, 0.88 m) from three kinds
+of pose, so that goal objects are well represented:
+
+- ``random``: a uniformly drawn navigable cell, any heading;
+- ``view_point``: one of a goal object's view points (within 1 m of it), facing it;
+- ``near_object``: a navigable cell 1-4 m from a goal object, facing it.
+
+The category of the object is drawn uniformly among those present in the scene (rare categories
+are not drowned out by chairs). Headings get +-25 deg of jitter, the camera pitch is drawn from
+{0, +-30, +-60} deg (the agent's LOOK_UP / LOOK_DOWN settings).
+
+A data set is a directory: ``meta.json`` (format ``beyond-segdata-v1``, the config, one entry
+per shard) and ``shard_XXXXX.npz`` files holding ``rgb`` uint8 (N, H, W, 3), ``depth`` float16
+(N, H, W) normalised to [0, 1] exactly like the depth sensor, ``labels`` int8 (N, H, W) task ids
+(-1 = no goal category) and ``poses`` float32 (N, 5): scene seed, x, z, yaw, pitch. ``scale``
+> 1 stores frames area-averaged by that factor (labels: the pixel at each block's centre), the
+input resolution of the network, so that a training set fits in memory; ``scale`` 1 keeps the
+challenge's resolution. Shards are written atomically and a rerun skips the complete ones.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing
+import os
+import zipfile
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from beyond.sim.assets import load_assets, scene_id_for
+from beyond.sim.config import SensorConfig
+from beyond.sim.goals import object_view_points
+from beyond.sim.renderer import Renderer
+from beyond.sim.splits import split_seeds
+
+FORMAT = "beyond-segdata-v1"
+POSE_KINDS = ("random", "view_point", "near_object")
+ARRAYS = ("rgb", "depth", "labels", "poses")
+PITCHES_DEG = (0.0, 30.0, -30.0, 60.0, -60.0)
+PITCH_PROBS = (0.6, 0.15, 0.15, 0.05, 0.05)
+
+
+@dataclass(frozen=True)
+class SegDataConfig:
+    split: str = "train"
+    num_scenes: int = 200
+    first_scene: int = 0
+    frames_per_scene: int = 100
+    scenes_per_shard: int = 10
+    scale: int = 1  # store frames downsampled by this factor (1 = the challenge's resolution)
+    pose_mix: tuple[float, float, float] = (0.4, 0.3, 0.3)  # random, view_point, near_object
+    seed: int = 0
+    sensor: SensorConfig = field(default_factory=SensorConfig)
+
+    def __post_init__(self):
+        split_seeds(self.split, self.num_scenes, self.first_scene)  # validates the range
+        if self.frames_per_scene < 1 or self.scenes_per_shard < 1:
+            raise ValueError("frames_per_scene and scenes_per_shard must be >= 1")
+        if self.scale < 1 or self.sensor.width % self.scale or self.sensor.height % self.scale:
+            raise ValueError(f"scale {self.scale} must be >= 1 and divide the resolution "
+                             f"{self.sensor.width}x{self.sensor.height}")
+        mix = np.asarray(self.pose_mix, dtype=float)
+        if mix.shape != (3,) or (mix < 0).any() or not math.isclose(mix.sum(), 1.0, abs_tol=1e-6):
+            raise ValueError(f"pose_mix must be 3 non-negative fractions summing to 1, got {self.pose_mix}")
+
+    @property
+    def seeds(self) -> list[int]:
+        return split_seeds(self.split, self.num_scenes, self.first_scene)
+
+    @property
+    def frame_shape(self) -> tuple[int, int]:
+        return self.sensor.height // self.scale, self.sensor.width // self.scale
+
+
+def downsample_frame(rgb: np.ndarray, depth: np.ndarray, labels: np.ndarray, scale: int):
+    """Area-average RGB (..., H, W, 3) and depth (..., H, W) by ``scale``; labels (..., H, W)
+    take the pixel at each block's centre. Leading dimensions (a batch of frames) are kept."""
+    if scale == 1:
+        return rgb, depth, labels
+    *lead, hh, ww = depth.shape
+    h, w = hh // scale, ww // scale
+    rgb_s = rgb.reshape(*lead, h, scale, w, scale, 3).mean(axis=(-4, -2), dtype=np.float32)
+    depth_s = depth.reshape(*lead, h, scale, w, scale).mean(axis=(-3, -1), dtype=np.float32)
+    lab_s = labels[..., scale // 2::scale, scale // 2::scale]
+    return np.rint(rgb_s).astype(np.uint8), depth_s, np.ascontiguousarray(lab_s)
+
+
+def normalised_depth(depth_m: np.ndarray, sensor: SensorConfig) -> np.ndarray:
+    """What the depth sensor returns (clipped to [min, max], normalised if configured)."""
+    d = np.clip(depth_m, sensor.min_depth, sensor.max_depth).astype(np.float32)
+    if sensor.normalize_depth:
+        d = (d - sensor.min_depth) / (sensor.max_depth - sensor.min_depth)
+    return d
+
+
+def _facing(x, z, tx, tz) -> float:
+    # The simulator's heading convention (see beyond.sim.goals): yaw 0 looks along -z.
+    return math.atan2(-(tx - x), -(tz - z))
+
+
+def scene_poses(assets, n: int, rng: np.random.Generator, pose_mix) -> list[tuple[str, float, float, float, float]]:
+    """``n`` camera poses (kind, x, z, yaw, pitch) in one scene."""
+    nav = np.argwhere(assets.navgrid.navigable)
+    if len(nav) == 0:
+        raise ValueError(f"scene {assets.scene.scene_id} has no navigable cell")
+    goal_objects: dict[str, list] = {}
+    for obj in assets.scene.objects:
+        if obj.task_id >= 0:
+            goal_objects.setdefault(obj.category, []).append(obj)
+    categories = sorted(goal_objects)
+    vp_cache: dict[int, list] = {}
+    res = assets.navgrid.resolution
+    ox, oz = assets.navgrid.origin
+    cx_all = ox + (nav[:, 0] + 0.5) * res
+    cz_all = oz + (nav[:, 1] + 0.5) * res
+    poses = []
+    kinds = rng.choice(3, size=n, p=np.asarray(pose_mix, dtype=float))
+    for kind in kinds:
+        pitch = math.radians(float(rng.choice(PITCHES_DEG, p=PITCH_PROBS)))
+        jitter = math.radians(float(rng.uniform(-25.0, 25.0)))
+        pose = None
+        if kind > 0 and categories:
+            obj = rng.choice(goal_objects[categories[int(rng.integers(len(categories)))]])
+            x0, z0, x1, z1 = obj.footprint()
+            tx, tz = (x0 + x1) / 2, (z0 + z1) / 2
+            if kind == 1:
+                if obj.instance_id not in vp_cache:
+                    vp_cache[obj.instance_id] = object_view_points(assets, obj)
+                vps = vp_cache[obj.instance_id]
+                if vps:
+                    vp = vps[int(rng.integers(len(vps)))]
+                    x, z = vp.position[0], vp.position[2]
+                    pose = ("view_point", x, z, _facing(x, z, tx, tz) + jitter, pitch)
+            else:
+                dx = np.maximum(np.maximum(x0 - cx_all, cx_all - x1), 0.0)
+                dz = np.maximum(np.maximum(z0 - cz_all, cz_all - z1), 0.0)
+                d = np.hypot(dx, dz)
+                ok = np.flatnonzero((d >= 1.0) & (d <= 4.0))
+                if len(ok):
+                    k = int(ok[rng.integers(len(ok))])
+                    x, z = float(cx_all[k]), float(cz_all[k])
+                    pose = ("near_object", x, z, _facing(x, z, tx, tz) + jitter, pitch)
+        if pose is None:
+            k = int(rng.integers(len(nav)))
+            pose = ("random", float(cx_all[k]), float(cz_all[k]), float(rng.uniform(-math.pi, math.pi)), pitch)
+        poses.append(pose)
+    return poses
+
+
+def render_scene_frames(seed: int, config: SegDataConfig) -> dict[str, np.ndarray]:
+    """All frames of one scene (deterministic in (config.seed, scene seed))."""
+    sensor = config.sensor
+    assets = load_assets(scene_id_for(seed))
+    rng = np.random.default_rng([config.seed, seed])
+    poses = scene_poses(assets, config.frames_per_scene, rng, config.pose_mix)
+    renderer = Renderer(assets.compiled, sensor.width, sensor.height, sensor.hfov)
+    h, w = config.frame_shape
+    n = len(poses)
+    out = {"rgb": np.empty((n, h, w, 3), np.uint8), "depth": np.empty((n, h, w), np.float16),
+           "labels": np.empty((n, h, w), np.int8), "poses": np.empty((n, 5), np.float32)}
+    for i, (_, x, z, yaw, pitch) in enumerate(poses):
+        frame = renderer.render(np.array([x, sensor.sensor_height, z]), yaw, pitch)
+        labels = assets.compiled.instance_task_id[frame.instance]
+        rgb, depth, lab = downsample_frame(frame.rgb, normalised_depth(frame.depth, sensor), labels, config.scale)
+        out["rgb"][i], out["depth"][i], out["labels"][i] = rgb, depth, lab
+        out["poses"][i] = (seed, x, z, yaw, pitch)
+    return out
+
+
+def _config_dict(config: SegDataConfig) -> dict:
+    d = asdict(config)
+    d["pose_mix"] = list(config.pose_mix)
+    return d
+
+
+def shard_name(index: int) -> str:
+    return f"shard_{index:05d}.npz"
+
+
+def _render_shard(args) -> int:
+    """Renders and writes (atomically) one shard; returns its frame count. Runs in the workers,
+    so that frames never travel between processes."""
+    out, gi, group, config = args
+    parts = [render_scene_frames(seed, config) for seed in group]
+    arrays = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    tmp = out / (shard_name(gi) + ".tmp")
+    with open(tmp, "wb") as f:
+        np.savez_compressed(f, **arrays)
+    os.replace(tmp, out / shard_name(gi))
+    return len(arrays["labels"])
+
+
+def generate_seg_data(config: SegDataConfig, out: str | Path, progress: bool = True, workers: int = 1) -> Path:
+    """Writes (or completes) the data set ``out``, one shard per ``scenes_per_shard`` scenes,
+    rendered by ``workers`` processes; returns its directory. The frames do not depend on
+    ``workers``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    meta_path = out / "meta.json"
+    cfg = _config_dict(config)
+    seeds = config.seeds
+    groups = [seeds[i:i + config.scenes_per_shard] for i in range(0, len(seeds), config.scenes_per_shard)]
+    if meta_path.exists():
+        meta = json.loads(meta_path.read_text())
+        if meta.get("config") != cfg:
+            raise ValueError(f"{out} holds a segmentation data set made with another config; "
+                             "choose another directory")
+    else:
+        meta = {"format": FORMAT, "config": cfg, "shards": {}}
+    bar = tqdm(total=len(seeds) * config.frames_per_scene, desc=f"seg-data {config.split}", unit="frame",
+               disable=not progress)
+    todo = []
+    for gi, group in enumerate(groups):
+        name = shard_name(gi)
+        if name in meta["shards"] and (out / name).exists():
+            bar.update(meta["shards"][name]["frames"])
+        else:
+            todo.append(gi)
+    jobs = [(out, gi, groups[gi], config) for gi in todo]
+    if workers > 1 and len(jobs) > 1:
+        pool = multiprocessing.get_context("spawn").Pool(min(workers, len(jobs)))
+        results = pool.imap(_render_shard, jobs)
+    else:
+        pool, results = None, map(_render_shard, jobs)
+    try:
+        for gi, frames in zip(todo, results):
+            meta["shards"][shard_name(gi)] = {"frames": int(frames), "scenes": [int(s) for s in groups[gi]]}
+            tmp_meta = out / "meta.json.tmp"
+            tmp_meta.write_text(json.dumps(meta, indent=1))
+            os.replace(tmp_meta, meta_path)
+            bar.update(frames)
+    finally:
+        if pool is not None:
+            pool.terminate()
+    bar.close()
+    return out
+
+
+def read_meta(directory: str | Path) -> dict:
+    directory = Path(directory)
+    path = directory / "meta.json"
+    if not path.is_file():
+        raise FileNotFoundError(f"{directory} is not a segmentation data set (no meta.json); "
+                                "make one with 'beyond seg-data'")
+    try:
+        meta = json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{path} is not valid JSON: {e}") from None
+    if meta.get("format") != FORMAT:
+        raise ValueError(f"{path}: format {meta.get('format')!r}, expected {FORMAT!r}")
+    return meta
+
+
+def _load_shard(directory: Path, name: str, frames: int, scale: int) -> dict[str, np.ndarray]:
+    path = directory / name
+    try:
+        with np.load(path) as z:
+            part = {k: z[k] for k in ARRAYS}
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
+        raise ValueError(f"shard {path} is missing or corrupt ({e}); delete it and rerun 'beyond seg-data'") from None
+    n = len(part["labels"])
+    if n != frames or any(len(v) != n for v in part.values()):
+        raise ValueError(f"shard {path} has inconsistent frame counts")
+    if scale > 1:
+        chunks = [downsample_frame(part["rgb"][i:i + 64], part["depth"][i:i + 64].astype(np.float32),
+                                   part["labels"][i:i + 64], scale) for i in range(0, n, 64)]
+        part["rgb"] = np.concatenate([c[0] for c in chunks])
+        part["depth"] = np.concatenate([c[1] for c in chunks]).astype(np.float16)
+        part["labels"] = np.concatenate([c[2] for c in chunks])
+    return part
+
+
+def load_seg_data(directory: str | Path, scale: int = 1, max_frames: int | None = None,
+                  cache: bool = True) -> dict[str, np.ndarray]:
+    """The frames of a data set (the first ``max_frames``, or all), further downsampled by
+    ``scale`` if asked. Returns ``rgb`` uint8, ``depth`` float16, ``labels`` int8 and ``poses``
+    float32. Shards are decompressed by two threads; with ``cache`` the downsampled whole data set
+    is kept (uncompressed) in ``cache_scale<scale>.npz`` beside the shards, so that the next
+    training run loads in seconds instead of minutes."""
+    directory = Path(directory)
+    meta = read_meta(directory)
+    names = sorted(meta["shards"])
+    if max_frames is not None:
+        keep, total = [], 0
+        for name in names:
+            if total >= max_frames:
+                break
+            keep.append(name)
+            total += meta["shards"][name]["frames"]
+        names = keep
+    if not names:
+        raise ValueError(f"{directory} has no complete shard")
+    cache_path = directory / f"cache_scale{scale}.npz"
+    key = json.dumps({n: meta["shards"][n] for n in names}, sort_keys=True)
+    data = None
+    if cache and scale > 1 and cache_path.is_file():
+        try:
+            with np.load(cache_path) as z:
+                if str(z["key"]) == key:
+                    data = {k: z[k] for k in ARRAYS}
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+            data = None  # a damaged cache is rebuilt from the shards, which are the data
+    if data is None:
+        with ThreadPoolExecutor(2) as pool:
+            parts = list(pool.map(lambda n: _load_shard(directory, n, meta["shards"][n]["frames"], scale), names))
+        data = {k: np.concatenate([p[k] for p in parts]) for k in ARRAYS}
+        if cache and scale > 1:
+            tmp = cache_path.with_name(cache_path.name + ".tmp")
+            with open(tmp, "wb") as f:
+                np.savez(f, key=np.array(key), **data)
+            os.replace(tmp, cache_path)
+    if max_frames is not None:
+        data = {k: v[:max_frames] for k, v in data.items()}
+    return data

@@ -1,0 +1,254 @@
+"""Training the segmentation network (``beyond train-seg``), top to bottom in one loop.
+
+Every step draws ``batch_size`` frames with a seeded numpy generator (and a horizontal flip for
+half of them), takes one AdamW step on the class-weighted cross-entropy and sets the learning
+rate from the step number alone (linear warm-up, then cosine to zero). Everything the next step
+depends on (weights, optimizer moments, generator state, step) is in the checkpoint, written
+atomically every ``checkpoint_every`` steps, so a resumed run continues exactly where it stopped
+(same weights as an uninterrupted run, bit for bit on the same machine and thread count).
+
+The run directory holds ``checkpoint.pt`` (resume), ``model.pt`` (the final weights, in the
+shipped format), ``metrics.jsonl`` (one line per evaluation) and TensorBoard event files.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.nn import functional as F
+from tqdm import tqdm
+
+from beyond.perception.seg_data import load_seg_data, read_meta
+from beyond.perception.seg_metrics import DEFAULT_THRESHOLD, confusion_matrix, iou_per_class, mean_iou
+from beyond.perception.seg_model import SegmentationNet, SegModelConfig
+from beyond.perception.seg_weights import atomic_torch_save, model_from_state, read_torch_file, save_weights
+from beyond.sim.categories import CATEGORY_NAMES
+
+CHECKPOINT_FORMAT = "beyond-seg-train-v1"
+
+
+@dataclass(frozen=True)
+class TrainSegConfig:
+    train_data: str = "data/seg/train"
+    val_data: str = "data/seg/val"
+    steps: int = 6000
+    batch_size: int = 16
+    lr: float = 3e-3
+    weight_decay: float = 1e-4
+    warmup_steps: int = 200
+    class_weight_power: float = 0.3  # class weights (f_background / f_class) ** power, capped
+    max_class_weight: float = 5.0
+    flip: bool = True
+    eval_every: int = 500
+    checkpoint_every: int = 200
+    val_frames: int = 300  # frames of the val set scored during training (0 = none)
+    max_train_frames: int = 0  # 0 = all
+    threshold: float = DEFAULT_THRESHOLD
+    seed: int = 0
+    model: SegModelConfig = field(default_factory=SegModelConfig)
+
+    def __post_init__(self):
+        for name in ("steps", "batch_size", "eval_every", "checkpoint_every"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not (self.lr > 0 and self.weight_decay >= 0 and self.warmup_steps >= 0):
+            raise ValueError("lr must be > 0, weight_decay and warmup_steps >= 0")
+        if self.val_frames < 0 or self.max_train_frames < 0 or self.class_weight_power < 0:
+            raise ValueError("val_frames, max_train_frames and class_weight_power must be >= 0")
+        if not 0.0 <= self.threshold <= 1.0:
+            raise ValueError(f"threshold must be in [0, 1], got {self.threshold}")
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["model"] = self.model.to_dict()
+        return d
+
+
+def lr_at(step: int, config: TrainSegConfig) -> float:
+    """Learning rate of ``step`` (0-based): linear warm-up, then cosine decay to zero."""
+    if step < config.warmup_steps:
+        return config.lr * (step + 1) / config.warmup_steps
+    span = max(config.steps - config.warmup_steps, 1)
+    return 0.5 * config.lr * (1.0 + math.cos(math.pi * min(step - config.warmup_steps, span) / span))
+
+
+def class_weights(labels: np.ndarray, num_classes: int, power: float, cap: float) -> np.ndarray:
+    """(num_classes,) float32 loss weights: (f_background / f_c) ** power, capped at ``cap``,
+    background 1, classes absent from the data 1."""
+    counts = np.bincount(labels.ravel().astype(np.int64) + 1, minlength=num_classes).astype(np.float64)
+    freq = counts / max(counts.sum(), 1)
+    w = np.ones(num_classes)
+    present = freq > 0
+    w[present] = np.minimum((freq[0] / freq[present]) ** power, cap) if freq[0] > 0 else 1.0
+    w[0] = 1.0
+    return w.astype(np.float32)
+
+
+def network_data(directory: str, scale: int, max_frames: int | None = None) -> dict[str, np.ndarray]:
+    """A data set at the network's input resolution (frames stored at a finer scale are
+    area-averaged on loading)."""
+    meta = read_meta(directory)
+    stored = int(meta["config"]["scale"])
+    if scale % stored:
+        raise ValueError(f"{directory} is stored at scale {stored}; the network needs scale {scale}")
+    return load_seg_data(directory, scale=scale // stored, max_frames=max_frames)
+
+
+def make_batch(data: dict, idx: np.ndarray, flip: np.ndarray, in_channels: int, device) -> tuple:
+    rgb = torch.from_numpy(data["rgb"][idx]).permute(0, 3, 1, 2).float().div_(255.0)
+    parts = [rgb]
+    if in_channels == 4:
+        parts.append(torch.from_numpy(data["depth"][idx].astype(np.float32))[:, None])
+    x = torch.cat(parts, 1)
+    y = torch.from_numpy(data["labels"][idx].astype(np.int64) + 1)
+    if flip.any():
+        f = torch.from_numpy(flip)
+        x[f] = x[f].flip(-1)
+        y[f] = y[f].flip(-1)
+    return (x.to(device).contiguous(memory_format=torch.channels_last), y.to(device))
+
+
+@torch.no_grad()
+def evaluate_network(model: SegmentationNet, data: dict, threshold: float, device, batch_size: int = 32) -> dict:
+    """Confusion matrix (thresholded predictions, as the agent uses them) at the network's
+    resolution, with mIoU over the categories present and the pixel accuracy."""
+    model.eval()
+    n_cls = model.config.num_classes
+    conf = np.zeros((n_cls, n_cls), np.int64)
+    n = len(data["labels"])
+    for i in range(0, n, batch_size):
+        idx = np.arange(i, min(i + batch_size, n))
+        x, y = make_batch(data, idx, np.zeros(len(idx), bool), model.config.in_channels, device)
+        probs = torch.softmax(model(x).float(), dim=1)
+        best_p, best = probs.max(dim=1)
+        best[best_p < threshold] = 0
+        conf += confusion_matrix(best.cpu().numpy(), y.cpu().numpy(), n_cls)
+    return {"miou": mean_iou(conf), "pixel_accuracy": float(np.trace(conf) / conf.sum()), "confusion": conf}
+
+
+def iou_table(conf: np.ndarray) -> list[dict]:
+    """Per-category rows: name, IoU, ground-truth pixel share (categories absent from the data
+    have IoU None)."""
+    iou = iou_per_class(conf)
+    gt = conf.sum(axis=1)
+    rows = []
+    for k, name in enumerate(CATEGORY_NAMES):
+        c = k + 1
+        rows.append({"category": name, "iou": None if gt[c] == 0 else float(iou[c]),
+                     "pixels": float(gt[c] / conf.sum())})
+    return rows
+
+
+def pick_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError("--device cuda asked for, but no CUDA device is available")
+    return torch.device(name)
+
+
+def _checkpoint(model, optimizer, rng, step, config, weights) -> dict:
+    return {"format": CHECKPOINT_FORMAT, "config": config.to_dict(), "step": step,
+            "model": {k: v.detach().cpu() for k, v in model.state_dict().items()},
+            "optimizer": optimizer.state_dict(), "rng": json.dumps(rng.bit_generator.state),
+            "class_weights": torch.from_numpy(weights)}
+
+
+def train_segmentation(config: TrainSegConfig, out: str | Path, device: str = "auto", progress: bool = True,
+                       stop_after: int | None = None) -> dict:
+    """Trains (or resumes, if ``out/checkpoint.pt`` exists) and returns the final figures.
+    ``stop_after`` ends the run after that many steps of this call (a checkpoint is written),
+    as if it had been interrupted."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    dev = pick_device(device)
+    mc = config.model
+    train = network_data(config.train_data, mc.input_scale, config.max_train_frames or None)
+    val = (network_data(config.val_data, mc.input_scale, config.val_frames)
+           if config.val_frames else None)
+    ckpt_path = out / "checkpoint.pt"
+    if ckpt_path.exists():
+        ck = read_torch_file(ckpt_path, "training checkpoint")
+        if ck.get("format") != CHECKPOINT_FORMAT:
+            raise ValueError(f"{ckpt_path}: format {ck.get('format')!r}, expected {CHECKPOINT_FORMAT!r}")
+        if ck.get("config") != config.to_dict():
+            raise ValueError(f"{ckpt_path} was made with another config; use the same config to resume "
+                             "or another --out to start afresh")
+        model = model_from_state(ck["config"]["model"], ck["model"], str(ckpt_path)).to(dev)
+        weights = ck["class_weights"].numpy()
+        rng = np.random.Generator(np.random.PCG64())
+        rng.bit_generator.state = json.loads(ck["rng"])
+        start = int(ck["step"])
+    else:
+        torch.manual_seed(config.seed)
+        model = SegmentationNet(mc).to(dev)
+        weights = class_weights(train["labels"], mc.num_classes, config.class_weight_power, config.max_class_weight)
+        rng = np.random.Generator(np.random.PCG64(config.seed))
+        start = 0
+        ck = None
+    model = model.to(memory_format=torch.channels_last)
+    optimizer = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    if ck is not None:
+        optimizer.load_state_dict(ck["optimizer"])
+    weight_t = torch.from_numpy(weights).to(dev)
+
+    from torch.utils.tensorboard import SummaryWriter
+
+    writer = SummaryWriter(str(out / "tb"), purge_step=start)
+    n = len(train["labels"])
+    end = config.steps if stop_after is None else min(config.steps, start + stop_after)
+    bar = tqdm(total=config.steps, initial=start, desc="train-seg", unit="step", disable=not progress)
+    t0, frames, losses, last = time.perf_counter(), 0, [], {}
+    step = start
+    try:
+        for step in range(start, end):
+            model.train()
+            idx = rng.integers(n, size=config.batch_size)
+            flip = rng.random(config.batch_size) < 0.5 if config.flip else np.zeros(config.batch_size, bool)
+            x, y = make_batch(train, idx, flip, mc.in_channels, dev)
+            lr = lr_at(step, config)
+            for g in optimizer.param_groups:
+                g["lr"] = lr
+            loss = F.cross_entropy(model(x), y, weight=weight_t)
+            if not torch.isfinite(loss):
+                raise FloatingPointError(f"training loss became {loss.item()} at step {step}")
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            losses.append(loss.item())
+            frames += config.batch_size
+            bar.update(1)
+            done = step + 1
+            if done % 20 == 0 or done == end:
+                rate = frames / (time.perf_counter() - t0)
+                writer.add_scalar("train/loss", float(np.mean(losses)), done)
+                writer.add_scalar("train/lr", lr, done)
+                writer.add_scalar("train/frames_per_s", rate, done)
+                bar.set_postfix(loss=f"{np.mean(losses):.3f}", fps=f"{rate:.0f}")
+                last["loss"] = float(np.mean(losses))
+                losses = []
+            if val is not None and (done % config.eval_every == 0 or done == config.steps):
+                ev = evaluate_network(model, val, config.threshold, dev)
+                writer.add_scalar("val/miou", ev["miou"], done)
+                writer.add_scalar("val/pixel_accuracy", ev["pixel_accuracy"], done)
+                last.update(miou=ev["miou"], pixel_accuracy=ev["pixel_accuracy"])
+                with open(out / "metrics.jsonl", "a") as f:
+                    f.write(json.dumps({"step": done, "loss": last.get("loss"), "miou": ev["miou"],
+                                        "pixel_accuracy": ev["pixel_accuracy"]}) + "\n")
+            if done % config.checkpoint_every == 0 or done == end:
+                atomic_torch_save(_checkpoint(model, optimizer, rng, done, config, weights), ckpt_path)
+    finally:
+        bar.close()
+        writer.close()
+    finished = step + 1 >= config.steps or start >= config.steps
+    if finished:
+        save_weights(model, out / "model.pt", card={"steps": config.steps, "train_frames": n, **{
+            k: v for k, v in last.items() if k != "confusion"}})
+    return {"step": min(end, config.steps), "finished": finished, "train_frames": n, **last}
+

@@ -1,0 +1,84 @@
+import json
+
+import numpy as np
+import pytest
+
+from beyond.perception.seg_data import (SegDataConfig, downsample_frame, generate_seg_data, load_seg_data,
+                                        normalised_depth)
+from beyond.sim.assets import load_assets, scene_id_for
+from beyond.sim.config import SensorConfig
+from beyond.sim.renderer import Renderer
+
+SMALL = SensorConfig(width=128, height=96)
+
+
+def _config(**kw):
+    base = dict(split="train", num_scenes=2, frames_per_scene=6, scenes_per_shard=1, sensor=SMALL)
+    base.update(kw)
+    return SegDataConfig(**base)
+
+
+def test_labels_and_depth_match_the_simulator(tmp_path):
+    generate_seg_data(_config(), tmp_path / "d", progress=False)
+    data = load_seg_data(tmp_path / "d")
+    assert data["rgb"].shape == (12, 96, 128, 3) and data["labels"].dtype == np.int8
+    renderers = {}
+    for i, (seed, x, z, yaw, pitch) in enumerate(data["poses"].astype(np.float64)):
+        assets = load_assets(scene_id_for(int(seed)))
+        r = renderers.setdefault(int(seed), Renderer(assets.compiled, 128, 96, SMALL.hfov))
+        frame = r.render(np.array([x, SMALL.sensor_height, z]), yaw, pitch)
+        expected = assets.compiled.instance_task_id[frame.instance]
+        # float32 poses round-trip to the same rays up to a handful of edge pixels
+        assert np.mean(data["labels"][i] == expected) > 0.995
+        assert np.mean(data["rgb"][i] == frame.rgb) > 0.99
+        depth = normalised_depth(frame.depth, SMALL)
+        assert np.median(np.abs(data["depth"][i].astype(np.float32) - depth)) < 1e-3
+    # Goal objects are well represented: most frames show at least one goal category.
+    assert np.mean([(lab >= 0).any() for lab in data["labels"]]) >= 0.5
+
+
+def test_generation_is_deterministic_and_resumes(tmp_path):
+    generate_seg_data(_config(), tmp_path / "a", progress=False)
+    generate_seg_data(_config(), tmp_path / "b", progress=False, workers=2)
+    (tmp_path / "a" / "shard_00001.npz").unlink()
+    generate_seg_data(_config(), tmp_path / "a", progress=False)  # rewrites only the missing shard
+    a, b = load_seg_data(tmp_path / "a"), load_seg_data(tmp_path / "b")
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k])
+    with pytest.raises(ValueError, match="another config"):
+        generate_seg_data(_config(seed=1), tmp_path / "a", progress=False)
+
+
+def test_downsampling_averages_blocks_and_samples_label_centres():
+    rgb = np.arange(4 * 8 * 3, dtype=np.uint8).reshape(4, 8, 3)
+    depth = np.arange(32, dtype=np.float32).reshape(4, 8)
+    labels = np.arange(32, dtype=np.int8).reshape(4, 8)
+    r, d, lab = downsample_frame(rgb, depth, labels, 2)
+    assert r.shape == (2, 4, 3) and d.shape == (2, 4) and lab.shape == (2, 4)
+    assert d[0, 0] == pytest.approx(np.mean([0, 1, 8, 9]))
+    assert lab[0, 0] == labels[1, 1] and lab[1, 3] == labels[3, 7]
+    # batched frames give the same as one at a time
+    rb, db, lb = downsample_frame(np.stack([rgb, rgb]), np.stack([depth, depth]), np.stack([labels, labels]), 2)
+    np.testing.assert_array_equal(rb[1], r)
+    np.testing.assert_array_equal(lb[0], lab)
+
+
+def test_corrupt_or_missing_data_is_a_clear_error(tmp_path):
+    with pytest.raises(FileNotFoundError, match="meta.json"):
+        load_seg_data(tmp_path)
+    generate_seg_data(_config(num_scenes=1), tmp_path / "d", progress=False)
+    (tmp_path / "d" / "shard_00000.npz").write_bytes(b"not a zip file")
+    with pytest.raises(ValueError, match="corrupt"):
+        load_seg_data(tmp_path / "d")
+    meta = json.loads((tmp_path / "d" / "meta.json").read_text())
+    meta["format"] = "something-else"
+    (tmp_path / "d" / "meta.json").write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match="format"):
+        load_seg_data(tmp_path / "d")
+
+
+def test_config_validation():
+    with pytest.raises(ValueError, match="scale"):
+        _config(scale=3)
+    with pytest.raises(ValueError, match="pose_mix"):
+        _config(pose_mix=(0.5, 0.5, 0.5))

@@ -1,0 +1,115 @@
+import numpy as np
+import pytest
+import torch
+
+from beyond.perception.learned import LearnedPerception
+from beyond.perception.seg_model import NUM_CLASSES, SegmentationNet, SegModelConfig
+from beyond.perception.seg_weights import SHIPPED_WEIGHTS, WEIGHTS_FORMAT, load_weights, save_weights
+
+
+def _tiny(**kw):
+    return SegmentationNet(SegModelConfig(widths=(4, 8, 8, 8), decoder_widths=(8, 4), **kw))
+
+
+def test_round_trip_keeps_the_predictions(tmp_path):
+    torch.manual_seed(0)
+    model = _tiny().eval()
+    save_weights(model, tmp_path / "w.pt", card={"miou": 0.5})
+    loaded, card = load_weights(tmp_path / "w.pt")
+    assert card == {"miou": 0.5}
+    x = torch.rand(1, 4, 32, 48)
+    with torch.no_grad():
+        # weights are stored as float16: the logits agree to that precision
+        np.testing.assert_allclose(model(x).numpy(), loaded(x).numpy(), atol=2e-2)
+
+
+def test_another_architecture_is_an_error(tmp_path):
+    save_weights(_tiny(), tmp_path / "w.pt")
+    obj = torch.load(tmp_path / "w.pt", weights_only=True)
+    obj["model_config"]["widths"] = [4, 8, 8, 16]  # the tensors no longer fit
+    torch.save(obj, tmp_path / "shape.pt")
+    with pytest.raises(ValueError, match="shape"):
+        load_weights(tmp_path / "shape.pt")
+    obj = torch.load(tmp_path / "w.pt", weights_only=True)
+    del obj["state_dict"]["head.bias"]
+    torch.save(obj, tmp_path / "missing.pt")
+    with pytest.raises(ValueError, match="missing.*head.bias"):
+        load_weights(tmp_path / "missing.pt")
+    obj = torch.load(tmp_path / "w.pt", weights_only=True)
+    obj["state_dict"]["extra.weight"] = torch.zeros(3)
+    torch.save(obj, tmp_path / "extra.pt")
+    with pytest.raises(ValueError, match="unexpected.*extra.weight"):
+        load_weights(tmp_path / "extra.pt")
+    obj = torch.load(tmp_path / "w.pt", weights_only=True)
+    obj["model_config"]["depth_of_field"] = 3
+    torch.save(obj, tmp_path / "arch.pt")
+    with pytest.raises(ValueError, match="another architecture"):
+        load_weights(tmp_path / "arch.pt")
+
+
+def test_another_class_count_is_an_error(tmp_path):
+    save_weights(_tiny(num_classes=NUM_CLASSES + 1), tmp_path / "w.pt")
+    with pytest.raises(ValueError, match="classes"):
+        load_weights(tmp_path / "w.pt")
+
+
+def test_corrupt_and_foreign_files_are_errors(tmp_path):
+    save_weights(_tiny(), tmp_path / "w.pt")
+    data = (tmp_path / "w.pt").read_bytes()
+    (tmp_path / "cut.pt").write_bytes(data[: len(data) // 2])
+    with pytest.raises(ValueError, match="corrupt"):
+        load_weights(tmp_path / "cut.pt")
+    torch.save({"format": "something", "state_dict": {}}, tmp_path / "other.pt")
+    with pytest.raises(ValueError, match="format"):
+        load_weights(tmp_path / "other.pt")
+    with pytest.raises(FileNotFoundError):
+        load_weights(tmp_path / "nope.pt")
+    obj = torch.load(tmp_path / "w.pt", weights_only=True)
+    obj["state_dict"]["head.bias"][0] = float("nan")
+    torch.save(obj, tmp_path / "nan.pt")
+    with pytest.raises(ValueError, match="NaN"):
+        load_weights(tmp_path / "nan.pt")
+    assert WEIGHTS_FORMAT in str(torch.load(tmp_path / "w.pt", weights_only=True)["format"])
+
+
+def test_the_shipped_weights_load_strictly():
+    assert SHIPPED_WEIGHTS.is_file(), "the package must ship its segmentation weights"
+    assert SHIPPED_WEIGHTS.stat().st_size < 5_000_000
+    model, card = load_weights()
+    assert model.config.num_classes == NUM_CLASSES
+    assert card["miou"] >= 0.6
+
+
+def test_perception_checks_its_input():
+    p = LearnedPerception(model=_tiny())
+    rgb = np.zeros((48, 64, 3), np.uint8)
+    depth = np.zeros((48, 64, 1), np.float32)
+    assert p.labels({"rgb": rgb, "depth": depth}).shape == (48, 64)
+    with pytest.raises(ValueError, match="uint8"):
+        p.labels({"rgb": rgb.astype(np.float32), "depth": depth})
+    with pytest.raises(ValueError, match="shape"):
+        p.labels({"rgb": rgb[..., :2], "depth": depth})
+    with pytest.raises(ValueError, match="does not match"):
+        p.labels({"rgb": rgb, "depth": depth[:40]})
+    with pytest.raises(ValueError, match="multiple"):
+        p.labels({"rgb": rgb[:46], "depth": depth[:46]})
+    bad = depth.copy()
+    bad[3, 3] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        p.labels({"rgb": rgb, "depth": bad})
+    with pytest.raises(KeyError, match="rgb"):
+        p.labels({"depth": depth})
+
+
+def test_perception_applies_the_threshold_per_pixel():
+    """A model whose logits favour class 1 (task 0) everywhere: confident pixels keep the label,
+    and raising the threshold above its probability unlabels every pixel."""
+    model = _tiny().eval()
+    with torch.no_grad():
+        for p in model.parameters():
+            p.zero_()
+        model.head.bias[1] = 3.0  # softmax: p(class 1) = e^3 / (e^3 + 21)
+    p1 = float(np.exp(3.0) / (np.exp(3.0) + NUM_CLASSES - 1))
+    obs = {"rgb": np.zeros((48, 64, 3), np.uint8), "depth": np.zeros((48, 64, 1), np.float32)}
+    assert (LearnedPerception(model=model, threshold=p1 - 0.01).labels(obs) == 0).all()
+    assert (LearnedPerception(model=model, threshold=p1 + 0.01).labels(obs) == -1).all()
