@@ -17,6 +17,7 @@ val_frames: 300
 max_train_frames: 0
 threshold: 0.55
 seed: 0
+init_weights: ""  # a weights file to start from (fine-tuning); empty = random init
 model:
   in_channels: 4
   widths: [24, 48, 96, 128]

@@ -42,6 +42,25 @@ def test_target_on_the_map_wins_over_frontiers():
     assert sel.select(m, target=3, obstacles=m.grid[OCCUPIED] > 0) == (25, 40)
 
 
+def test_a_target_that_never_confirms_is_set_aside():
+    """Standing next to a mapped target for give_up_steps selections without the stop rule
+    firing: a false detection. Its cells are set aside and a farther real one is chosen."""
+    m = _map_with_room()
+    m.grid[category_channel(3), 33, 34] = 1  # 0.1 m away: a false detection
+    m.grid[category_channel(3), 25, 40] = 1  # 0.53 m from it: also set aside with it (1 m radius)
+    m.grid[category_channel(3), 50, 55] = 1  # 1.35 m away: the next candidate
+    sel = FrontierGoalSelector(give_up_steps=5, give_up_radius=1.0)
+    obstacles = m.grid[OCCUPIED] > 0
+    goals = [sel.select(m, target=3, obstacles=obstacles) for _ in range(7)]
+    assert goals[:5] == [(33, 34)] * 5
+    assert goals[5] == (50, 55) and goals[6] == (50, 55)
+    # The set-aside region is remembered: re-mapping the false cell does not bring it back.
+    m.grid[category_channel(3), 33, 34] = 1
+    assert sel.select(m, target=3, obstacles=obstacles) == (50, 55)
+    sel.reset()
+    assert sel.select(m, target=3, obstacles=obstacles) == (33, 34)
+
+
 def test_nothing_left_to_explore_gives_none():
     m = SemanticMap(MapConfig(size=64, crop=32, edge_margin=8))
     m.explored[:] = 1

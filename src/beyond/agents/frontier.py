@@ -41,26 +41,45 @@ class FrontierGoalSelector(GoalSelector):
     """The nearest mapped cell of the target category if any, else the nearest (by BFS over the
     free space) frontier: a known-free cell next to an unexplored one. Cells within
     ``seen_radius`` of the trajectory count as explored (the floor right around the camera is
-    below its field of view)."""
+    below its field of view).
 
-    def __init__(self, seen_radius: float = 1.0, escape_radius: float = 0.3):
+    A mapped target the agent has stood next to for ``give_up_steps`` goal selections without the
+    stop rule firing (or without getting closer) was a false detection (learned segmentation makes
+    some): the target cells within ``give_up_radius`` of it are set aside for the rest of the
+    episode."""
+
+    def __init__(self, seen_radius: float = 1.0, escape_radius: float = 0.3, give_up_steps: int = 12,
+                 give_up_radius: float = 1.0, near_goal: float = 1.4):
         self.seen_radius = seen_radius
         self.escape_radius = escape_radius
+        self.give_up_steps = give_up_steps
+        self.give_up_radius = give_up_radius
+        self.near_goal = near_goal
         self.reset()
 
     def reset(self) -> None:
         self._near = None  # cells within seen_radius of where the agent has been, map-aligned
+        self._rejected = None  # target cells set aside as false detections, map-aligned
         self._origin = None
+        self._steps_at_target = 0
+        self._last_start = None
 
-    def _near_trajectory(self, semantic_map: SemanticMap, start) -> np.ndarray:
+    def _aligned_masks(self, semantic_map: SemanticMap) -> None:
+        """Creates the map-aligned masks, and shifts them with the map when it re-centres."""
         n = semantic_map.config.size
         if self._near is None or self._near.shape != (n, n):
             self._near = np.zeros((n, n), dtype=bool)
+            self._rejected = np.zeros((n, n), dtype=bool)
             self._origin = semantic_map.origin
         dr, dc = semantic_map.origin[0] - self._origin[0], semantic_map.origin[1] - self._origin[1]
         if dr or dc:
             shift_cells(self._near, dr, dc)
+            shift_cells(self._rejected, dr, dc)
             self._origin = semantic_map.origin
+
+    def _near_trajectory(self, semantic_map: SemanticMap, start) -> np.ndarray:
+        n = semantic_map.config.size
+        self._aligned_masks(semantic_map)
         k = int(np.ceil(self.seen_radius / semantic_map.config.resolution))
         r0, r1 = max(start[0] - k, 0), min(start[0] + k + 1, n)
         c0, c1 = max(start[1] - k, 0), min(start[1] + k + 1, n)
@@ -80,12 +99,30 @@ class FrontierGoalSelector(GoalSelector):
         r0, r1 = max(start[0] - margin, 0), start[0] + margin + 1
         c0, c1 = max(start[1] - margin, 0), start[1] + margin + 1
         free[r0:r1, c0:c1] |= grid[OCCUPIED, r0:r1, c0:c1] == 0
-        target_cells = grid[category_channel(target)] > 0
+        target_cells = (grid[category_channel(target)] > 0) & ~self._rejected
         if target_cells.any():
             # Nearest by straight-line distance: the planner gets as close as it can.
             rr, cc = np.nonzero(target_cells)
-            k = int(np.argmin((rr - start[0]) ** 2 + (cc - start[1]) ** 2))
-            return int(rr[k]), int(cc[k])
+            d2 = (rr - start[0]) ** 2 + (cc - start[1]) ** 2
+            k = int(np.argmin(d2))
+            goal = int(rr[k]), int(cc[k])
+            # Next to the target, or not getting any closer (turning on the spot at the reachable
+            # cell nearest a target behind furniture): both count towards giving up on it.
+            if np.sqrt(d2[k]) * res <= self.near_goal or start == self._last_start:
+                self._steps_at_target += 1
+            else:
+                self._steps_at_target = 0
+            self._last_start = start
+            if self._steps_at_target <= self.give_up_steps:
+                return goal
+            self._steps_at_target = 0
+            g = int(np.ceil(self.give_up_radius / res))
+            r0, r1 = max(goal[0] - g, 0), min(goal[0] + g + 1, grid.shape[1])
+            c0, c1 = max(goal[1] - g, 0), min(goal[1] + g + 1, grid.shape[2])
+            rr, cc = np.ogrid[r0:r1, c0:c1]
+            self._rejected[r0:r1, c0:c1] |= (rr - goal[0]) ** 2 + (cc - goal[1]) ** 2 <= g * g
+            return self.select(semantic_map, target, obstacles)
+        self._steps_at_target = 0
         explored = (semantic_map.explored > 0) | near
         unknown = ~explored
         near_unknown = np.zeros_like(unknown)

@@ -27,7 +27,8 @@ from tqdm import tqdm
 from beyond.perception.seg_data import load_seg_data, read_meta
 from beyond.perception.seg_metrics import DEFAULT_THRESHOLD, confusion_matrix, iou_per_class, mean_iou
 from beyond.perception.seg_model import SegmentationNet, SegModelConfig
-from beyond.perception.seg_weights import atomic_torch_save, model_from_state, read_torch_file, save_weights
+from beyond.perception.seg_weights import (atomic_torch_save, load_weights, model_from_state, read_torch_file,
+                                           save_weights)
 from beyond.sim.categories import CATEGORY_NAMES
 
 CHECKPOINT_FORMAT = "beyond-seg-train-v1"
@@ -51,6 +52,7 @@ class TrainSegConfig:
     max_train_frames: int = 0  # 0 = all
     threshold: float = DEFAULT_THRESHOLD
     seed: int = 0
+    init_weights: str = ""  # start from these weights (a weights file) instead of a random init
     model: SegModelConfig = field(default_factory=SegModelConfig)
 
     def __post_init__(self):
@@ -187,7 +189,14 @@ def train_segmentation(config: TrainSegConfig, out: str | Path, device: str = "a
         start = int(ck["step"])
     else:
         torch.manual_seed(config.seed)
-        model = SegmentationNet(mc).to(dev)
+        model = SegmentationNet(mc)
+        if config.init_weights:
+            init, _ = load_weights(config.init_weights)
+            if init.config != mc:
+                raise ValueError(f"init_weights {config.init_weights} has model config {init.config.to_dict()}, "
+                                 f"this run needs {mc.to_dict()}")
+            model.load_state_dict(init.state_dict(), strict=True)
+        model = model.to(dev)
         weights = class_weights(train["labels"], mc.num_classes, config.class_weight_power, config.max_class_weight)
         rng = np.random.Generator(np.random.PCG64(config.seed))
         start = 0
