@@ -113,3 +113,39 @@ def test_perception_applies_the_threshold_per_pixel():
     obs = {"rgb": np.zeros((48, 64, 3), np.uint8), "depth": np.zeros((48, 64, 1), np.float32)}
     assert (LearnedPerception(model=model, threshold=p1 - 0.01).labels(obs) == 0).all()
     assert (LearnedPerception(model=model, threshold=p1 + 0.01).labels(obs) == -1).all()
+
+
+def test_stop_labels_need_confidence_and_agreement_with_the_mirror_image():
+    """A model that favours class 1 (task 0) only on the left half of the image (via a bias on a
+    left-half feature): the map labels keep it, while the stop labels need the mirrored frame to
+    agree, which it does not (mirrored, the left half is seen on the right)."""
+    model = _tiny().eval()
+    with torch.no_grad():
+        for p in model.parameters():
+            p.zero_()
+        model.head.bias[1] = 5.0
+    p1 = float(np.exp(5.0) / (np.exp(5.0) + NUM_CLASSES - 1))
+    obs = {"rgb": np.zeros((48, 64, 3), np.uint8), "depth": np.zeros((48, 64, 1), np.float32)}
+    # Uniform output: mirror and frame agree; the stop threshold decides.
+    low, stop = LearnedPerception(model=model, threshold=0.5, stop_threshold=p1 - 0.01).segment(obs)
+    assert (low == 0).all() and (stop == 0).all()
+    low, stop = LearnedPerception(model=model, threshold=0.5, stop_threshold=p1 + 0.01).segment(obs)
+    assert (low == 0).all() and (stop == -1).all()
+
+    class HalfImage(torch.nn.Module):  # class 1 left of the centre, class 2 right of it
+        config = model.config
+
+        def forward(self, x):
+            out = torch.zeros(x.shape[0], NUM_CLASSES, *x.shape[-2:])
+            w = x.shape[-1]
+            brighter_left = (x[:, 0, :, : w // 2].mean() > x[:, 0, :, w // 2:].mean()).item()
+            out[:, 1 if brighter_left else 2] = 10.0
+            return out
+
+    rgb = np.zeros((48, 64, 3), np.uint8)
+    rgb[:, :32] = 255  # the left half is bright: class 1 everywhere, but class 2 in the mirror
+    low, stop = LearnedPerception(model=HalfImage(), threshold=0.5, stop_threshold=0.9).segment(
+        {"rgb": rgb, "depth": obs["depth"]})
+    assert (low == 0).all() and (stop == -1).all()
+    with pytest.raises(ValueError, match="stop_threshold"):
+        LearnedPerception(model=model, threshold=0.6, stop_threshold=0.5)

@@ -11,6 +11,7 @@ AGENT_NAMES = ("random", "oracle", "frontier")
 PERCEPTIONS = ("gt", "learned")
 # Agents that segment the RGB frame; "<name>+learned" is the agent with learned segmentation.
 PERCEIVING_AGENTS = ("frontier",)
+LEARNED_STOP_MIN_PIXELS = 1000  # at 640x480; chosen on the segmentation val frames (model card)
 
 
 def with_perception(name: str, perception: str) -> str:
@@ -56,5 +57,12 @@ def build_agent(name: str, seed: int = 0) -> Agent:
             if e.name != "beyond.agents.frontier":
                 raise
             raise ValueError("agent 'frontier' is not available yet (beyond.agents.frontier is missing)") from e
-        return FrontierAgent(perception=build_perception(perception or "gt"))
+        if perception == "learned":
+            # Learned labels make mistakes that ground truth does not: a stop needs a larger
+            # confident target (StopRuleConfig.min_pixels).
+            from beyond.agents.stop_rule import StopRule, StopRuleConfig
+
+            return FrontierAgent(perception=build_perception("learned"),
+                                 stop_rule=StopRule(StopRuleConfig(min_pixels=LEARNED_STOP_MIN_PIXELS)))
+        return FrontierAgent(perception=build_perception("gt"))
     raise ValueError(f"unknown agent {name!r}; expected one of {', '.join(AGENT_NAMES)}")

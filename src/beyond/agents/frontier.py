@@ -7,6 +7,7 @@ import numpy as np
 from numba import njit
 
 from beyond.agents.modular import GoalSelector, ModularAgent, ModularAgentConfig
+from beyond.agents.stop_rule import StopRule
 from beyond.mapping.semantic_map import OCCUPIED, SemanticMap, category_channel, shift_cells
 from beyond.perception.base import Perception
 from beyond.perception.ground_truth import GroundTruthPerception
@@ -140,5 +141,7 @@ class FrontierGoalSelector(GoalSelector):
 class FrontierAgent(ModularAgent):
     name = "frontier"
 
-    def __init__(self, perception: Perception | None = None, config: ModularAgentConfig = ModularAgentConfig()):
-        super().__init__(perception or GroundTruthPerception(), FrontierGoalSelector(), config=config)
+    def __init__(self, perception: Perception | None = None, config: ModularAgentConfig = ModularAgentConfig(),
+                 stop_rule: StopRule | None = None):
+        super().__init__(perception or GroundTruthPerception(), FrontierGoalSelector(), config=config,
+                         stop_rule=stop_rule)

@@ -99,7 +99,7 @@ class ModularAgent(Agent):
         target = int(np.asarray(observations["objectgoal"]).reshape(-1)[0])
         gps = np.asarray(observations["gps"], dtype=np.float64)
         compass = float(np.asarray(observations["compass"]).reshape(-1)[0])
-        labels = self.perception.labels(observations)
+        labels, stop_labels = self.perception.segment(observations)
         if (self.last_action == MOVE_FORWARD and self.last_gps is not None
                 and np.hypot(*(gps - self.last_gps)) < 0.5 * c.forward_step):
             self._mark_collision(self.last_gps, gps, compass)
@@ -109,15 +109,15 @@ class ModularAgent(Agent):
         self.map.update(observations["depth"], labels, gps, compass, c.hfov, self.pitch)
         self.last_gps = gps
         self.steps += 1
-        action = self._decide(observations, labels, target, gps, compass)
+        action = self._decide(observations, stop_labels, target, gps, compass)
         if action in (LOOK_UP, LOOK_DOWN):
             self.pitch += math.radians(c.tilt_angle) * (1 if action == LOOK_UP else -1)
         self.last_action = action
         return {"action": action}
 
-    def _decide(self, observations, labels, target, gps, compass) -> int:
+    def _decide(self, observations, stop_labels, target, gps, compass) -> int:
         c = self.config
-        if self.stop_rule.should_stop(observations["depth"], labels, target, c.hfov, self.pitch):
+        if self.stop_rule.should_stop(observations["depth"], stop_labels, target, c.hfov, self.pitch):
             return STOP
         if self.recovery:
             return self.recovery.pop(0)

@@ -19,3 +19,10 @@ class Perception(ABC):
     @abstractmethod
     def labels(self, observations: dict) -> np.ndarray:
         ...
+
+    def segment(self, observations: dict) -> tuple[np.ndarray, np.ndarray]:
+        """(labels for the map, labels for the stop decision). A wrong STOP ends the episode
+        while a wrong map cell only costs a detour, so a perception may hold the stop decision
+        to a stricter confidence; by default both are ``labels``."""
+        lab = self.labels(observations)
+        return lab, lab

@@ -28,7 +28,8 @@ def _median_ms(fn, repeats: int) -> float:
 
 def bench_seg(repeats: int = 50, width: int = 640, height: int = 480, threads: int = 1) -> dict:
     """Median milliseconds of ``LearnedPerception.labels`` (area-average, network, threshold,
-    upsample) on a rendered val frame, and of the network alone, with ``threads`` torch threads."""
+    upsample) on a rendered val frame, of ``segment`` (two passes: the frame and its mirror) and
+    of the network alone, with ``threads`` torch threads."""
     previous = torch.get_num_threads()
     torch.set_num_threads(threads)
     try:
@@ -54,6 +55,8 @@ def bench_seg(repeats: int = 50, width: int = 640, height: int = 480, threads: i
         return {"benchmark": "seg", "weights": weights, "threads": threads, "resolution": [width, height],
                 "network_input": list(x_in.shape[-2:][::-1]), "repeats": repeats,
                 "labels_ms_median": round(_median_ms(lambda: perception.labels(obs), repeats), 2),
+                # what the modular agent pays per step: map labels and mirror-checked stop labels
+                "segment_ms_median": round(_median_ms(lambda: perception.segment(obs), repeats), 2),
                 "network_ms_median": round(_median_ms(network_only, repeats), 2),
                 "parameters": int(sum(p.numel() for p in model.parameters())), "target_ms": 40.0}
     finally:

@@ -18,6 +18,11 @@ from torch.nn import functional as F
 
 from beyond.perception.base import Perception
 from beyond.perception.seg_metrics import DEFAULT_THRESHOLD, labels_from_probabilities
+
+# A wrong STOP ends the episode: the stop decision only trusts pixels this confident, on which the
+# mirrored frame agrees (on the segmentation val frames the stop rule's precision is 0.66 with the
+# 0.55 labels and 0.97 with these; see docs/models/segmentation.md).
+DEFAULT_STOP_THRESHOLD = 0.9
 from beyond.perception.seg_model import SegmentationNet
 from beyond.perception.seg_weights import SHIPPED_WEIGHTS, load_weights
 
@@ -67,9 +72,13 @@ class LearnedPerception(Perception):
     """The shipped segmentation network (or the weights at ``weights``) as a Perception."""
 
     def __init__(self, weights: str | Path | None = None, threshold: float = DEFAULT_THRESHOLD,
-                 device: str = "cpu", model: SegmentationNet | None = None, label_scale: int | None = None):
+                 device: str = "cpu", model: SegmentationNet | None = None, label_scale: int | None = None,
+                 stop_threshold: float = DEFAULT_STOP_THRESHOLD):
         if not 0.0 <= threshold <= 1.0:
             raise ValueError(f"threshold must be in [0, 1], got {threshold}")
+        if not threshold <= stop_threshold <= 1.0:
+            raise ValueError(f"stop_threshold must be in [threshold, 1], got {stop_threshold}")
+        self.stop_threshold = float(stop_threshold)
         if model is None:
             model = cached_weights(str(Path(weights if weights is not None else SHIPPED_WEIGHTS).resolve()))
         self.device = torch.device(device)
@@ -80,24 +89,44 @@ class LearnedPerception(Perception):
         if self.label_scale < 1 or self.scale % self.label_scale:
             raise ValueError(f"label_scale must divide the network's input scale {self.scale}, got {label_scale}")
 
-    def probabilities(self, rgb, depth) -> torch.Tensor:
-        """(num_classes, H/label_scale, W/label_scale) class probabilities of one frame."""
+    def probabilities(self, rgb, depth, mirrored: bool = False) -> torch.Tensor:
+        """(num_classes, H/label_scale, W/label_scale) class probabilities of one frame
+        (``mirrored``: of the frame's mirror image, mirrored back)."""
         rgb, depth = check_frame(rgb, depth, self.scale)
         x = network_input(rgb, depth, self.scale, self.model.config.in_channels).to(self.device)
+        if mirrored:
+            x = x.flip(-1)
         with torch.inference_mode():
             logits = self.model(x.contiguous(memory_format=torch.channels_last)).float()
+            if mirrored:
+                logits = logits.flip(-1)
             if self.label_scale != self.scale:
                 size = (rgb.shape[0] // self.label_scale, rgb.shape[1] // self.label_scale)
                 logits = F.interpolate(logits, size=size, mode="bilinear", align_corners=False)
             return torch.softmax(logits[0], dim=0)
 
-    def labels(self, observations: dict) -> np.ndarray:
+    def _probabilities_of(self, observations: dict, mirrored: bool = False) -> np.ndarray:
         if "rgb" not in observations or "depth" not in observations:
             raise KeyError("LearnedPerception needs the 'rgb' and 'depth' sensors")
-        probs = self.probabilities(observations["rgb"], observations["depth"])
-        low = labels_from_probabilities(probs.cpu().numpy(), self.threshold)
+        return self.probabilities(observations["rgb"], observations["depth"], mirrored).cpu().numpy()
+
+    def _full_size(self, low: np.ndarray) -> np.ndarray:
         s = self.label_scale
         if s == 1:
             return low
         # Nearest-neighbour back to the frame's resolution: each low-res pixel covers an s x s block.
         return np.repeat(np.repeat(low, s, axis=0), s, axis=1)
+
+    def labels(self, observations: dict) -> np.ndarray:
+        return self._full_size(labels_from_probabilities(self._probabilities_of(observations), self.threshold))
+
+    def segment(self, observations: dict) -> tuple[np.ndarray, np.ndarray]:
+        """Map labels at ``threshold`` (the paper's 0.55), and stop labels: pixels on which the
+        frame and its mirror image agree, both at ``stop_threshold`` or more (a second opinion
+        that costs one more forward pass and no step)."""
+        probs = self._probabilities_of(observations)
+        low = labels_from_probabilities(probs, self.threshold)
+        confident = labels_from_probabilities(probs, self.stop_threshold)
+        mirrored = labels_from_probabilities(self._probabilities_of(observations, mirrored=True), self.stop_threshold)
+        confident[confident != mirrored] = -1
+        return self._full_size(low), self._full_size(confident)
