@@ -8,9 +8,11 @@ import numpy as np
 import torch
 
 from beyond.perception.learned import LearnedPerception, network_input
+from beyond.perception.seg_data import normalised_depth
 from beyond.perception.seg_model import SegmentationNet
 from beyond.perception.seg_weights import SHIPPED_WEIGHTS, load_weights
 from beyond.sim.assets import load_assets, scene_id_for
+from beyond.sim.config import SensorConfig
 from beyond.sim.renderer import Renderer
 from beyond.sim.splits import split_seeds
 
@@ -42,8 +44,10 @@ def bench_seg(repeats: int = 50, width: int = 640, height: int = 480, threads: i
         assets = load_assets(scene_id_for(split_seeds("val", 1)[0]))
         i, j = np.argwhere(assets.navgrid.navigable)[0]
         x, z = assets.navgrid.cell_to_world(i, j)
-        frame = Renderer(assets.compiled, width, height, 79.0).render(np.array([x, 0.88, z]), 0.3, 0.0)
-        depth = np.clip((frame.depth - 0.5) / 4.5, 0, 1).astype(np.float32)[..., None]
+        sensor = SensorConfig(width=width, height=height)
+        frame = Renderer(assets.compiled, width, height, sensor.hfov).render(
+            np.array([x, sensor.sensor_height, z]), 0.3, 0.0)
+        depth = normalised_depth(frame.depth, sensor)[..., None]
         obs = {"rgb": frame.rgb, "depth": depth}
         x_in = network_input(frame.rgb, depth[..., 0], model.config.input_scale, model.config.in_channels)
         x_in = x_in.contiguous(memory_format=torch.channels_last)

@@ -65,7 +65,7 @@ def cached_weights(path: str) -> SegmentationNet:
     """The model of a weights file, loaded once per process (agents are built per episode; the
     model is only ever run in inference mode, so they can share it)."""
     model, _ = load_weights(path)
-    return model.to(memory_format=torch.channels_last)
+    return model
 
 
 class LearnedPerception(Perception):
@@ -93,7 +93,12 @@ class LearnedPerception(Perception):
         """(num_classes, H/label_scale, W/label_scale) class probabilities of one frame
         (``mirrored``: of the frame's mirror image, mirrored back)."""
         rgb, depth = check_frame(rgb, depth, self.scale)
-        x = network_input(rgb, depth, self.scale, self.model.config.in_channels).to(self.device)
+        return self._probabilities(self._input(rgb, depth), rgb.shape[:2], mirrored)
+
+    def _input(self, rgb, depth) -> torch.Tensor:
+        return network_input(rgb, depth, self.scale, self.model.config.in_channels).to(self.device)
+
+    def _probabilities(self, x: torch.Tensor, frame_size, mirrored: bool) -> torch.Tensor:
         if mirrored:
             x = x.flip(-1)
         with torch.inference_mode():
@@ -101,14 +106,19 @@ class LearnedPerception(Perception):
             if mirrored:
                 logits = logits.flip(-1)
             if self.label_scale != self.scale:
-                size = (rgb.shape[0] // self.label_scale, rgb.shape[1] // self.label_scale)
+                size = (frame_size[0] // self.label_scale, frame_size[1] // self.label_scale)
                 logits = F.interpolate(logits, size=size, mode="bilinear", align_corners=False)
             return torch.softmax(logits[0], dim=0)
 
-    def _probabilities_of(self, observations: dict, mirrored: bool = False) -> np.ndarray:
+    def _probabilities_of(self, observations: dict, mirrored_too: bool = False) -> list[np.ndarray]:
+        """Probabilities of the observed frame (and of its mirror image): the frame is checked
+        and area-averaged once for both passes."""
         if "rgb" not in observations or "depth" not in observations:
             raise KeyError("LearnedPerception needs the 'rgb' and 'depth' sensors")
-        return self.probabilities(observations["rgb"], observations["depth"], mirrored).cpu().numpy()
+        rgb, depth = check_frame(observations["rgb"], observations["depth"], self.scale)
+        x = self._input(rgb, depth)
+        passes = (False, True) if mirrored_too else (False,)
+        return [self._probabilities(x, rgb.shape[:2], m).cpu().numpy() for m in passes]
 
     def _full_size(self, low: np.ndarray) -> np.ndarray:
         s = self.label_scale
@@ -118,15 +128,16 @@ class LearnedPerception(Perception):
         return np.repeat(np.repeat(low, s, axis=0), s, axis=1)
 
     def labels(self, observations: dict) -> np.ndarray:
-        return self._full_size(labels_from_probabilities(self._probabilities_of(observations), self.threshold))
+        (probs,) = self._probabilities_of(observations)
+        return self._full_size(labels_from_probabilities(probs, self.threshold))
 
     def segment(self, observations: dict) -> tuple[np.ndarray, np.ndarray]:
         """Map labels at ``threshold`` (the paper's 0.55), and stop labels: pixels on which the
         frame and its mirror image agree, both at ``stop_threshold`` or more (a second opinion
         that costs one more forward pass and no step)."""
-        probs = self._probabilities_of(observations)
+        probs, mirror_probs = self._probabilities_of(observations, mirrored_too=True)
         low = labels_from_probabilities(probs, self.threshold)
         confident = labels_from_probabilities(probs, self.stop_threshold)
-        mirrored = labels_from_probabilities(self._probabilities_of(observations, mirrored=True), self.stop_threshold)
+        mirrored = labels_from_probabilities(mirror_probs, self.stop_threshold)
         confident[confident != mirrored] = -1
         return self._full_size(low), self._full_size(confident)

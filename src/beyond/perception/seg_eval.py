@@ -8,9 +8,8 @@ from tqdm import tqdm
 
 from beyond.perception.learned import LearnedPerception
 from beyond.perception.seg_data import load_seg_data
-from beyond.perception.seg_metrics import DEFAULT_THRESHOLD, confusion_matrix, mean_iou
+from beyond.perception.seg_metrics import DEFAULT_THRESHOLD, confusion_matrix, iou_table, mean_iou
 from beyond.perception.seg_model import NUM_CLASSES
-from beyond.perception.train_seg import iou_table
 
 
 def evaluate_segmentation(data_dir, weights=None, threshold: float = DEFAULT_THRESHOLD, max_frames: int | None = None,

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from beyond.sim.categories import CATEGORY_NAMES
+
 DEFAULT_THRESHOLD = 0.55  # the paper keeps pixels of confidence >= 0.55
 
 
@@ -55,3 +57,16 @@ def mean_iou(conf: np.ndarray, classes=None) -> float:
     if len(present) == 0:
         raise ValueError("no class of interest occurs in the ground truth")
     return float(np.mean(iou[present]))
+
+
+def iou_table(conf: np.ndarray) -> list[dict]:
+    """Per-category rows: name, IoU, ground-truth pixel share (categories absent from the data
+    have IoU None)."""
+    iou = iou_per_class(conf)
+    gt = conf.sum(axis=1)
+    rows = []
+    for k, name in enumerate(CATEGORY_NAMES):
+        c = k + 1
+        rows.append({"category": name, "iou": None if gt[c] == 0 else float(iou[c]),
+                     "pixels": float(gt[c] / conf.sum())})
+    return rows

@@ -25,11 +25,10 @@ from torch.nn import functional as F
 from tqdm import tqdm
 
 from beyond.perception.seg_data import load_seg_data, read_meta
-from beyond.perception.seg_metrics import DEFAULT_THRESHOLD, confusion_matrix, iou_per_class, mean_iou
+from beyond.perception.seg_metrics import DEFAULT_THRESHOLD, confusion_matrix, mean_iou
 from beyond.perception.seg_model import SegmentationNet, SegModelConfig
 from beyond.perception.seg_weights import (atomic_torch_save, load_weights, model_from_state, read_torch_file,
                                            save_weights)
-from beyond.sim.categories import CATEGORY_NAMES
 
 CHECKPOINT_FORMAT = "beyond-seg-train-v1"
 
@@ -132,19 +131,6 @@ def evaluate_network(model: SegmentationNet, data: dict, threshold: float, devic
         best[best_p < threshold] = 0
         conf += confusion_matrix(best.cpu().numpy(), y.cpu().numpy(), n_cls)
     return {"miou": mean_iou(conf), "pixel_accuracy": float(np.trace(conf) / conf.sum()), "confusion": conf}
-
-
-def iou_table(conf: np.ndarray) -> list[dict]:
-    """Per-category rows: name, IoU, ground-truth pixel share (categories absent from the data
-    have IoU None)."""
-    iou = iou_per_class(conf)
-    gt = conf.sum(axis=1)
-    rows = []
-    for k, name in enumerate(CATEGORY_NAMES):
-        c = k + 1
-        rows.append({"category": name, "iou": None if gt[c] == 0 else float(iou[c]),
-                     "pixels": float(gt[c] / conf.sum())})
-    return rows
 
 
 def pick_device(name: str) -> torch.device:
