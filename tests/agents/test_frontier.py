@@ -4,6 +4,8 @@ import numpy as np
 
 from beyond.agents.controller import GreedyController
 from beyond.agents.frontier import FrontierAgent, FrontierGoalSelector
+from beyond.agents.modular import STOP
+from beyond.perception.base import Perception
 from beyond.mapping.semantic_map import OCCUPIED, MapConfig, SemanticMap, category_channel
 from beyond.sim.config import EnvConfig, SensorConfig
 from beyond.sim.env import ObjectNavEnv
@@ -81,3 +83,37 @@ def test_frontier_agent_finds_the_bed_in_an_open_room(open_room):
     assert info["num_steps"] < 150
     state = agent.debug_state()
     assert state["map"].shape == (25, 512, 512) and state["global_goal"] is not None
+
+
+class ScriptedPerception(Perception):
+    """Returns the given label images in turn (map and stop labels alike)."""
+
+    def __init__(self, frames):
+        self.frames = list(frames)
+
+    def labels(self, observations):
+        return self.frames.pop(0)
+
+
+def _facing_a_close_wall(label_frames, map_config):
+    h, w = 48, 64
+    obs = {"depth": np.full((h, w, 1), (0.8 - 0.5) / 4.5, np.float32), "gps": np.zeros(2, np.float32),
+           "compass": np.zeros(1, np.float32), "objectgoal": np.array([3]), "rgb": np.zeros((h, w, 3), np.uint8)}
+    agent = FrontierAgent(perception=ScriptedPerception(label_frames), map_config=map_config)
+    agent.reset()
+    return [agent.act(obs)["action"] for _ in label_frames]
+
+
+def test_stop_needs_the_votes_to_confirm_the_target():
+    h, w = 48, 64
+    target = np.full((h, w), -1, np.int16)
+    target[:, 16:48] = 3  # a target 0.8 m ahead, within reach
+    other = np.full((h, w), -1, np.int16)
+    # Ground-truth-style map: the first sight stops.
+    assert _facing_a_close_wall([target], MapConfig())[0] == STOP
+    # With votes: one frame is not enough; the second view of the same cells confirms it.
+    first, second = _facing_a_close_wall([target, target], MapConfig(label_votes=True))
+    assert first != STOP and second == STOP
+    # Views that saw no target there outvote the ones that do when they are more than twice as many.
+    assert STOP not in _facing_a_close_wall([other] * 5 + [target] * 2, MapConfig(label_votes=True))
+    assert _facing_a_close_wall([other] * 4 + [target] * 2, MapConfig(label_votes=True))[-1] == STOP

@@ -632,6 +632,8 @@ def test_bench_map_smoke():
     from beyond.mapping.bench import bench_map
 
     out = bench_map(frames=4, repeats=1, resolutions=((64, 48),), strides=(1, 2))
-    for stride in (1, 2):
-        r = out[f"64x48_stride{stride}"]
+    for key in ("64x48_stride1", "64x48_stride2", "64x48_stride1_votes"):
+        r = out[key]
         assert 0 < r["median_ms_per_update"] < 1000 and r["points_per_update"] > 0
+    # Counting votes draws the same points.
+    assert out["64x48_stride1_votes"]["points_per_update"] == out["64x48_stride1"]["points_per_update"]

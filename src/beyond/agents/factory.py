@@ -14,6 +14,16 @@ PERCEIVING_AGENTS = ("frontier",)
 LEARNED_STOP_MIN_PIXELS = 1000  # at 640x480; chosen on the segmentation val frames (model card)
 
 
+def learned_map_config():
+    """The map of agents with learned segmentation."""
+    from beyond.mapping.semantic_map import MapConfig
+
+    # Label votes confirm the stop decision. Points above door height are left out: the network
+    # takes some door lintels for pictures or cabinets, and such a point closes the doorway on the
+    # occupancy channel A* plans on (label -1 points stop there already, MapConfig.obstacle_max_height).
+    return MapConfig(label_votes=True, max_height=MapConfig.obstacle_max_height)
+
+
 def with_perception(name: str, perception: str) -> str:
     """The agent spec of ``name`` with ``perception`` ("gt" or "learned"); agents that do not
     segment (random, the oracle) are returned unchanged."""
@@ -60,9 +70,11 @@ def build_agent(name: str, seed: int = 0) -> Agent:
         if perception == "learned":
             # Learned labels make mistakes that ground truth does not: a stop needs a larger
             # confident target (StopRuleConfig.min_pixels).
+            # and the other views of the same place must agree (the map's label votes).
             from beyond.agents.stop_rule import StopRule, StopRuleConfig
 
             return FrontierAgent(perception=build_perception("learned"),
-                                 stop_rule=StopRule(StopRuleConfig(min_pixels=LEARNED_STOP_MIN_PIXELS)))
+                                 stop_rule=StopRule(StopRuleConfig(min_pixels=LEARNED_STOP_MIN_PIXELS)),
+                                 map_config=learned_map_config())
         return FrontierAgent(perception=build_perception("gt"))
     raise ValueError(f"unknown agent {name!r}; expected one of {', '.join(AGENT_NAMES)}")

@@ -8,7 +8,7 @@ from numba import njit
 
 from beyond.agents.modular import GoalSelector, ModularAgent, ModularAgentConfig
 from beyond.agents.stop_rule import StopRule
-from beyond.mapping.semantic_map import OCCUPIED, SemanticMap, category_channel, shift_cells
+from beyond.mapping.semantic_map import OCCUPIED, MapConfig, SemanticMap, category_channel, shift_cells
 from beyond.perception.base import Perception
 from beyond.perception.ground_truth import GroundTruthPerception
 
@@ -142,6 +142,6 @@ class FrontierAgent(ModularAgent):
     name = "frontier"
 
     def __init__(self, perception: Perception | None = None, config: ModularAgentConfig = ModularAgentConfig(),
-                 stop_rule: StopRule | None = None):
+                 stop_rule: StopRule | None = None, map_config: MapConfig = MapConfig()):
         super().__init__(perception or GroundTruthPerception(), FrontierGoalSelector(), config=config,
-                         stop_rule=stop_rule)
+                         stop_rule=stop_rule, map_config=map_config)

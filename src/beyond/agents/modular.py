@@ -94,6 +94,23 @@ class ModularAgent(Agent):
                     self.map.grid[OBSTACLE, row, col] = 1
                     self.map.grid[OCCUPIED, row, col] = 1
 
+    def _confirmed_by_votes(self, stop_labels, depth, target, gps, compass) -> np.ndarray:
+        """The stop labels with the target's pixels kept only where the map's votes (this frame's
+        included) confirm the target: a neighbouring seat that the network calls a sofa in this
+        frame, but a seat in the other views of it, no longer counts as the sofa within reach.
+        Pixels nearer than the depth sensor's minimum have no point on the map and keep their label."""
+        mask = stop_labels == target
+        if not mask.any():
+            return stop_labels
+        v, u, rows, cols = self.map.pixel_cells(depth, mask, gps, compass, self.config.hfov, self.pitch)
+        n = self.map.config.size
+        inside = (rows >= 0) & (rows < n) & (cols >= 0) & (cols < n)
+        unconfirmed = np.ones(len(v), dtype=bool)
+        unconfirmed[inside] = ~self.map.confirmed(target, rows[inside], cols[inside])
+        out = np.array(stop_labels, copy=True)
+        out[v[unconfirmed], u[unconfirmed]] = -1
+        return out
+
     def act(self, observations: dict) -> dict:
         c = self.config
         target = int(np.asarray(observations["objectgoal"]).reshape(-1)[0])
@@ -107,6 +124,8 @@ class ModularAgent(Agent):
         elif self.last_action == MOVE_FORWARD:
             self.collisions_in_a_row = 0
         self.map.update(observations["depth"], labels, gps, compass, c.hfov, self.pitch)
+        if self.map.config.label_votes:
+            stop_labels = self._confirmed_by_votes(stop_labels, observations["depth"], target, gps, compass)
         self.last_gps = gps
         self.steps += 1
         action = self._decide(observations, stop_labels, target, gps, compass)

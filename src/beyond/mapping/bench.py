@@ -33,16 +33,19 @@ def _frames(width: int, height: int, count: int, seed: int = 0) -> tuple[list, f
     return frames, cfg.sensor.hfov
 
 
-def bench_map(frames: int = 50, repeats: int = 5, resolutions=((640, 480), (256, 256)), strides=(1, 2)) -> dict:
+def bench_map(frames: int = 50, repeats: int = 5, resolutions=((640, 480), (256, 256)), strides=(1, 2),
+              label_votes: bool = True) -> dict:
     """Median ms per update (median over ``repeats`` passes over ``frames`` frames, each pass on a
-    fresh map) for each resolution and pixel stride; also points drawn per update."""
+    fresh map) for each resolution and pixel stride (and, with ``label_votes``, stride 1 with the
+    label votes of learned perception on: key suffix ``_votes``); also points drawn per update."""
     from beyond.mapping.semantic_map import MapConfig, SemanticMap
 
     out = {"frames": int(frames), "repeats": int(repeats), "threads": 1}
     for w, h in resolutions:
         fr, hfov = _frames(w, h, frames)
-        for stride in strides:
-            m = SemanticMap(MapConfig(stride=stride))
+        variants = [(stride, False) for stride in strides] + ([(1, True)] if label_votes else [])
+        for stride, votes in variants:
+            m = SemanticMap(MapConfig(stride=stride, label_votes=votes))
             for f in fr[:2]:  # warm-up (numba compilation / cache load)
                 m.update(f[0], f[1], f[2], f[3], hfov)
             per_pass, drawn = [], []
@@ -54,7 +57,7 @@ def bench_map(frames: int = 50, repeats: int = 5, resolutions=((640, 480), (256,
                     drawn.append(m.update(depth, labels, gps, compass, hfov))
                     times.append(time.perf_counter() - t)
                 per_pass.append(statistics.median(times))
-            out[f"{w}x{h}_stride{stride}"] = {
+            out[f"{w}x{h}_stride{stride}" + ("_votes" if votes else "")] = {
                 "median_ms_per_update": 1e3 * statistics.median(per_pass),
                 "max_pass_median_ms": 1e3 * max(per_pass),
                 "points_per_update": float(np.mean(drawn)),

@@ -14,6 +14,16 @@ Besides the 25 channels, ``explored`` marks every cell in which some in-range de
 returns from the ceiling or the tops of walls do not count: they would mark the unseen inside of a
 tall cabinet as seen). It defines "observed" in the tests and is there for exploration code.
 
+Label votes (optional, ``MapConfig.label_votes``): learned labels are wrong in some frames, and a
+cell marked once stays marked. With votes on, the map also counts, per cell, the frames in which a
+point with each label landed in it (``votes[0]``: label -1, ``votes[k]``: the channel-k category).
+A category is *confirmed* in a cell (``target_mask``, ``confirmed``) when at least
+``vote_min_frames`` frames labelled it there and it has at least ``vote_min_share`` times the
+votes of the strongest other label: a neighbouring seat that one view calls a sofa, and the other
+views a seat, is outvoted. The rival is the strongest label, not all of them together, because
+some cells hold two things in every view (a sink and the counter below it, a picture and the wall
+around it).
+
 Map frame
 ---------
 Episodic coordinates are the GPS frame: ``forward`` / ``right`` metres from the start in the start
@@ -103,6 +113,9 @@ class MapConfig:
     max_depth: float = 5.0
     edge_margin: int = 128  # recentre when the agent comes closer than this to an edge
     stride: int = 1  # use every stride-th pixel in each direction (1 = all)
+    label_votes: bool = False  # count per-cell label votes (for learned labels; see the module doc)
+    vote_min_frames: int = 2
+    vote_min_share: float = 0.5
 
     def __post_init__(self):
         def is_int(v):
@@ -135,6 +148,10 @@ class MapConfig:
                              f"got {self.edge_margin}")
         if self.stride < 1:
             raise ValueError(f"MapConfig.stride must be >= 1, got {self.stride}")
+        if not is_int(self.vote_min_frames) or self.vote_min_frames < 1:
+            raise ValueError(f"MapConfig.vote_min_frames must be an integer >= 1, got {self.vote_min_frames!r}")
+        if not 0.0 <= self.vote_min_share <= 1.0:
+            raise ValueError(f"MapConfig.vote_min_share must be in [0, 1], got {self.vote_min_share!r}")
 
 
 # ------------------------------------------------------------------------------------------
@@ -182,8 +199,11 @@ def _first_bad(depth, labels, has_labels, max_label):
 
 @njit(cache=True, nogil=True, fastmath=True)  # inputs are checked finite first
 def _project(depth, labels, has_labels, stride, f, cos_p, sin_p, cam_h, dmin, dscale,
-             hmin, hmax_obs, hmax, gf, gr, cth, sth, r0, c0, inv_res, grid, explored):
-    """Draws every valid pixel's point into grid / explored; returns the number of points drawn."""
+             hmin, hmax_obs, hmax, gf, gr, cth, sth, r0, c0, inv_res, grid, explored,
+             has_votes, votes, vote_stamp, frame_id):
+    """Draws every valid pixel's point into grid / explored (and, with ``has_votes``, counts one
+    vote per frame, cell and label: ``vote_stamp[k]`` holds the last frame id that voted for label
+    k - 1); returns the number of points drawn."""
     H, W = depth.shape
     size = grid.shape[1]
     lo, hi = _DEPTH_EPS, 1.0 - _DEPTH_EPS
@@ -223,6 +243,9 @@ def _project(depth, labels, has_labels, stride, f, cos_p, sin_p, cam_h, dmin, ds
             if h < hmin:
                 continue
             lab = labels[v, u] if has_labels else -1
+            if has_votes and vote_stamp[lab + 1, row, col] != frame_id:
+                vote_stamp[lab + 1, row, col] = frame_id
+                votes[lab + 1, row, col] = min(votes[lab + 1, row, col] + 1, 65535)
             if lab < 0:
                 if h > hmax_obs:
                     continue
@@ -293,6 +316,9 @@ class SemanticMap:
         self.grid = np.zeros((NUM_CHANNELS, n, n), dtype=np.uint8)
         self.explored = np.zeros((n, n), dtype=np.uint8)
         self._dummy_labels = np.zeros((1, 1), dtype=np.int32)
+        k = NUM_CATEGORIES + 1 if config.label_votes else 1
+        self.votes = np.zeros((k, n, n) if config.label_votes else (1, 1, 1), dtype=np.uint16)
+        self._vote_stamp = np.zeros(self.votes.shape, dtype=np.int32)
         self.reset()
 
     # ---- frame ---------------------------------------------------------------------------
@@ -300,6 +326,8 @@ class SemanticMap:
         """Empties the map and puts the start at the centre cell."""
         self.grid.fill(0)
         self.explored.fill(0)
+        self.votes.fill(0)
+        self._vote_stamp.fill(0)
         self.origin_row = self.origin_col = self.config.size // 2
         self.pose = (0.0, 0.0, 0.0)  # last (forward, right, compass) given to update
         self._has_pose = False
@@ -398,7 +426,8 @@ class SemanticMap:
         drawn = _project(depth, labels_arr, has_labels, cfg.stride, f, math.cos(pitch), math.sin(pitch),
                          cfg.camera_height, cfg.min_depth, cfg.max_depth - cfg.min_depth, cfg.min_height,
                          cfg.obstacle_max_height, cfg.max_height, gf, gr, math.cos(theta), math.sin(theta),
-                         self.origin_row, self.origin_col, inv_res, self.grid, self.explored)
+                         self.origin_row, self.origin_col, inv_res, self.grid, self.explored,
+                         cfg.label_votes, self.votes, self._vote_stamp, self.num_updates + 1)
         self.pose = (gf, gr, theta)
         self._has_pose = True
         self.num_updates += 1
@@ -408,9 +437,58 @@ class SemanticMap:
         """Moves the contents by (dr, dc) cells (new[r + dr, c + dc] = old[r, c]) and the origin with them."""
         shift_cells(self.grid, dr, dc)
         shift_cells(self.explored[None], dr, dc)
+        if self.config.label_votes:
+            shift_cells(self.votes, dr, dc)
+            # Stamps only tell the current frame's votes apart; older ones may move or not.
         self.origin_row += dr
         self.origin_col += dc
         self.num_shifts += 1
+
+    # ---- targets ----------------------------------------------------------------------------
+    def target_mask(self, task_id: int) -> np.ndarray:
+        """(size, size) bool: the cells of goal category ``task_id``; with label votes, only those
+        the votes confirm (module doc)."""
+        ch = category_channel(task_id)
+        if not self.config.label_votes:
+            return self.grid[ch] > 0
+        n = self.config.size
+        rows, cols = np.divmod(np.arange(n * n), n)
+        return self.confirmed(task_id, rows, cols).reshape(n, n)
+
+    def confirmed(self, task_id: int, rows, cols) -> np.ndarray:
+        """Whether the votes confirm goal category ``task_id`` in cells (rows, cols), which must
+        be on the map (module doc). Needs ``label_votes``."""
+        if not self.config.label_votes:
+            raise ValueError("confirmed() needs a map with MapConfig.label_votes=True")
+        ch = category_channel(task_id)
+        v = self.votes[:, rows, cols].astype(np.int32)
+        mine = v[ch].copy()
+        v[ch] = 0
+        rival = v.max(axis=0)
+        return (mine >= self.config.vote_min_frames) & (mine >= self.config.vote_min_share * rival)
+
+    def pixel_cells(self, depth, mask: np.ndarray, gps, compass, hfov_deg: float, pitch: float = 0.0):
+        """``(v, u, rows, cols)``: the pixels of ``mask`` that have a depth return and the map cells
+        (int64, possibly outside the map) of the points they see, for a frame taken at ``gps`` /
+        ``compass`` / ``pitch`` (the projection of ``update``)."""
+        cfg = self.config
+        d = _frame("depth", depth).astype(np.float64)
+        h, w = d.shape
+        f = (w / 2.0) / math.tan(math.radians(hfov_deg) / 2.0)
+        v, u = np.nonzero(mask)
+        dn = d[v, u]
+        keep = (dn > _DEPTH_EPS) & (dn < 1.0 - _DEPTH_EPS)
+        v, u, z = v[keep], u[keep], cfg.min_depth + dn[keep] * (cfg.max_depth - cfg.min_depth)
+        x_c = (u + 0.5 - w / 2.0) / f
+        y_c = (h / 2.0 - v - 0.5) / f
+        ahead = z * (math.cos(pitch) - y_c * math.sin(pitch))
+        right = z * x_c
+        th = float(np.asarray(compass).reshape(()))
+        g = np.asarray(gps, dtype=np.float64)
+        fw = g[0] + ahead * math.cos(th) + right * math.sin(th)
+        rt = g[1] - ahead * math.sin(th) + right * math.cos(th)
+        rows, cols = self.episodic_to_cell(fw, rt)
+        return v, u, rows, cols
 
     # ---- policy input --------------------------------------------------------------------
     def crop(self, out: np.ndarray | None = None) -> np.ndarray:
