@@ -117,3 +117,15 @@ def test_stop_needs_the_votes_to_confirm_the_target():
     # Views that saw no target there outvote the ones that do when they are more than twice as many.
     assert STOP not in _facing_a_close_wall([other] * 5 + [target] * 2, MapConfig(label_votes=True))
     assert _facing_a_close_wall([other] * 4 + [target] * 2, MapConfig(label_votes=True))[-1] == STOP
+
+
+def test_the_learned_agent_votes_and_maps_nothing_above_door_height():
+    from beyond.agents.factory import build_agent
+    from beyond.perception.learned import LearnedPerception
+
+    learned, gt = build_agent("frontier+learned"), build_agent("frontier")
+    assert isinstance(learned.perception, LearnedPerception)
+    cfg = learned.map.config
+    assert cfg.label_votes and cfg.max_height <= cfg.obstacle_max_height
+    # The ground-truth agent's map is the paper's: no votes, wall-mounted objects up to 2.3 m.
+    assert not gt.map.config.label_votes and gt.map.config == MapConfig()
