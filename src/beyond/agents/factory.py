@@ -69,8 +69,8 @@ def build_agent(name: str, seed: int = 0) -> Agent:
             raise ValueError("agent 'frontier' is not available yet (beyond.agents.frontier is missing)") from e
         if perception == "learned":
             # Learned labels make mistakes that ground truth does not: a stop needs a larger
-            # confident target (StopRuleConfig.min_pixels).
-            # and the other views of the same place must agree (the map's label votes).
+            # confident target (StopRuleConfig.min_pixels), and the other views of the same place
+            # must agree with it (the map's label votes).
             from beyond.agents.stop_rule import StopRule, StopRuleConfig
 
             return FrontierAgent(perception=build_perception("learned"),
