@@ -124,8 +124,6 @@ class ModularAgent(Agent):
         elif self.last_action == MOVE_FORWARD:
             self.collisions_in_a_row = 0
         self.map.update(observations["depth"], labels, gps, compass, c.hfov, self.pitch)
-        if self.map.config.label_votes:
-            stop_labels = self._confirmed_by_votes(stop_labels, observations["depth"], target, gps, compass)
         self.last_gps = gps
         self.steps += 1
         action = self._decide(observations, stop_labels, target, gps, compass)
@@ -136,7 +134,12 @@ class ModularAgent(Agent):
 
     def _decide(self, observations, stop_labels, target, gps, compass) -> int:
         c = self.config
-        if self.stop_rule.should_stop(observations["depth"], stop_labels, target, c.hfov, self.pitch):
+        depth = observations["depth"]
+        # The votes only take pixels away, so they are consulted only when the frame alone says STOP.
+        if self.stop_rule.should_stop(depth, stop_labels, target, c.hfov, self.pitch) and (
+                not self.map.config.label_votes or self.stop_rule.should_stop(
+                    depth, self._confirmed_by_votes(stop_labels, depth, target, gps, compass), target, c.hfov,
+                    self.pitch)):
             return STOP
         if self.recovery:
             return self.recovery.pop(0)

@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from beyond.mapping.semantic_map import camera_rays
+
 
 @dataclass(frozen=True)
 class StopRuleConfig:
@@ -33,14 +35,9 @@ def target_horizontal_distances(depth_m: np.ndarray, mask: np.ndarray, hfov_deg:
     """Horizontal distances from the camera (tilted up by ``pitch`` rad) to the points seen by
     the pixels in ``mask``: a pixel's camera ray (x_c, y_c, 1) scaled by its z-depth d has
     horizontal components d (cos p - y_c sin p) forward and d x_c sideways."""
-    h, w = depth_m.shape
-    f = (w / 2) / math.tan(math.radians(hfov_deg) / 2)
     v, u = np.nonzero(mask)
-    x_c = (u + 0.5 - w / 2) / f
-    y_c = (h / 2 - v - 0.5) / f
-    d = depth_m[v, u]
-    ahead = math.cos(pitch) - y_c * math.sin(pitch)
-    return d * np.sqrt(ahead * ahead + x_c * x_c)
+    ahead, right = camera_rays(v, u, depth_m.shape, hfov_deg, pitch)
+    return depth_m[v, u] * np.sqrt(ahead * ahead + right * right)
 
 
 class StopRule:

@@ -84,6 +84,7 @@ __all__ = [
     "TRAJECTORY",
     "MapConfig",
     "SemanticMap",
+    "camera_rays",
     "category_channel",
 ]
 
@@ -285,6 +286,17 @@ def _frame(name: str, a) -> np.ndarray:
     return a
 
 
+def camera_rays(v, u, shape, hfov_deg: float, pitch: float = 0.0):
+    """(ahead, right): the level forward and sideways metres per metre of z-depth of pixels
+    (v, u) of an (H, W) frame, the camera tilted up by ``pitch`` rad (the module doc's pinhole:
+    ray (x_c, y_c, 1) has ahead = cos p - y_c sin p, right = x_c)."""
+    h, w = shape
+    f = (w / 2) / math.tan(math.radians(hfov_deg) / 2)
+    x_c = (u + 0.5 - w / 2) / f
+    y_c = (h / 2 - v - 0.5) / f
+    return math.cos(pitch) - y_c * math.sin(pitch), x_c
+
+
 def shift_cells(a: np.ndarray, dr: int, dc: int) -> None:
     """In place: ``a[..., r + dr, c + dc] = a[..., r, c]`` over the last two axes, zeros where
     nothing moves in. Layers kept beside the map follow its shifts with this."""
@@ -316,8 +328,7 @@ class SemanticMap:
         self.grid = np.zeros((NUM_CHANNELS, n, n), dtype=np.uint8)
         self.explored = np.zeros((n, n), dtype=np.uint8)
         self._dummy_labels = np.zeros((1, 1), dtype=np.int32)
-        k = NUM_CATEGORIES + 1 if config.label_votes else 1
-        self.votes = np.zeros((k, n, n) if config.label_votes else (1, 1, 1), dtype=np.uint16)
+        self.votes = np.zeros((NUM_CATEGORIES + 1, n, n) if config.label_votes else (1, 1, 1), dtype=np.uint16)
         self._vote_stamp = np.zeros(self.votes.shape, dtype=np.int32)
         self.reset()
 
@@ -451,20 +462,19 @@ class SemanticMap:
         ch = category_channel(task_id)
         if not self.config.label_votes:
             return self.grid[ch] > 0
-        n = self.config.size
-        rows, cols = np.divmod(np.arange(n * n), n)
-        return self.confirmed(task_id, rows, cols).reshape(n, n)
+        return self._confirm(ch, self.votes)
 
     def confirmed(self, task_id: int, rows, cols) -> np.ndarray:
         """Whether the votes confirm goal category ``task_id`` in cells (rows, cols), which must
         be on the map (module doc). Needs ``label_votes``."""
         if not self.config.label_votes:
             raise ValueError("confirmed() needs a map with MapConfig.label_votes=True")
-        ch = category_channel(task_id)
-        v = self.votes[:, rows, cols].astype(np.int32)
-        mine = v[ch].copy()
-        v[ch] = 0
-        rival = v.max(axis=0)
+        return self._confirm(category_channel(task_id), self.votes[:, rows, cols])
+
+    def _confirm(self, ch: int, votes: np.ndarray) -> np.ndarray:
+        """The vote rule on ``votes`` (labels first): channel ``ch`` against its strongest rival."""
+        mine = votes[ch].astype(np.int32)
+        rival = np.maximum(votes[:ch].max(axis=0, initial=0), votes[ch + 1:].max(axis=0, initial=0))
         return (mine >= self.config.vote_min_frames) & (mine >= self.config.vote_min_share * rival)
 
     def pixel_cells(self, depth, mask: np.ndarray, gps, compass, hfov_deg: float, pitch: float = 0.0):
@@ -473,16 +483,12 @@ class SemanticMap:
         ``compass`` / ``pitch`` (the projection of ``update``)."""
         cfg = self.config
         d = _frame("depth", depth).astype(np.float64)
-        h, w = d.shape
-        f = (w / 2.0) / math.tan(math.radians(hfov_deg) / 2.0)
         v, u = np.nonzero(mask)
         dn = d[v, u]
         keep = (dn > _DEPTH_EPS) & (dn < 1.0 - _DEPTH_EPS)
         v, u, z = v[keep], u[keep], cfg.min_depth + dn[keep] * (cfg.max_depth - cfg.min_depth)
-        x_c = (u + 0.5 - w / 2.0) / f
-        y_c = (h / 2.0 - v - 0.5) / f
-        ahead = z * (math.cos(pitch) - y_c * math.sin(pitch))
-        right = z * x_c
+        ahead, right = camera_rays(v, u, d.shape, hfov_deg, pitch)
+        ahead, right = z * ahead, z * right
         th = float(np.asarray(compass).reshape(()))
         g = np.asarray(gps, dtype=np.float64)
         fw = g[0] + ahead * math.cos(th) + right * math.sin(th)

@@ -18,13 +18,13 @@ from torch.nn import functional as F
 
 from beyond.perception.base import Perception
 from beyond.perception.seg_metrics import DEFAULT_THRESHOLD, labels_from_probabilities
+from beyond.perception.seg_model import SegmentationNet
+from beyond.perception.seg_weights import SHIPPED_WEIGHTS, load_weights
 
 # A wrong STOP ends the episode: the stop decision only trusts pixels this confident, on which the
 # mirrored frame agrees (on the segmentation val frames the stop rule's precision is 0.66 with the
 # 0.55 labels and 0.97 with these; see docs/models/segmentation.md).
 DEFAULT_STOP_THRESHOLD = 0.9
-from beyond.perception.seg_model import SegmentationNet
-from beyond.perception.seg_weights import SHIPPED_WEIGHTS, load_weights
 
 
 def check_frame(rgb, depth, scale: int) -> tuple[np.ndarray, np.ndarray]:
