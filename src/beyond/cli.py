@@ -140,22 +140,23 @@ def cmd_oracle(args) -> int:
 def cmd_eval(args) -> int:
     import time
 
-    from beyond.agents.factory import build_agent
+    from beyond.agents.factory import build_agent, with_perception
     from beyond.eval.results import render_table, results_json, summarize
     from beyond.eval.runner import eval_dataset, evaluate, parse_shard
 
-    from beyond.agents.factory import with_perception
-
     agents = [with_perception(name, args.perception) for name in args.agent]
-    for name in agents:
-        build_agent(name, args.seed)  # unknown names: ValueError, exit 2, before any work
     if len(set(agents)) != len(agents):
         raise ValueError(f"an agent is named twice in --agent {' --agent '.join(agents)}")
     if args.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
     shard = parse_shard(args.shard)
     cfg = _env_config(args)
+    for name in agents:
+        build_agent(name, args.seed, cfg)  # unknown names: ValueError, exit 2, before any work
     dataset, indices, identity = eval_dataset(cfg, args.split, args.episodes, args.dataset)
+    if args.episodes is not None and len(indices) < args.episodes:
+        print(f"beyond eval: the dataset holds {len(indices)} episodes, fewer than --episodes {args.episodes}: "
+              f"evaluating all {len(indices)}", file=sys.stderr)
     out_dir = Path(args.out)
     suffix = f".shard-{shard[0]}-of-{shard[1]}" if shard else ""
     summaries = {}
@@ -250,16 +251,6 @@ def cmd_show(args) -> int:
     return 0
 
 
-# ---- beyond bench ------------------------------------------------------------------------------
-def _call_with_supported(fn, **kwargs):
-    import inspect
-
-    params = inspect.signature(fn).parameters
-    if any(p.kind is p.VAR_KEYWORD for p in params.values()):
-        return fn(**kwargs)
-    return fn(**{k: v for k, v in kwargs.items() if k in params})
-
-
 # ---- beyond seg-data / train-seg / eval-seg ----------------------------------------------------
 def cmd_seg_data(args) -> int:
     import math
@@ -317,6 +308,7 @@ def cmd_eval_seg(args) -> int:
     return 0
 
 
+# ---- beyond bench ------------------------------------------------------------------------------
 def cmd_bench(args) -> int:
     if args.target == "sim":
         from beyond.sim.bench import bench_sim
@@ -325,7 +317,7 @@ def cmd_bench(args) -> int:
     elif args.target == "map":
         from beyond.mapping.bench import bench_map
 
-        result = _call_with_supported(bench_map, **({"frames": 10, "repeats": 1} if args.quick else {}))
+        result = bench_map(frames=10, repeats=1) if args.quick else bench_map()
     elif args.target == "seg":
         from beyond.perception.bench import bench_seg
 
@@ -333,7 +325,7 @@ def cmd_bench(args) -> int:
     elif args.target == "plan":
         from beyond.planning.bench import bench_plan
 
-        result = _call_with_supported(bench_plan, **({"repeats": 2} if args.quick else {}))
+        result = bench_plan(repeats=2) if args.quick else bench_plan()
     else:  # pragma: no cover - argparse restricts choices
         raise ValueError(args.target)
     print(json.dumps(result, indent=None if args.json else 2))

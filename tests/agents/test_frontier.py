@@ -1,11 +1,14 @@
 import math
 
 import numpy as np
+import pytest
 
 from beyond.agents.controller import GreedyController
 from beyond.agents.frontier import FrontierAgent, FrontierGoalSelector
-from beyond.agents.modular import STOP
+from beyond.agents.modular import GoalSelector, ModularAgent, ModularAgentConfig
+from beyond.sim.actions import STOP
 from beyond.perception.base import Perception
+from beyond.perception.ground_truth import GroundTruthPerception
 from beyond.mapping.semantic_map import OCCUPIED, MapConfig, SemanticMap, category_channel
 from beyond.sim.config import EnvConfig, SensorConfig
 from beyond.sim.env import ObjectNavEnv
@@ -29,6 +32,7 @@ def _map_with_room():
 def test_frontier_is_the_nearest_reachable_edge_of_the_explored_area():
     m = _map_with_room()
     sel = FrontierGoalSelector(seen_radius=0.1)
+    sel.update(m, target=3)
     goal = sel.select(m, target=3, obstacles=m.grid[OCCUPIED] > 0)
     # The wall on column 20 closes the left side: the nearest frontier is on another side.
     r, c = goal
@@ -41,6 +45,7 @@ def test_target_on_the_map_wins_over_frontiers():
     m = _map_with_room()
     m.grid[category_channel(3), 25, 40] = 1
     sel = FrontierGoalSelector()
+    sel.update(m, target=3)
     assert sel.select(m, target=3, obstacles=m.grid[OCCUPIED] > 0) == (25, 40)
 
 
@@ -53,20 +58,30 @@ def test_a_target_that_never_confirms_is_set_aside():
     m.grid[category_channel(3), 50, 55] = 1  # 1.35 m away: the next candidate
     sel = FrontierGoalSelector(give_up_steps=5, give_up_radius=1.0)
     obstacles = m.grid[OCCUPIED] > 0
-    goals = [sel.select(m, target=3, obstacles=obstacles) for _ in range(7)]
+    def plan_step():
+        sel.update(m, target=3)
+        return sel.select(m, target=3, obstacles=obstacles)
+
+    goals = [plan_step() for _ in range(7)]
     assert goals[:5] == [(33, 34)] * 5
     assert goals[5] == (50, 55) and goals[6] == (50, 55)
     # The set-aside region is remembered: re-mapping the false cell does not bring it back.
     m.grid[category_channel(3), 33, 34] = 1
-    assert sel.select(m, target=3, obstacles=obstacles) == (50, 55)
+    assert plan_step() == (50, 55)
+    # select() alone changes nothing: the same goal however often it is asked.
+    assert [sel.select(m, target=3, obstacles=obstacles) for _ in range(20)] == [(50, 55)] * 20
     sel.reset()
-    assert sel.select(m, target=3, obstacles=obstacles) == (33, 34)
+    assert plan_step() == (33, 34)
 
 
 def test_nothing_left_to_explore_gives_none():
     m = SemanticMap(MapConfig(size=64, crop=32, edge_margin=8))
     m.explored[:] = 1
-    assert FrontierGoalSelector().select(m, target=0, obstacles=np.zeros((64, 64), bool)) is None
+    sel = FrontierGoalSelector()
+    with pytest.raises(RuntimeError, match="update"):
+        sel.select(m, target=0, obstacles=np.zeros((64, 64), bool))
+    sel.update(m, target=0)
+    assert sel.select(m, target=0, obstacles=np.zeros((64, 64), bool)) is None
 
 
 def test_frontier_agent_finds_the_bed_in_an_open_room(open_room):
@@ -129,3 +144,43 @@ def test_the_learned_agent_votes_and_maps_nothing_above_door_height():
     assert cfg.label_votes and cfg.max_height <= cfg.obstacle_max_height
     # The ground-truth agent's map is the paper's: no votes, wall-mounted objects up to 2.3 m.
     assert not gt.map.config.label_votes and gt.map.config == MapConfig()
+
+
+class CountingSelector(GoalSelector):
+    """Always the same goal; counts the calls."""
+
+    def __init__(self, goal):
+        self.goal, self.updates, self.selects = goal, 0, 0
+
+    def update(self, semantic_map, target):
+        self.updates += 1
+
+    def select(self, semantic_map, target, obstacles):
+        self.selects += 1
+        return self.goal
+
+
+def test_the_selector_is_updated_once_per_step_when_the_planner_retries():
+    """A goal inside a closed box: the comfortable inflation leaves no way to it, so the agent
+    retries with the tight one, selecting twice on one step; the selector's state (update) still
+    advances once per step."""
+    selector = CountingSelector(goal=(256, 300))
+    agent = ModularAgent(GroundTruthPerception(), selector, config=ModularAgentConfig(initial_turns=0))
+    agent.reset()
+    box = np.zeros((512, 512), bool)
+    box[236:277, 280:321] = True
+    box[237:276, 281:320] = False
+    h, w = 48, 64
+    obs = {"depth": np.zeros((h, w, 1), np.float32), "semantic_category": np.full((h, w, 1), -1, np.int16),
+           "gps": np.zeros(2, np.float32), "compass": np.zeros(1, np.float32), "objectgoal": np.array([3]),
+           "rgb": np.zeros((h, w, 3), np.uint8)}
+    for _ in range(5):
+        agent.map.grid[OCCUPIED][box] = 1
+        agent.act(obs)
+    assert selector.updates == 5 and selector.selects == 10
+    assert agent.global_goal == (256, 300)
+
+
+def test_goal_selector_is_abstract():
+    with pytest.raises(TypeError):
+        GoalSelector()

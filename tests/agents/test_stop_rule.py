@@ -20,13 +20,13 @@ def frame(depth_m, target_rect, target=5, shape=(48, 64)):
 
 def test_stops_only_near_and_in_view():
     rule = StopRule()
-    assert rule.should_stop(*frame(0.6, (10, 30, 20, 40)), target=5, hfov_deg=79)
-    assert not rule.should_stop(*frame(2.0, (10, 30, 20, 40)), target=5, hfov_deg=79)  # too far
-    assert not rule.should_stop(*frame(0.6, (10, 30, 20, 40)), target=3, hfov_deg=79)  # other category
-    assert not rule.should_stop(*frame(0.6, (10, 11, 20, 21)), target=5, hfov_deg=79)  # one pixel: noise
+    assert rule.should_stop(*frame(0.6, (10, 30, 20, 40)), target=5)
+    assert not rule.should_stop(*frame(2.0, (10, 30, 20, 40)), target=5)  # too far
+    assert not rule.should_stop(*frame(0.6, (10, 30, 20, 40)), target=3)  # other category
+    assert not rule.should_stop(*frame(0.6, (10, 11, 20, 21)), target=5)  # one pixel: noise
     d, lab = frame(0.6, (10, 30, 20, 40))
     d[...] = 0.0  # closer than the depth sensor's minimum: within reach
-    assert rule.should_stop(d, lab, target=5, hfov_deg=79)
+    assert rule.should_stop(d, lab, target=5)
 
 
 def test_horizontal_distance_accounts_for_the_column_angle():
@@ -40,7 +40,7 @@ def test_bad_input():
     with pytest.raises(ValueError, match="reach"):
         StopRuleConfig(reach=1.5)
     with pytest.raises(ValueError, match="differ in shape"):
-        StopRule().should_stop(np.zeros((4, 4, 1)), np.zeros((4, 5), np.int16), 1, 79)
+        StopRule().should_stop(np.zeros((4, 4, 1)), np.zeros((4, 5), np.int16), 1)
 
 
 def test_never_stops_outside_the_success_region():
@@ -60,7 +60,7 @@ def test_never_stops_outside_the_success_region():
             t.agent_state.position[:] = (x, 0.0, z)
             t.agent_state.yaw = math.atan2(-(g.position[0] - x), -(g.position[2] - z)) + rng.uniform(-0.6, 0.6)
             o = t.observations()
-            if rule.should_stop(o["depth"], o["semantic_category"][..., 0], target, 79.0):
+            if rule.should_stop(o["depth"], o["semantic_category"][..., 0], target):
                 fired += 1
                 assert t.distance_to_goal() < 0.1
     assert fired >= 10

@@ -91,7 +91,7 @@ class SpyAgent(GroundTruthAgent):
 
 def test_habitat_loop_order_and_sensor_visibility(dataset, tmp_path, monkeypatch):
     SpyAgent.log = []
-    monkeypatch.setattr(runner_mod, "build_agent", lambda name, seed=0: SpyAgent(seed, {"semantic_category"}))
+    monkeypatch.setattr(runner_mod, "build_agent", lambda name, seed=0, env=None: SpyAgent(seed, {"semantic_category"}))
     res = run("spy", dataset, tmp_path / "spy.jsonl", indices=[1, 2], video_dir=tmp_path / "v")
     log = SpyAgent.log  # the validation and probe builds are never reset
     # per episode: a fresh agent (seeded from the episode), reset before env.reset, bind after it, then act

@@ -29,22 +29,22 @@ def block(label: int) -> np.ndarray:
 def test_one_vote_per_frame_and_the_majority_decides():
     m = SemanticMap(MapConfig(label_votes=True))
     d = wall(2.013)
-    m.update(d, block(SOFA), [0.0, 0.0], 0.0, HFOV)
+    m.update(d, block(SOFA), [0.0, 0.0], 0.0)
     sofa_cells = m.grid[category_channel(SOFA)] > 0
     inner = sofa_cells & (m.votes[0] == 0)  # cells at the block's edges also get wall points (label -1)
     assert inner.sum() > 10 and (sofa_cells & ~inner).any()
     # Many pixels land in each cell, but one frame gives each (cell, label) one vote.
     assert m.votes[category_channel(SOFA)][sofa_cells].max() == 1
     assert not m.target_mask(SOFA).any()  # one frame is not enough (vote_min_frames 2)
-    m.update(d, block(SOFA), [0.0, 0.0], 0.0, HFOV)
+    m.update(d, block(SOFA), [0.0, 0.0], 0.0)
     assert np.array_equal(m.target_mask(SOFA), sofa_cells)  # edge cells: 2 sofa votes of 4
     # Other views call the same place a bed: 2 sofa votes hold against up to 4 (vote_min_share 0.5)
     # inside the block; at its edges the wall's 6 votes (label -1) already outvote them...
     for _ in range(4):
-        m.update(d, block(BED), [0.0, 0.0], 0.0, HFOV)
+        m.update(d, block(BED), [0.0, 0.0], 0.0)
     assert np.array_equal(m.target_mask(SOFA), inner) and np.array_equal(m.target_mask(BED), sofa_cells)
     # ...a fifth outvotes them; the channel itself still remembers every label ever drawn.
-    m.update(d, block(BED), [0.0, 0.0], 0.0, HFOV)
+    m.update(d, block(BED), [0.0, 0.0], 0.0)
     assert not m.target_mask(SOFA).any() and np.array_equal(m.target_mask(BED), sofa_cells)
     assert np.array_equal(m.grid[category_channel(SOFA)] > 0, sofa_cells)
     assert int(m.votes[category_channel(BED)][sofa_cells].min()) == 5 and int(m.votes[0][inner].max()) == 0
@@ -57,7 +57,7 @@ def test_a_rival_label_in_every_view_does_not_outvote():
     labels = np.full((H, W), -1, np.int32)
     labels[: H // 3, 200:440] = SOFA  # the upper part of the same columns
     for _ in range(2):
-        m.update(wall(2.013), labels, [0.0, 0.0], 0.0, HFOV)
+        m.update(wall(2.013), labels, [0.0, 0.0], 0.0)
     cells = m.grid[category_channel(SOFA)] > 0
     assert (m.votes[0][cells] == 2).all()  # the wall below voted in both frames too
     assert np.array_equal(m.target_mask(SOFA), cells)
@@ -66,18 +66,18 @@ def test_a_rival_label_in_every_view_does_not_outvote():
 def test_unlabelled_views_outvote_a_one_off_label():
     m = SemanticMap(MapConfig(label_votes=True, vote_min_frames=1))
     d = wall(2.013)
-    m.update(d, block(SOFA), [0.0, 0.0], 0.0, HFOV)
+    m.update(d, block(SOFA), [0.0, 0.0], 0.0)
     assert m.target_mask(SOFA).any()
     for _ in range(2):
-        m.update(d, block(-1), [0.0, 0.0], 0.0, HFOV)
+        m.update(d, block(-1), [0.0, 0.0], 0.0)
         assert m.target_mask(SOFA).any()  # 1 vote against 1, then 2
-    m.update(d, block(-1), [0.0, 0.0], 0.0, HFOV)
+    m.update(d, block(-1), [0.0, 0.0], 0.0)
     assert not m.target_mask(SOFA).any()
 
 
 def test_without_votes_the_target_mask_is_the_channel():
     m = SemanticMap(MapConfig())
-    m.update(wall(2.013), block(SOFA), [0.0, 0.0], 0.0, HFOV)
+    m.update(wall(2.013), block(SOFA), [0.0, 0.0], 0.0)
     assert m.votes.size == 1
     with pytest.raises(ValueError, match="label_votes"):
         m.confirmed(SOFA, [0], [0])
@@ -87,18 +87,18 @@ def test_without_votes_the_target_mask_is_the_channel():
 
 def test_reset_clears_votes():
     m = SemanticMap(MapConfig(label_votes=True, vote_min_frames=1))
-    m.update(wall(2.013), block(SOFA), [0.0, 0.0], 0.0, HFOV)
+    m.update(wall(2.013), block(SOFA), [0.0, 0.0], 0.0)
     m.reset()
     assert m.votes.sum() == 0 and not m.target_mask(SOFA).any()
-    m.update(wall(2.013), block(SOFA), [0.0, 0.0], 0.0, HFOV)  # the first frame after a reset votes
+    m.update(wall(2.013), block(SOFA), [0.0, 0.0], 0.0)  # the first frame after a reset votes
     assert m.target_mask(SOFA).any()
 
 
 def test_votes_follow_shifts():
     m = SemanticMap(MapConfig(size=64, crop=32, edge_margin=16, label_votes=True, vote_min_frames=1))
-    m.update(wall(1.013), block(SOFA), [0.0, 0.0], 0.0, HFOV)
+    m.update(wall(1.013), block(SOFA), [0.0, 0.0], 0.0)
     before = {tuple(np.round(m.cell_to_episodic(r, c), 6)) for r, c in np.argwhere(m.target_mask(SOFA))}
-    m.update(np.zeros((H, W), np.float32), block(-1), [0.9, 0.0], math.pi, HFOV)  # recentres
+    m.update(np.zeros((H, W), np.float32), block(-1), [0.9, 0.0], math.pi)  # recentres
     assert m.num_shifts == 1
     after = {tuple(np.round(m.cell_to_episodic(r, c), 6)) for r, c in np.argwhere(m.target_mask(SOFA))}
     assert after == before and len(before) > 0
@@ -119,8 +119,8 @@ def test_pixel_cells_is_the_projection_of_update(pose):
     mask[0, 7] = True
     labels[mask] = SOFA
     m = SemanticMap(MapConfig(min_height=0.05, max_height=9.0))
-    m.update(depth, labels, gps, compass, HFOV, pitch)
-    v, u, rows, cols = m.pixel_cells(depth, mask, gps, compass, HFOV, pitch)
+    m.update(depth, labels, gps, compass, pitch)
+    v, u, rows, cols = m.pixel_cells(depth, mask, gps, compass, pitch)
     assert len(v) == np.count_nonzero(mask & (depth > 0))
     assert (0, 7) not in set(zip(v.tolist(), u.tolist()))
     assert set(zip(rows.tolist(), cols.tolist())) == set(map(tuple, np.argwhere(m.grid[category_channel(SOFA)])))

@@ -81,7 +81,7 @@ def test_wall_lands_in_obstacle_channel(compass, gps):
     d = 2.013
     m = SemanticMap()
     labels = np.full((H, W), -1, dtype=np.int32)
-    m.update(normalise(wall_depth(d)), labels, np.array(gps, np.float32), np.array([math.radians(compass)]), HFOV)
+    m.update(normalise(wall_depth(d)), labels, np.array(gps, np.float32), np.array([math.radians(compass)]))
     expected = cells(*wall_points(d, compass, gps[0], gps[1], d * XC))
     assert on(m.grid[OBSTACLE]) == expected
     assert on(m.grid[OCCUPIED]) == expected
@@ -99,7 +99,7 @@ def test_labelled_block_goes_to_its_channel_and_occupied():
     labels = np.full((H, W), -1, dtype=np.int32)
     labels[:, 300:400] = SOFA
     m = SemanticMap()
-    m.update(normalise(wall_depth(d)), labels[..., None], [0.0, 0.0], [0.0], HFOV)
+    m.update(normalise(wall_depth(d)), labels[..., None], [0.0, 0.0], [0.0])
     inside = np.zeros(W, bool)
     inside[300:400] = True
     assert on(m.grid[SOFA + 1]) == cells(d + 0 * XC[inside], d * XC[inside])
@@ -112,11 +112,11 @@ def test_floor_and_ceiling_are_dropped():
     y = YC[:, None] + 0 * XC[None, :]
     z = np.where(y < 0, 0.88 / np.maximum(-y, 1e-9), (2.6 - 0.88) / np.maximum(y, 1e-9))
     m = SemanticMap()
-    m.update(normalise(z), np.full((H, W), -1, np.int32), [0.0, 0.0], [0.0], HFOV)
+    m.update(normalise(z), np.full((H, W), -1, np.int32), [0.0, 0.0], [0.0])
     assert m.grid[:OCCUPIED + 1].sum() == 0
     assert m.explored.sum() > 1000  # the floor was seen
     # the same with labels: a category on the floor or the ceiling is dropped too
-    m.update(normalise(z), np.full((H, W), CUSHION, np.int32), [0.0, 0.0], [0.0], HFOV)
+    m.update(normalise(z), np.full((H, W), CUSHION, np.int32), [0.0, 0.0], [0.0])
     assert m.grid[:OCCUPIED + 1].sum() == 0
 
 
@@ -129,7 +129,7 @@ def test_height_band():
     labels[(h > 2.0) & (h < 2.25)] = TV  # above obstacle_max_height (1.9), below max_height (2.3): kept
     labels[h > 2.35] = CUSHION  # above max_height: dropped
     m = SemanticMap()
-    m.update(normalise(z), labels, [0.0, 0.0], [0.0], HFOV)
+    m.update(normalise(z), labels, [0.0, 0.0], [0.0])
     row = {CENTRE - nearest(d)}
     for k in (PICTURE, TV):
         assert m.grid[k + 1].sum() > 100
@@ -139,7 +139,7 @@ def test_height_band():
     for lo, hi, kept in ((0.0, 0.035, False), (0.045, 1.89, True), (1.91, 2.29, False), (2.31, 3.0, False)):
         zz = np.where((h > lo) & (h < hi), z, np.inf)
         m = SemanticMap()
-        m.update(normalise(zz), np.full((H, W), -1, np.int32), [0.0, 0.0], [0.0], HFOV)
+        m.update(normalise(zz), np.full((H, W), -1, np.int32), [0.0, 0.0], [0.0])
         assert (m.grid[OBSTACLE].sum() > 0) == kept, (lo, hi)
 
 
@@ -149,20 +149,20 @@ def test_pitched_camera():
     z = wall_depth(d, pitch)
     h = heights(z, pitch)
     m = SemanticMap()
-    m.update(normalise(z), np.full((H, W), -1, np.int32), [0.0, 0.0], [0.0], HFOV, pitch=pitch)
+    m.update(normalise(z), np.full((H, W), -1, np.int32), [0.0, 0.0], [0.0], pitch=pitch)
     band = (h >= MapConfig().min_height) & (h <= 1.9) & (z > 0.5) & (z < 5.0)
     right = (z * XC[None, :])[band]
     assert on(m.grid[OBSTACLE]) == cells(d + 0 * right, right)
     # a level frame of the same depths would put the wall elsewhere: pitch is really used
     m2 = SemanticMap()
-    m2.update(normalise(z), np.full((H, W), -1, np.int32), [0.0, 0.0], [0.0], HFOV)
+    m2.update(normalise(z), np.full((H, W), -1, np.int32), [0.0, 0.0], [0.0])
     assert on(m2.grid[OBSTACLE]) != on(m.grid[OBSTACLE])
 
 
 def test_depth_end_values_are_dropped():
     m = SemanticMap()
     for value in (0.0, 1.0):
-        m.update(np.full((H, W), value, np.float32), np.full((H, W), SOFA, np.int32), [0.0, 0.0], [0.0], HFOV)
+        m.update(np.full((H, W), value, np.float32), np.full((H, W), SOFA, np.int32), [0.0, 0.0], [0.0])
     assert m.grid[:OCCUPIED + 1].sum() == 0 and m.explored.sum() == 0
 
 
@@ -170,12 +170,12 @@ def test_shift_keeps_world_positions_and_trajectory():
     cfg = MapConfig(size=64, crop=32, edge_margin=16)
     m = SemanticMap(cfg)
     labels = np.full((H, W), -1, np.int32)
-    m.update(normalise(wall_depth(1.013)), labels, [0.0, 0.0], [0.0], HFOV)
+    m.update(normalise(wall_depth(1.013)), labels, [0.0, 0.0], [0.0])
     before = {m.cell_to_episodic(r, c) for r, c in on(m.grid[OBSTACLE])}
     before_explored = {m.cell_to_episodic(r, c) for r, c in on(m.explored)}
     assert m.num_shifts == 0
     # 0.9 m forward: row 32 - 18 = 14 < edge_margin -> recentre; looking back (nothing in range)
-    m.update(np.zeros((H, W), np.float32), labels, [0.9, 0.0], [math.pi], HFOV)
+    m.update(np.zeros((H, W), np.float32), labels, [0.9, 0.0], [math.pi])
     assert m.num_shifts == 1 and m.agent_cell() == (32, 32) and m.origin == (50, 32)
     after = {m.cell_to_episodic(r, c) for r, c in on(m.grid[OBSTACLE])}
     assert {(round(f, 6), round(r, 6)) for f, r in after} == {(round(f, 6), round(r, 6)) for f, r in before}
@@ -185,7 +185,7 @@ def test_shift_keeps_world_positions_and_trajectory():
     assert traj == pytest.approx(np.array([(k * RES, 0.0) for k in range(19)]))
     assert on(m.grid[AGENT]) == {(32, 32)}
     # a further shift sideways: content moves off the far side, the rest stays put
-    m.update(np.zeros((H, W), np.float32), labels, [0.9, -1.0], [0.0], HFOV)
+    m.update(np.zeros((H, W), np.float32), labels, [0.9, -1.0], [0.0])
     assert m.num_shifts == 2 and m.origin == (50, 52)
     kept = {(round(f, 6), round(r, 6)) for f, r in before if -1.0 - 32 * RES <= r < -1.0 + 32 * RES}
     after = {(round(f, 6), round(r, 6)) for f, r in (m.cell_to_episodic(r, c) for r, c in on(m.grid[OBSTACLE]))}
@@ -212,7 +212,7 @@ def test_random_walk_shifts_in_every_direction():
         before = small.origin
         fresh.reset()
         for m in (small, big, fresh):
-            m.update(normalise(z), labels, g, compass, HFOV)
+            m.update(normalise(z), labels, g, compass)
         dr, dc = small.origin[0] - before[0], small.origin[1] - before[1]
         directions |= {("down" if dr > 0 else "up") if dr else None, ("right" if dc > 0 else "left") if dc else None}
         orow, ocol = big.origin[0] - small.origin[0], big.origin[1] - small.origin[1]
@@ -240,7 +240,7 @@ def test_episodic_cell_roundtrip():
 def test_crop_centred_on_agent():
     m = SemanticMap()
     m.grid[3] = np.arange(512)[:, None] % 7 + np.arange(512)[None, :] % 5  # a pattern to locate
-    m.update(np.zeros((H, W), np.float32), None, [0.5, 0.25], [0.3], HFOV)
+    m.update(np.zeros((H, W), np.float32), None, [0.5, 0.25], [0.3])
     r, c = m.agent_cell()
     assert (r, c) == (246, 261)
     crop = m.crop()
@@ -252,7 +252,7 @@ def test_crop_centred_on_agent():
 def test_crop_zero_pads_off_the_map():
     cfg = MapConfig(size=64, crop=48, edge_margin=4)
     m = SemanticMap(cfg)
-    m.update(np.zeros((H, W), np.float32), None, [1.2, -1.0], [0.0], HFOV)  # row 8, col 12: no shift
+    m.update(np.zeros((H, W), np.float32), None, [1.2, -1.0], [0.0])  # row 8, col 12: no shift
     assert m.num_shifts == 0 and m.agent_cell() == (8, 12)
     m.grid[0] = 1
     crop = m.crop()
@@ -266,7 +266,7 @@ def test_crop_zero_pads_off_the_map():
 
 def _good():
     return dict(depth=np.full((H, W, 1), 0.3, np.float32), labels=np.full((H, W), -1, np.int32),
-                gps=np.zeros(2, np.float32), compass=np.zeros(1, np.float32), hfov_deg=HFOV)
+                gps=np.zeros(2, np.float32), compass=np.zeros(1, np.float32))
 
 
 def _bad_cases():
@@ -293,7 +293,7 @@ def _bad_cases():
         "gps absurd": dict(gps=np.array([0.0, 1e6])),
         "compass inf": dict(compass=np.array([np.inf])),
         "compass shape": dict(compass=np.zeros(2)),
-        "hfov": dict(hfov_deg=180.0),
+        "pitch too steep": dict(pitch=1.6),
         "pitch": dict(pitch=float("nan")),
     }
 
@@ -315,7 +315,7 @@ def test_bad_input_raises_before_touching_the_map(case):
 
 
 @pytest.mark.parametrize("kwargs", [dict(size=4), dict(resolution=0.0), dict(crop=0), dict(min_height=2.5),
-                                    dict(obstacle_max_height=2.5), dict(min_depth=6.0), dict(edge_margin=256),
+                                    dict(obstacle_max_height=2.5), dict(edge_margin=256),
                                     dict(edge_margin=-1), dict(stride=0), dict(size=512.0),
                                     dict(max_height=float("nan"))])
 def test_config_validation(kwargs):
@@ -404,7 +404,7 @@ class Walk:
         task = self.env.task
         labels = task.assets.compiled.instance_task_id[obs["semantic"][..., 0]]
         for m in self.maps:
-            m.update(obs["depth"], labels, obs["gps"], obs["compass"], task.config.sensor.hfov)
+            m.update(obs["depth"], labels, obs["gps"], obs["compass"])
         p = task.agent_state.position
         self.positions.append((p[0], p[2]))
 

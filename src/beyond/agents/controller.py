@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-MOVE_FORWARD, TURN_LEFT, TURN_RIGHT = 1, 2, 3
+from beyond.sim.actions import MOVE_FORWARD, TURN_LEFT, TURN_RIGHT
 
 
 @dataclass(frozen=True)

@@ -6,6 +6,7 @@ An explicit if/elif on purpose: every agent the tools can build is listed here, 
 from __future__ import annotations
 
 from beyond.agents.base import Agent
+from beyond.sim.config import EnvConfig
 
 AGENT_NAMES = ("random", "oracle", "frontier")
 PERCEPTIONS = ("gt", "learned")
@@ -44,14 +45,17 @@ def build_perception(perception: str):
     raise ValueError(f"unknown perception {perception!r}; expected one of {', '.join(PERCEPTIONS)}")
 
 
-def build_agent(name: str, seed: int = 0) -> Agent:
+def build_agent(name: str, seed: int = 0, env: EnvConfig = EnvConfig()) -> Agent:
     """A fresh agent called ``name``: one of ``AGENT_NAMES``, or ``"<agent>+learned"`` for an
     agent of ``PERCEIVING_AGENTS`` with learned segmentation (default: ground-truth labels).
-    ``seed`` seeds agents that draw random numbers (the others ignore it)."""
+    ``seed`` seeds agents that draw random numbers (the others ignore it); ``env`` is the
+    environment's config: the agents' camera geometry and step sizes are its sensor's and task's."""
     name, _, perception = name.partition("+")
     if perception and (name not in PERCEIVING_AGENTS or perception != "learned"):
         raise ValueError(f"unknown agent {name + '+' + perception!r}; '+learned' applies to "
                          f"{', '.join(PERCEIVING_AGENTS)}")
+    if not isinstance(env, EnvConfig):
+        raise TypeError(f"env must be an EnvConfig, got {type(env).__name__}")
     if name == "random":
         from beyond.agents.random_agent import RandomAgent
 
@@ -61,20 +65,15 @@ def build_agent(name: str, seed: int = 0) -> Agent:
 
         return OracleAgent()
     elif name == "frontier":
-        try:
-            from beyond.agents.frontier import FrontierAgent
-        except ModuleNotFoundError as e:  # only while the module itself is missing
-            if e.name != "beyond.agents.frontier":
-                raise
-            raise ValueError("agent 'frontier' is not available yet (beyond.agents.frontier is missing)") from e
+        from beyond.agents.frontier import FrontierAgent
+        from beyond.agents.stop_rule import StopRuleConfig
+
         if perception == "learned":
             # Learned labels make mistakes that ground truth does not: a stop needs a larger
             # confident target (StopRuleConfig.min_pixels), and the other views of the same place
             # must agree with it (the map's label votes).
-            from beyond.agents.stop_rule import StopRule, StopRuleConfig
-
-            return FrontierAgent(perception=build_perception("learned"),
-                                 stop_rule=StopRule(StopRuleConfig(min_pixels=LEARNED_STOP_MIN_PIXELS)),
+            return FrontierAgent(perception=build_perception("learned"), sensor=env.sensor, task=env.task,
+                                 stop_config=StopRuleConfig(min_pixels=LEARNED_STOP_MIN_PIXELS),
                                  map_config=learned_map_config())
-        return FrontierAgent(perception=build_perception("gt"))
+        return FrontierAgent(perception=build_perception("gt"), sensor=env.sensor, task=env.task)
     raise ValueError(f"unknown agent {name!r}; expected one of {', '.join(AGENT_NAMES)}")

@@ -7,10 +7,11 @@ import numpy as np
 from numba import njit
 
 from beyond.agents.modular import GoalSelector, ModularAgent, ModularAgentConfig
-from beyond.agents.stop_rule import StopRule
+from beyond.agents.stop_rule import StopRuleConfig
 from beyond.mapping.semantic_map import OCCUPIED, MapConfig, SemanticMap, category_channel, shift_cells
 from beyond.perception.base import Perception
 from beyond.perception.ground_truth import GroundTruthPerception
+from beyond.sim.config import SensorConfig, TaskConfig
 
 
 @njit(cache=True)
@@ -44,8 +45,8 @@ class FrontierGoalSelector(GoalSelector):
     ``seen_radius`` of the trajectory count as explored (the floor right around the camera is
     below its field of view).
 
-    A mapped target the agent has stood next to for ``give_up_steps`` goal selections without the
-    stop rule firing (or without getting closer) was a false detection (learned segmentation makes
+    A mapped target the agent has stood next to for ``give_up_steps`` planning steps (``update``
+    calls) without the stop rule firing (or without getting closer) was a false detection (learned segmentation makes
     some): the target cells within ``give_up_radius`` of it are set aside for the rest of the
     episode."""
 
@@ -64,6 +65,7 @@ class FrontierGoalSelector(GoalSelector):
         self._origin = None
         self._steps_at_target = 0
         self._last_start = None
+        self._target_goal = None  # this step's mapped target cell, if any (set by update)
 
     def _aligned_masks(self, semantic_map: SemanticMap) -> None:
         """Creates the map-aligned masks, and shifts them with the map when it re-centres."""
@@ -78,30 +80,27 @@ class FrontierGoalSelector(GoalSelector):
             shift_cells(self._rejected, dr, dc)
             self._origin = semantic_map.origin
 
-    def _near_trajectory(self, semantic_map: SemanticMap, start) -> np.ndarray:
+    def _mark_near_trajectory(self, semantic_map: SemanticMap, start) -> None:
         n = semantic_map.config.size
-        self._aligned_masks(semantic_map)
         k = int(np.ceil(self.seen_radius / semantic_map.config.resolution))
         r0, r1 = max(start[0] - k, 0), min(start[0] + k + 1, n)
         c0, c1 = max(start[1] - k, 0), min(start[1] + k + 1, n)
         rr, cc = np.ogrid[r0:r1, c0:c1]
         self._near[r0:r1, c0:c1] |= (rr - start[0]) ** 2 + (cc - start[1]) ** 2 <= k * k
-        return self._near
 
-    def select(self, semantic_map: SemanticMap, target: int, obstacles: np.ndarray):
-        grid = semantic_map.grid
+    def update(self, semantic_map: SemanticMap, target: int) -> None:
+        """Marks the trajectory's surroundings as seen and picks this step's mapped target (the
+        nearest cell of the category not set aside), counting the steps spent next to it."""
+        self._aligned_masks(semantic_map)
         start = semantic_map.agent_cell()
-        near = self._near_trajectory(semantic_map, start)
-        free = ~obstacles
-        # The agent may stand inside the inflation margin (it is wider than the agent's radius):
-        # let the search leave through cells near the start that are not actually occupied.
-        res = semantic_map.config.resolution
-        margin = int(np.ceil(self.escape_radius / res))
-        r0, r1 = max(start[0] - margin, 0), start[0] + margin + 1
-        c0, c1 = max(start[1] - margin, 0), start[1] + margin + 1
-        free[r0:r1, c0:c1] |= grid[OCCUPIED, r0:r1, c0:c1] == 0
-        target_cells = (grid[category_channel(target)] > 0) & ~self._rejected
-        if target_cells.any():
+        self._mark_near_trajectory(semantic_map, start)
+        grid, res = semantic_map.grid, semantic_map.config.resolution
+        self._target_goal = None
+        while True:
+            target_cells = (grid[category_channel(target)] > 0) & ~self._rejected
+            if not target_cells.any():
+                self._steps_at_target = 0
+                break
             # Nearest by straight-line distance: the planner gets as close as it can.
             rr, cc = np.nonzero(target_cells)
             d2 = (rr - start[0]) ** 2 + (cc - start[1]) ** 2
@@ -115,16 +114,31 @@ class FrontierGoalSelector(GoalSelector):
                 self._steps_at_target = 0
             self._last_start = start
             if self._steps_at_target <= self.give_up_steps:
-                return goal
+                self._target_goal = goal
+                break
             self._steps_at_target = 0
             g = int(np.ceil(self.give_up_radius / res))
             r0, r1 = max(goal[0] - g, 0), min(goal[0] + g + 1, grid.shape[1])
             c0, c1 = max(goal[1] - g, 0), min(goal[1] + g + 1, grid.shape[2])
             rr, cc = np.ogrid[r0:r1, c0:c1]
             self._rejected[r0:r1, c0:c1] |= (rr - goal[0]) ** 2 + (cc - goal[1]) ** 2 <= g * g
-            return self.select(semantic_map, target, obstacles)
-        self._steps_at_target = 0
-        explored = (semantic_map.explored > 0) | near
+
+    def select(self, semantic_map: SemanticMap, target: int, obstacles: np.ndarray):
+        if self._near is None:
+            raise RuntimeError("FrontierGoalSelector.select() before update(): call update() once per step first")
+        if self._target_goal is not None:
+            return self._target_goal
+        grid = semantic_map.grid
+        start = semantic_map.agent_cell()
+        free = ~obstacles
+        # The agent may stand inside the inflation margin (it is wider than the agent's radius):
+        # let the search leave through cells near the start that are not actually occupied.
+        res = semantic_map.config.resolution
+        margin = int(np.ceil(self.escape_radius / res))
+        r0, r1 = max(start[0] - margin, 0), start[0] + margin + 1
+        c0, c1 = max(start[1] - margin, 0), start[1] + margin + 1
+        free[r0:r1, c0:c1] |= grid[OCCUPIED, r0:r1, c0:c1] == 0
+        explored = (semantic_map.explored > 0) | self._near
         unknown = ~explored
         near_unknown = np.zeros_like(unknown)
         near_unknown[1:] |= unknown[:-1]
@@ -141,7 +155,8 @@ class FrontierGoalSelector(GoalSelector):
 class FrontierAgent(ModularAgent):
     name = "frontier"
 
-    def __init__(self, perception: Perception | None = None, config: ModularAgentConfig = ModularAgentConfig(),
-                 stop_rule: StopRule | None = None, map_config: MapConfig = MapConfig()):
-        super().__init__(perception or GroundTruthPerception(), FrontierGoalSelector(), config=config,
-                         stop_rule=stop_rule, map_config=map_config)
+    def __init__(self, perception: Perception | None = None, *, sensor: SensorConfig = SensorConfig(),
+                 task: TaskConfig = TaskConfig(), config: ModularAgentConfig = ModularAgentConfig(),
+                 stop_config: StopRuleConfig = StopRuleConfig(), map_config: MapConfig = MapConfig()):
+        super().__init__(perception or GroundTruthPerception(), FrontierGoalSelector(), sensor=sensor, task=task,
+                         config=config, stop_config=stop_config, map_config=map_config)

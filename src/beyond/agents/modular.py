@@ -5,63 +5,95 @@ and the learned local planner of later issues drop in without touching the rest.
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
 import numpy as np
 
 from beyond.agents.base import Agent
 from beyond.agents.controller import GreedyController
-from beyond.agents.stop_rule import StopRule, mapped_target_within_reach
+from beyond.agents.stop_rule import StopRule, StopRuleConfig, mapped_target_within_reach
 from beyond.mapping.semantic_map import OBSTACLE, OCCUPIED, MapConfig, SemanticMap, category_channel
 from beyond.perception.base import Perception
 from beyond.planning.astar import inflate, plan
-from beyond.planning.local_goal import episodic_polar, local_goal_cell
-
-STOP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT, LOOK_UP, LOOK_DOWN = range(6)
+from beyond.planning.local_goal import local_goal_cell
+from beyond.sim.actions import LOOK_DOWN, LOOK_UP, MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
+from beyond.sim.config import SensorConfig, TaskConfig
+from beyond.sim.geometry import body_to_episodic, episodic_polar
 
 
 @dataclass(frozen=True)
 class ModularAgentConfig:
-    hfov: float = 79.0
+    """The agent's own choices; the camera and the step sizes are the environment's
+    (``SensorConfig`` and ``TaskConfig``, given to the agent)."""
+
     inflation: float = 0.23  # metres: the agent's radius (0.18) plus a margin
     tight_inflation: float = 0.12  # fallback when nothing is reachable (the agent among chair legs)
     local_goal_distance: float = 0.75  # metres along the A* path
     initial_turns: int = 12  # look around (360 deg) before moving
-    forward_step: float = 0.25
-    tilt_angle: float = 30.0  # degrees per LOOK_UP / LOOK_DOWN
     look_cooldown: int = 20  # steps between two looks up at a target within reach
     stuck_collisions: int = 3  # consecutive blocked steps that trigger a recovery manoeuvre
 
     def __post_init__(self):
-        if not 0 < self.hfov < 180:
-            raise ValueError(f"hfov must be in (0, 180), got {self.hfov}")
-        if self.inflation < 0 or self.local_goal_distance <= 0:
-            raise ValueError("inflation must be >= 0 and local_goal_distance > 0")
+        if self.inflation < 0 or self.tight_inflation < 0 or self.local_goal_distance <= 0:
+            raise ValueError("inflation and tight_inflation must be >= 0 and local_goal_distance > 0")
+        if self.initial_turns < 0 or self.look_cooldown < 0 or self.stuck_collisions < 1:
+            raise ValueError("initial_turns and look_cooldown must be >= 0 and stuck_collisions >= 1")
 
 
-class GoalSelector:
-    """Chooses the global goal cell on the map (the paper's global policy has this role)."""
+class GoalSelector(ABC):
+    """Chooses the global goal cell on the map (the paper's global policy has this role).
+
+    On a step on which the agent plans, it calls ``update`` once, then ``select`` once per
+    obstacle inflation it tries (two when the first leaves no way to the goal). ``update`` is the
+    only place a selector's state may change, so a retry never advances it twice."""
 
     def reset(self) -> None:
-        pass
+        """Called before every episode."""
 
+    def update(self, semantic_map: SemanticMap, target: int) -> None:
+        """Called once on each step on which the agent plans, before ``select``."""
+
+    @abstractmethod
     def select(self, semantic_map: SemanticMap, target: int, obstacles: np.ndarray) -> tuple[int, int] | None:
-        raise NotImplementedError
+        """The goal cell for the (inflated) ``obstacles``, or None if there is none; no side effects."""
+
+
+@dataclass(frozen=True)
+class Step:
+    """What the agent knows on one step: the observations and what perception made of them."""
+
+    observations: dict
+    depth: np.ndarray  # normalised depth (H, W[, 1])
+    stop_labels: np.ndarray  # (H, W) task ids that the stop decision trusts
+    target: int
+    gps: np.ndarray
+    compass: float
 
 
 class ModularAgent(Agent):
+    """Each step: perceive (segment, mark collisions, update the map), then the first behaviour
+    of ``behaviours`` that has an action gives it: stop at the target, continue or start a
+    recovery manoeuvre when stuck, level the camera, look up at a mapped target within reach,
+    look around at the start, navigate (goal selection, A*, local controller)."""
+
     name = "modular"
 
-    def __init__(self, perception: Perception, goal_selector: GoalSelector, controller=None,
-                 stop_rule: StopRule | None = None, map_config: MapConfig = MapConfig(),
-                 config: ModularAgentConfig = ModularAgentConfig()):
+    def __init__(self, perception: Perception, goal_selector: GoalSelector, *, sensor: SensorConfig = SensorConfig(),
+                 task: TaskConfig = TaskConfig(), controller=None, stop_config: StopRuleConfig = StopRuleConfig(),
+                 map_config: MapConfig = MapConfig(), config: ModularAgentConfig = ModularAgentConfig()):
+        if not isinstance(goal_selector, GoalSelector):
+            raise TypeError(f"goal_selector must be a GoalSelector, got {type(goal_selector).__name__}")
         self.perception = perception
         self.goal_selector = goal_selector
         self.controller = controller if controller is not None else GreedyController()
-        self.stop_rule = stop_rule if stop_rule is not None else StopRule()
-        self.map = SemanticMap(map_config)
+        self.sensor, self.task = sensor, task
+        self.stop_rule = StopRule(stop_config, sensor)
+        self.map = SemanticMap(map_config, sensor)
         self.config = config
         self.required_sensors = frozenset(perception.required_sensors)
+        self.behaviours = (self._stop_at_target, self._continue_recovery, self._recover_if_stuck, self._level_camera,
+                           self._look_up_at_target_within_reach, self._look_around, self._navigate)
         self.reset()
 
     def reset(self) -> None:
@@ -80,95 +112,122 @@ class ModularAgent(Agent):
         self.recovery: list[int] = []
         self._last_look = -10**9
 
-    def _mark_collision(self, last_gps, gps, compass) -> None:
-        """A blocked forward step is evidence of an obstacle that depth may have missed: mark the
-        cells just beyond the contact point (the agent's radius past where it stopped)."""
-        th = float(compass)
-        moved = float(np.hypot(*(gps - last_gps)))
-        for ahead in (moved + 0.2, moved + 0.25):
-            for side in np.linspace(-0.15, 0.15, 5):
-                f = last_gps[0] + ahead * math.cos(th) + side * math.sin(th)
-                r = last_gps[1] - ahead * math.sin(th) + side * math.cos(th)
-                row, col = self.map.episodic_to_cell(f, r)
-                if self.map.in_map(row, col):
-                    self.map.grid[OBSTACLE, row, col] = 1
-                    self.map.grid[OCCUPIED, row, col] = 1
-
-    def _confirmed_by_votes(self, stop_labels, depth, target, gps, compass) -> np.ndarray:
-        """The stop labels with the target's pixels kept only where the map's votes (this frame's
-        included) confirm the target: a neighbouring seat that the network calls a sofa in this
-        frame, but a seat in the other views of it, no longer counts as the sofa within reach.
-        Pixels nearer than the depth sensor's minimum have no point on the map and keep their label."""
-        mask = stop_labels == target
-        if not mask.any():
-            return stop_labels
-        v, u, rows, cols = self.map.pixel_cells(depth, mask, gps, compass, self.config.hfov, self.pitch)
-        n = self.map.config.size
-        inside = (rows >= 0) & (rows < n) & (cols >= 0) & (cols < n)
-        unconfirmed = np.ones(len(v), dtype=bool)
-        unconfirmed[inside] = ~self.map.confirmed(target, rows[inside], cols[inside])
-        out = np.array(stop_labels, copy=True)
-        out[v[unconfirmed], u[unconfirmed]] = -1
-        return out
-
+    # ---- one step ------------------------------------------------------------------------------
     def act(self, observations: dict) -> dict:
-        c = self.config
+        step = self._perceive(observations)
+        for behaviour in self.behaviours:
+            action = behaviour(step)
+            if action is not None:
+                break
+        if action in (LOOK_UP, LOOK_DOWN):
+            self.pitch += math.radians(self.task.tilt_angle) * (1 if action == LOOK_UP else -1)
+        self.last_action = action
+        return {"action": int(action)}
+
+    def _perceive(self, observations: dict) -> Step:
         target = int(np.asarray(observations["objectgoal"]).reshape(-1)[0])
         gps = np.asarray(observations["gps"], dtype=np.float64)
         compass = float(np.asarray(observations["compass"]).reshape(-1)[0])
+        depth = self.sensor.depth_as_normalised(observations["depth"])
+        if depth is not observations["depth"]:
+            observations = {**observations, "depth": depth}
         labels, stop_labels = self.perception.segment(observations)
         if (self.last_action == MOVE_FORWARD and self.last_gps is not None
-                and np.hypot(*(gps - self.last_gps)) < 0.5 * c.forward_step):
+                and np.hypot(*(gps - self.last_gps)) < 0.5 * self.task.forward_step):
             self._mark_collision(self.last_gps, gps, compass)
             self.collisions_in_a_row += 1
         elif self.last_action == MOVE_FORWARD:
             self.collisions_in_a_row = 0
-        self.map.update(observations["depth"], labels, gps, compass, c.hfov, self.pitch)
+        self.map.update(depth, labels, gps, compass, self.pitch)
         self.last_gps = gps
         self.steps += 1
-        action = self._decide(observations, stop_labels, target, gps, compass)
-        if action in (LOOK_UP, LOOK_DOWN):
-            self.pitch += math.radians(c.tilt_angle) * (1 if action == LOOK_UP else -1)
-        self.last_action = action
-        return {"action": action}
+        return Step(observations, depth, stop_labels, target, gps, compass)
 
-    def _decide(self, observations, stop_labels, target, gps, compass) -> int:
-        c = self.config
-        depth = observations["depth"]
+    def _mark_collision(self, last_gps, gps, compass) -> None:
+        """A blocked forward step is evidence of an obstacle that depth may have missed: mark the
+        cells just beyond the contact point (the agent's radius past where it stopped)."""
+        cos_t, sin_t = math.cos(compass), math.sin(compass)
+        moved = float(np.hypot(*(gps - last_gps)))
+        for ahead in (moved + 0.2, moved + 0.25):
+            for side in np.linspace(-0.15, 0.15, 5):
+                df, dr = body_to_episodic(cos_t, sin_t, ahead, float(side))
+                row, col = self.map.episodic_to_cell(last_gps[0] + df, last_gps[1] + dr)
+                if self.map.in_map(row, col):
+                    self.map.grid[OBSTACLE, row, col] = 1
+                    self.map.grid[OCCUPIED, row, col] = 1
+
+    # ---- the behaviours, in the order they are tried (None: not mine to decide) ---------------------
+    def _stop_at_target(self, step: Step) -> int | None:
         # The votes only take pixels away, so they are consulted only when the frame alone says STOP.
-        if self.stop_rule.should_stop(depth, stop_labels, target, c.hfov, self.pitch) and (
-                not self.map.config.label_votes or self.stop_rule.should_stop(
-                    depth, self._confirmed_by_votes(stop_labels, depth, target, gps, compass), target, c.hfov,
-                    self.pitch)):
-            return STOP
-        if self.recovery:
-            return self.recovery.pop(0)
-        if self.collisions_in_a_row >= c.stuck_collisions:
-            # Still blocked after marking the map: turn away (alternating sides) and step.
-            self.collisions_in_a_row = 0
-            side = TURN_LEFT if (self.steps // 7) % 2 == 0 else TURN_RIGHT
-            self.recovery = [side, side, MOVE_FORWARD]
-            return side
-        if self.pitch != 0.0:  # looked up at a target within reach and it was not there: back to level
-            return LOOK_DOWN if self.pitch > 0 else LOOK_UP
-        res = self.map.config.resolution
-        if (self.steps - self._last_look > c.look_cooldown and mapped_target_within_reach(
-                self.map.grid[category_channel(target)] > 0, self.map.grid[OCCUPIED] > 0, self.map.agent_cell(),
-                self.stop_rule.config.reach / res)):
-            # Within reach of a mapped target the level camera does not see (a picture above, seen
-            # from close by): look up so the stop rule can check it.
-            self._last_look = self.steps
-            return LOOK_UP
-        if self.steps <= c.initial_turns:
-            return TURN_LEFT
+        rule = self.stop_rule
+        if not rule.should_stop(step.depth, step.stop_labels, step.target, self.pitch):
+            return None
+        if self.map.config.label_votes and not rule.should_stop(step.depth, self._confirmed_by_votes(step),
+                                                                step.target, self.pitch):
+            return None
+        return STOP
+
+    def _confirmed_by_votes(self, step: Step) -> np.ndarray:
+        """The stop labels with the target's pixels kept only where the map's votes (this frame's
+        included) confirm the target: a neighbouring seat that the network calls a sofa in this
+        frame, but a seat in the other views of it, no longer counts as the sofa within reach.
+        Pixels nearer than the depth sensor's minimum have no point on the map and keep their label."""
+        mask = step.stop_labels == step.target
+        if not mask.any():
+            return step.stop_labels
+        v, u, rows, cols = self.map.pixel_cells(step.depth, mask, step.gps, step.compass, self.pitch)
+        n = self.map.config.size
+        inside = (rows >= 0) & (rows < n) & (cols >= 0) & (cols < n)
+        unconfirmed = np.ones(len(v), dtype=bool)
+        unconfirmed[inside] = ~self.map.confirmed(step.target, rows[inside], cols[inside])
+        out = np.array(step.stop_labels, copy=True)
+        out[v[unconfirmed], u[unconfirmed]] = -1
+        return out
+
+    def _continue_recovery(self, step: Step) -> int | None:
+        return self.recovery.pop(0) if self.recovery else None
+
+    def _recover_if_stuck(self, step: Step) -> int | None:
+        if self.collisions_in_a_row < self.config.stuck_collisions:
+            return None
+        # Still blocked after marking the map: turn away (90 deg, alternating sides) and step.
+        self.collisions_in_a_row = 0
+        side = TURN_LEFT if (self.steps // 7) % 2 == 0 else TURN_RIGHT
+        self.recovery = [side, side, MOVE_FORWARD]
+        return side
+
+    def _level_camera(self, step: Step) -> int | None:
+        # Looked up at a target within reach and it was not there: back to level.
+        if self.pitch == 0.0:
+            return None
+        return LOOK_DOWN if self.pitch > 0 else LOOK_UP
+
+    def _look_up_at_target_within_reach(self, step: Step) -> int | None:
+        # Within reach of a mapped target the level camera does not see (a picture above, seen from
+        # close by): look up so that the stop rule can check it.
+        if self.steps - self._last_look <= self.config.look_cooldown:
+            return None
+        reach_cells = self.stop_rule.config.reach / self.map.config.resolution
+        if not mapped_target_within_reach(self.map.grid[category_channel(step.target)] > 0,
+                                          self.map.grid[OCCUPIED] > 0, self.map.agent_cell(), reach_cells):
+            return None
+        self._last_look = self.steps
+        return LOOK_UP
+
+    def _look_around(self, step: Step) -> int | None:
+        return TURN_LEFT if self.steps <= self.config.initial_turns else None
+
+    def _navigate(self, step: Step) -> int:
+        c, res = self.config, self.map.config.resolution
         start = self.map.agent_cell()
         reach_cells = self.stop_rule.config.reach / res
+        self.goal_selector.update(self.map, step.target)
         choice = None
         for inflation in (c.inflation, c.tight_inflation):
             # The tight inflation is the fallback for an agent hemmed in by furniture (a pocket
             # between chair legs or gym equipment) where the comfortable margin leaves no way out.
             obstacles = inflate(self.map.grid[OCCUPIED] > 0, inflation / res)
-            goal = self.goal_selector.select(self.map, target, obstacles)
+            goal = self.goal_selector.select(self.map, step.target, obstacles)
             if goal is None:
                 continue
             result = plan(obstacles, start, goal)
@@ -187,10 +246,9 @@ class ModularAgent(Agent):
         else:
             local = local_goal_cell(result.path, c.local_goal_distance / res, free=~obstacles)
         self.local_goal = local
-        pointgoal = episodic_polar(gps, compass, self.map.cell_to_episodic(*local))
-        return int(self.controller.act(pointgoal, observations))
+        pointgoal = episodic_polar(step.gps, step.compass, self.map.cell_to_episodic(*local))
+        return int(self.controller.act(pointgoal, step.observations))
 
     def debug_state(self) -> dict:
         return {"map": self.map.grid, "agent_cell": self.map.agent_cell(), "global_goal": self.global_goal,
                 "local_goal": self.local_goal, "path": self.path, "explored": self.map.explored}
-

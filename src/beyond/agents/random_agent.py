@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from beyond.agents.base import Agent
+from beyond.sim.actions import NAVIGATION_ACTIONS, NUM_ACTIONS
 
 
 class RandomAgent(Agent):
@@ -13,9 +14,11 @@ class RandomAgent(Agent):
 
     name = "random"
 
-    def __init__(self, seed: int = 0, num_actions: int = 4):
-        if num_actions not in (4, 6):
-            raise ValueError(f"num_actions must be 4 or 6, got {num_actions}")
+    def __init__(self, seed: int = 0, num_actions: int = len(NAVIGATION_ACTIONS)):
+        if num_actions not in (len(NAVIGATION_ACTIONS), NUM_ACTIONS):
+            raise ValueError(f"num_actions must be {len(NAVIGATION_ACTIONS)} (navigation) or {NUM_ACTIONS} (all), "
+                             f"got {num_actions}")
+        self.actions = NAVIGATION_ACTIONS if num_actions == len(NAVIGATION_ACTIONS) else tuple(range(NUM_ACTIONS))
         self.seed, self.num_actions = seed, num_actions
         self._episode = 0
         self.rng = np.random.default_rng(seed)
@@ -25,4 +28,4 @@ class RandomAgent(Agent):
         self._episode += 1
 
     def act(self, observations: dict) -> dict:
-        return {"action": int(self.rng.integers(self.num_actions))}
+        return {"action": int(self.actions[int(self.rng.integers(len(self.actions)))])}

@@ -15,14 +15,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from beyond.mapping.semantic_map import camera_rays
+from beyond.sim.config import SensorConfig
 
 
 @dataclass(frozen=True)
 class StopRuleConfig:
     reach: float = 0.9  # metres; below the 1.0 m view-point radius (lattice spacing 0.1 m), for margin
     min_pixels: int = 30  # target pixels within reach needed (at 640x480; scaled by frame area)
-    min_depth: float = 0.5
-    max_depth: float = 5.0
 
     def __post_init__(self):
         if not 0 < self.reach <= 1.0:
@@ -41,14 +40,18 @@ def target_horizontal_distances(depth_m: np.ndarray, mask: np.ndarray, hfov_deg:
 
 
 class StopRule:
-    def __init__(self, config: StopRuleConfig = StopRuleConfig()):
-        self.config = config
+    """The rule for one camera: ``sensor`` is the environment's (field of view, depth range)."""
 
-    def should_stop(self, depth: np.ndarray, labels: np.ndarray, target: int, hfov_deg: float,
-                    pitch: float = 0.0) -> bool:
+    def __init__(self, config: StopRuleConfig = StopRuleConfig(), sensor: SensorConfig = SensorConfig()):
+        if not isinstance(sensor, SensorConfig):
+            raise TypeError(f"sensor must be a SensorConfig, got {type(sensor).__name__}")
+        self.config = config
+        self.sensor = sensor
+
+    def should_stop(self, depth: np.ndarray, labels: np.ndarray, target: int, pitch: float = 0.0) -> bool:
         """``depth``: the normalised depth observation (H, W[, 1]); ``labels``: (H, W) task ids;
         ``pitch``: the camera's tilt (rad, up positive) when the frame was taken."""
-        c = self.config
+        c, sensor = self.config, self.sensor
         d = np.asarray(depth, dtype=np.float32)
         d = d[..., 0] if d.ndim == 3 else d
         if d.shape != labels.shape:
@@ -58,8 +61,8 @@ class StopRule:
         if np.count_nonzero(mask) < needed:
             return False
         # A normalised 0 means "closer than min_depth": count it as min_depth (within reach).
-        metres = c.min_depth + d * (c.max_depth - c.min_depth)
-        near = target_horizontal_distances(metres, mask, hfov_deg, pitch) <= c.reach
+        metres = sensor.min_depth + d * (sensor.max_depth - sensor.min_depth)
+        near = target_horizontal_distances(metres, mask, sensor.hfov, pitch) <= c.reach
         return int(np.count_nonzero(near)) >= needed
 
 

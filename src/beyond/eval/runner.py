@@ -1,6 +1,6 @@
 """Evaluating agents on episode datasets, the Habitat way (SPEC.md section 4), resumably.
 
-For each episode index k: a fresh agent ``build_agent(name, seed=episode_seed(seed, k))``,
+For each episode index k: a fresh agent ``build_agent(name, episode_seed(seed, k), env_config)``,
 ``agent.reset()``, ``obs, info = env.reset(options={"episode_index": k})``, then for a
 ``GroundTruthAgent`` ``agent.bind_ground_truth(env.task)``, then
 ``obs, r, term, trunc, info = env.step(agent.act(obs)["action"])`` until ``term or trunc``.
@@ -38,7 +38,7 @@ from beyond.agents.base import GroundTruthAgent
 from beyond.agents.factory import build_agent
 from beyond.sim.config import EnvConfig
 from beyond.sim.dataset import ObjectNavDataset
-from beyond.sim.task import parse_action
+from beyond.sim.actions import parse_action
 
 FORMAT_VERSION = 1
 STANDARD_SENSORS = frozenset({"rgb", "depth", "objectgoal", "gps", "compass"})
@@ -190,7 +190,8 @@ class EpisodeRunner:
         from beyond.sim.env import ObjectNavEnv
 
         self.agent_name, self.seed = agent, int(seed)
-        probe = build_agent(agent, seed)
+        self.agent_env = env_config  # what the agents are built for (the optional sensor switches aside)
+        probe = build_agent(agent, seed, env_config)
         self.agent_sensors = frozenset(probe.required_sensors)
         cfg = with_sensors(env_config, self.agent_sensors)
         if video_dir is not None:
@@ -211,7 +212,7 @@ class EpisodeRunner:
 
         env = self.env
         aseed = episode_seed(self.seed, k)
-        agent = build_agent(self.agent_name, aseed)
+        agent = build_agent(self.agent_name, aseed, self.agent_env)
         t0 = time.perf_counter()
         agent.reset()
         obs, info = env.reset(options={"episode_index": int(k)})
@@ -307,7 +308,7 @@ def evaluate(agent: str, dataset: ObjectNavDataset, env_config: EnvConfig, out: 
     process pool (spawn: each worker builds its own env and agents); ``max_episodes`` stops after
     that many newly evaluated episodes (an interruption on purpose, for tests and budgets).
     """
-    build_agent(agent, seed)  # unknown names fail here, before any file is touched
+    build_agent(agent, seed, env_config)  # unknown names fail here, before any file is touched
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     indices = list(range(len(dataset.episodes))) if indices is None else [int(k) for k in indices]

@@ -13,7 +13,7 @@ import time
 import numpy as np
 
 
-def _frames(width: int, height: int, count: int, seed: int = 0) -> tuple[list, float]:
+def _frames(width: int, height: int, count: int, seed: int = 0) -> tuple[list, object]:
     from beyond.sim.config import EnvConfig, EpisodeConfig, SensorConfig
     from beyond.sim.env import ObjectNavEnv, generated_dataset
 
@@ -30,7 +30,7 @@ def _frames(width: int, height: int, count: int, seed: int = 0) -> tuple[list, f
         obs, _, term, trunc, _ = env.step(int(rng.choice([1, 1, 2, 3])))
         if term or trunc:
             obs, _ = env.reset()
-    return frames, cfg.sensor.hfov
+    return frames, cfg.sensor
 
 
 def bench_map(frames: int = 50, repeats: int = 5, resolutions=((640, 480), (256, 256)), strides=(1, 2),
@@ -42,19 +42,19 @@ def bench_map(frames: int = 50, repeats: int = 5, resolutions=((640, 480), (256,
 
     out = {"frames": int(frames), "repeats": int(repeats), "threads": 1}
     for w, h in resolutions:
-        fr, hfov = _frames(w, h, frames)
+        fr, sensor = _frames(w, h, frames)
         variants = [(stride, False) for stride in strides] + ([(1, True)] if label_votes else [])
         for stride, votes in variants:
-            m = SemanticMap(MapConfig(stride=stride, label_votes=votes))
+            m = SemanticMap(MapConfig(stride=stride, label_votes=votes), sensor)
             for f in fr[:2]:  # warm-up (numba compilation / cache load)
-                m.update(f[0], f[1], f[2], f[3], hfov)
+                m.update(f[0], f[1], f[2], f[3])
             per_pass, drawn = [], []
             for _ in range(repeats):
                 m.reset()
                 times = []
                 for depth, labels, gps, compass in fr:
                     t = time.perf_counter()
-                    drawn.append(m.update(depth, labels, gps, compass, hfov))
+                    drawn.append(m.update(depth, labels, gps, compass))
                     times.append(time.perf_counter() - t)
                 per_pass.append(statistics.median(times))
             out[f"{w}x{h}_stride{stride}" + ("_votes" if votes else "")] = {

@@ -44,7 +44,9 @@ Shifting: at the start of ``update`` (before anything is drawn), if the agent's 
 episodic position exactly; what moves off the map is lost. With ``edge_margin`` >= max_depth /
 resolution (default 128 > 100), no depth return can fall off the map.
 
-Projection: pinhole with square pixels, ``f = fx = fy = (W / 2) / tan(HFOV / 2)``; pixel (v, u) has
+Projection: the camera is the environment's (``SensorConfig``: HFOV, depth range, height above the
+floor), given once to the map; the frame size is each frame's own. Pinhole with square pixels,
+``f = fx = fy = (W / 2) / tan(HFOV / 2)``; pixel (v, u) has
 camera ray ``(x_c, y_c, 1)`` with ``x_c = (u + 0.5 - W / 2) / f`` (right), ``y_c = (H / 2 - v - 0.5) / f``
 (up), scaled by the z-depth ``min_depth + d (max_depth - min_depth)``; a camera pitch (positive =
 up) rotates it about the camera's right axis. Normalised depth ``d == 0`` (nearer than min_depth or
@@ -64,6 +66,8 @@ import numpy as np
 from numba import njit
 
 from beyond.sim.categories import NUM_CATEGORIES
+from beyond.sim.config import SensorConfig
+from beyond.sim.geometry import body_to_episodic
 
 NUM_CHANNELS = 25
 OBSTACLE = 0
@@ -86,6 +90,7 @@ __all__ = [
     "SemanticMap",
     "camera_rays",
     "category_channel",
+    "focal_length",
 ]
 
 
@@ -109,9 +114,6 @@ class MapConfig:
     min_height: float = 0.04  # drops the floor (and 1 cm rugs) but keeps the 5-10 cm bases the agent bumps into
     max_height: float = 2.3  # keeps wall-mounted pictures / TVs, drops the ceiling (walls 2.5-3 m)
     obstacle_max_height: float = 1.9  # label -1 points only: below door lintels (>= 2.0 m)
-    camera_height: float = 0.88
-    min_depth: float = 0.5
-    max_depth: float = 5.0
     edge_margin: int = 128  # recentre when the agent comes closer than this to an edge
     stride: int = 1  # use every stride-th pixel in each direction (1 = all)
     label_votes: bool = False  # count per-cell label votes (for learned labels; see the module doc)
@@ -125,8 +127,7 @@ class MapConfig:
         for name in ("size", "crop", "edge_margin", "stride"):
             if not is_int(getattr(self, name)):
                 raise ValueError(f"MapConfig.{name} must be an integer, got {getattr(self, name)!r}")
-        for name in ("resolution", "min_height", "max_height", "obstacle_max_height", "camera_height",
-                     "min_depth", "max_depth"):
+        for name in ("resolution", "min_height", "max_height", "obstacle_max_height"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) or not math.isfinite(v):
                 raise ValueError(f"MapConfig.{name} must be a finite number, got {v!r}")
@@ -139,10 +140,6 @@ class MapConfig:
         if not 0 <= self.min_height < self.obstacle_max_height <= self.max_height:
             raise ValueError("need 0 <= min_height < obstacle_max_height <= max_height, got "
                              f"{self.min_height}, {self.obstacle_max_height}, {self.max_height}")
-        if not self.camera_height > 0:
-            raise ValueError(f"MapConfig.camera_height must be > 0, got {self.camera_height}")
-        if not 0 <= self.min_depth < self.max_depth:
-            raise ValueError(f"need 0 <= min_depth < max_depth, got {self.min_depth}, {self.max_depth}")
         # The agent sits at size // 2 after a shift; it must then be outside the margin.
         if not 0 <= self.edge_margin <= (self.size - 1) // 2:
             raise ValueError(f"MapConfig.edge_margin must be in 0..{(self.size - 1) // 2} for size {self.size}, "
@@ -208,15 +205,11 @@ def _project(depth, labels, has_labels, stride, f, cos_p, sin_p, cam_h, dmin, ds
     H, W = depth.shape
     size = grid.shape[1]
     lo, hi = _DEPTH_EPS, 1.0 - _DEPTH_EPS
-    # A point at z-depth z is (ahead a, right b) = z (ahead_v, x_c[u]) from the camera; with heading
-    # theta = compass it is at episodic forward gf + a cos + b sin, right gr - a sin + b cos. All of
-    # it is linear in z, so per column and per row the coefficients (in cells) are precomputed.
-    cf = np.empty(W)
-    cr = np.empty(W)
+    # A point at z-depth z is (ahead, right) = z (ahead_v, x_c[u]) metres from the camera;
+    # body_to_episodic turns that into an episodic offset from the agent's GPS (gf, gr).
+    xc = np.empty(W)
     for u in range(W):
-        x = (u + 0.5 - 0.5 * W) / f
-        cf[u] = x * sth * inv_res
-        cr[u] = x * cth * inv_res
+        xc[u] = (u + 0.5 - 0.5 * W) / f
     # floor(q + 0.5) as int(q + 0.5 + BIG) - BIG: truncation, valid while |q| < BIG cells
     gfc = gf * inv_res + 0.5 + _BIG
     grc = gr * inv_res + 0.5 + _BIG
@@ -226,8 +219,6 @@ def _project(depth, labels, has_labels, stride, f, cos_p, sin_p, cam_h, dmin, ds
         yc = (0.5 * H - v - 0.5) / f
         up = sin_p + yc * cos_p  # height gained per metre of z-depth
         ahead = cos_p - yc * sin_p  # level forward distance per metre of z-depth
-        af = ahead * cth * inv_res
-        ar = -ahead * sth * inv_res
         for u in range(off, W, stride):
             d = depth[v, u]
             if d <= lo or d >= hi:
@@ -236,8 +227,9 @@ def _project(depth, labels, has_labels, stride, f, cos_p, sin_p, cam_h, dmin, ds
             h = cam_h + z * up
             if h > hmax:
                 continue  # ceiling, upper walls: they say nothing about the floor below
-            row = r0 - (int(gfc + z * (af + cf[u])) - _BIG)
-            col = c0 + (int(grc + z * (ar + cr[u])) - _BIG)
+            df, dr = body_to_episodic(cth, sth, z * ahead, z * xc[u])
+            row = r0 - (int(gfc + df * inv_res) - _BIG)
+            col = c0 + (int(grc + dr * inv_res) - _BIG)
             if row < 0 or row >= size or col < 0 or col >= size:
                 continue
             explored[row, col] = 1
@@ -286,12 +278,17 @@ def _frame(name: str, a) -> np.ndarray:
     return a
 
 
+def focal_length(width: int, hfov_deg: float) -> float:
+    """Pixels: square pixels, f = fx = fy = (W / 2) / tan(HFOV / 2) (SPEC.md section 6.4)."""
+    return (width / 2) / math.tan(math.radians(hfov_deg) / 2)
+
+
 def camera_rays(v, u, shape, hfov_deg: float, pitch: float = 0.0):
     """(ahead, right): the level forward and sideways metres per metre of z-depth of pixels
     (v, u) of an (H, W) frame, the camera tilted up by ``pitch`` rad (the module doc's pinhole:
     ray (x_c, y_c, 1) has ahead = cos p - y_c sin p, right = x_c)."""
     h, w = shape
-    f = (w / 2) / math.tan(math.radians(hfov_deg) / 2)
+    f = focal_length(w, hfov_deg)
     x_c = (u + 0.5 - w / 2) / f
     y_c = (h / 2 - v - 0.5) / f
     return math.cos(pitch) - y_c * math.sin(pitch), x_c
@@ -320,10 +317,15 @@ def shift_cells(a: np.ndarray, dr: int, dc: int) -> None:
 class SemanticMap:
     """A top-down 25-channel map in the episodic frame, updated from one frame at a time."""
 
-    def __init__(self, config: MapConfig = MapConfig()):
+    def __init__(self, config: MapConfig = MapConfig(), sensor: SensorConfig = SensorConfig()):
+        """``sensor``: the environment's depth camera (field of view, depth range, height), the one
+        definition of its geometry; the frame size comes from each frame itself."""
         if not isinstance(config, MapConfig):
             raise TypeError(f"config must be a MapConfig, got {type(config).__name__}")
+        if not isinstance(sensor, SensorConfig):
+            raise TypeError(f"sensor must be a SensorConfig, got {type(sensor).__name__}")
         self.config = config
+        self.sensor = sensor
         n = config.size
         self.grid = np.zeros((NUM_CHANNELS, n, n), dtype=np.uint8)
         self.explored = np.zeros((n, n), dtype=np.uint8)
@@ -379,12 +381,12 @@ class SemanticMap:
         return 0 <= row < n and 0 <= col < n
 
     # ---- update --------------------------------------------------------------------------
-    def update(self, depth, labels, gps, compass, hfov_deg: float, pitch: float = 0.0) -> int:
+    def update(self, depth, labels, gps, compass, pitch: float = 0.0) -> int:
         """Adds one frame: normalised depth (H, W[, 1]), per-pixel task ids (H, W[, 1], -1 = none;
-        ``None`` = all -1), gps [forward, right], compass (rad, left positive), the horizontal FOV
-        and the camera pitch (rad, up positive). Returns the number of points drawn. All input is
-        checked before the map is touched."""
-        cfg = self.config
+        ``None`` = all -1), gps [forward, right], compass (rad, left positive) and the camera pitch
+        (rad, up positive); the field of view, depth range and camera height are the sensor's.
+        Returns the number of points drawn. All input is checked before the map is touched."""
+        cfg, sensor = self.config, self.sensor
         depth = _frame("depth", depth)
         if depth.dtype.kind != "f":
             raise ValueError(f"depth must be a float array (normalised to [0, 1]), got dtype {depth.dtype}")
@@ -405,13 +407,10 @@ class SemanticMap:
             raise ValueError(f"compass must be a scalar or shape (1,), got shape {c.shape}")
         if not np.all(np.isfinite(g)) or not np.isfinite(c).all():
             raise ValueError(f"gps and compass must be finite, got gps={g.tolist()}, compass={c.tolist()}")
-        limit = min(_MAX_GPS, 0.5 * _BIG * cfg.resolution - cfg.max_depth)
+        limit = min(_MAX_GPS, 0.5 * _BIG * cfg.resolution - sensor.max_depth)
         if np.abs(g).max() > limit:
             raise ValueError(f"gps {g.tolist()} is more than {limit:.0f} m from the start")
         theta = float(c.reshape(()))
-        hfov = float(hfov_deg)
-        if not 0.0 < hfov < 180.0:
-            raise ValueError(f"hfov_deg must be in (0, 180), got {hfov_deg}")
         pitch = float(pitch)
         if not math.isfinite(pitch) or abs(pitch) >= math.pi / 2:
             raise ValueError(f"pitch must be a finite angle in (-pi/2, pi/2) rad, got {pitch}")
@@ -433,9 +432,9 @@ class SemanticMap:
         self.grid[AGENT].fill(0)
         if self.in_map(row, col):
             self.grid[AGENT, row, col] = 1
-        f = (depth.shape[1] / 2.0) / math.tan(math.radians(hfov) / 2.0)
+        f = focal_length(depth.shape[1], sensor.hfov)
         drawn = _project(depth, labels_arr, has_labels, cfg.stride, f, math.cos(pitch), math.sin(pitch),
-                         cfg.camera_height, cfg.min_depth, cfg.max_depth - cfg.min_depth, cfg.min_height,
+                         sensor.sensor_height, sensor.min_depth, sensor.max_depth - sensor.min_depth, cfg.min_height,
                          cfg.obstacle_max_height, cfg.max_height, gf, gr, math.cos(theta), math.sin(theta),
                          self.origin_row, self.origin_col, inv_res, self.grid, self.explored,
                          cfg.label_votes, self.votes, self._vote_stamp, self.num_updates + 1)
@@ -477,23 +476,21 @@ class SemanticMap:
         rival = np.maximum(votes[:ch].max(axis=0, initial=0), votes[ch + 1:].max(axis=0, initial=0))
         return (mine >= self.config.vote_min_frames) & (mine >= self.config.vote_min_share * rival)
 
-    def pixel_cells(self, depth, mask: np.ndarray, gps, compass, hfov_deg: float, pitch: float = 0.0):
+    def pixel_cells(self, depth, mask: np.ndarray, gps, compass, pitch: float = 0.0):
         """``(v, u, rows, cols)``: the pixels of ``mask`` that have a depth return and the map cells
         (int64, possibly outside the map) of the points they see, for a frame taken at ``gps`` /
         ``compass`` / ``pitch`` (the projection of ``update``)."""
-        cfg = self.config
+        sensor = self.sensor
         d = _frame("depth", depth).astype(np.float64)
         v, u = np.nonzero(mask)
         dn = d[v, u]
         keep = (dn > _DEPTH_EPS) & (dn < 1.0 - _DEPTH_EPS)
-        v, u, z = v[keep], u[keep], cfg.min_depth + dn[keep] * (cfg.max_depth - cfg.min_depth)
-        ahead, right = camera_rays(v, u, d.shape, hfov_deg, pitch)
-        ahead, right = z * ahead, z * right
+        v, u, z = v[keep], u[keep], sensor.min_depth + dn[keep] * (sensor.max_depth - sensor.min_depth)
+        ahead, right = camera_rays(v, u, d.shape, sensor.hfov, pitch)
         th = float(np.asarray(compass).reshape(()))
+        df, dr = body_to_episodic(math.cos(th), math.sin(th), z * ahead, z * right)
         g = np.asarray(gps, dtype=np.float64)
-        fw = g[0] + ahead * math.cos(th) + right * math.sin(th)
-        rt = g[1] - ahead * math.sin(th) + right * math.cos(th)
-        rows, cols = self.episodic_to_cell(fw, rt)
+        rows, cols = self.episodic_to_cell(g[0] + df, g[1] + dr)
         return v, u, rows, cols
 
     # ---- policy input --------------------------------------------------------------------

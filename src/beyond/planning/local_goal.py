@@ -2,7 +2,8 @@
 
 Episodic frame (Habitat GPS+compass): gps = [metres forward, metres right] of the episode start,
 compass = yaw since the start, positive = turned left. Pointgoal [rho, phi]: distance and angle
-to the goal from the agent's heading, phi positive = goal to the left (``polar_goal``).
+to the goal from the agent's heading, phi positive = goal to the left (``beyond.sim.geometry.polar``,
+where ``episodic_polar`` is defined; it is re-exported here).
 """
 
 from __future__ import annotations
@@ -11,6 +12,8 @@ import math
 
 import numpy as np
 from numba import njit
+
+from beyond.sim.geometry import episodic_polar
 
 __all__ = ["local_goal_cell", "line_of_sight", "episodic_polar", "cell_to_polar"]
 
@@ -98,23 +101,6 @@ def local_goal_cell(path: np.ndarray, distance_cells: float, free: np.ndarray | 
         else:
             i = 1  # always 8-adjacent and passable along the path
     return int(path[i, 0]), int(path[i, 1])
-
-
-def episodic_polar(agent_forward_right, agent_compass: float, goal_forward_right) -> np.ndarray:
-    """Habitat pointgoal [rho (m), phi (rad, positive = left)] from an agent at episodic position
-    ``agent_forward_right`` with compass ``agent_compass`` (positive = turned left) to the
-    episodic point ``goal_forward_right``. float32 (2,)."""
-    df = float(goal_forward_right[0]) - float(agent_forward_right[0])
-    dr = float(goal_forward_right[1]) - float(agent_forward_right[1])
-    rho = math.hypot(df, dr)
-    if rho < 1e-9:
-        return np.zeros(2, dtype=np.float32)
-    th = float(agent_compass)
-    # agent's forward in (forward, right) coordinates is (cos th, -sin th) (left = -right); its
-    # right is that turned clockwise: (sin th, cos th)
-    fwd = df * math.cos(th) - dr * math.sin(th)
-    right = df * math.sin(th) + dr * math.cos(th)
-    return np.array([rho, math.atan2(-right, fwd)], dtype=np.float32)
 
 
 def cell_to_polar(cell, agent_cell, agent_compass: float, resolution: float, *, row_axis, col_axis) -> np.ndarray:

@@ -5,6 +5,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from beyond.sim.categories import CATEGORY_NAMES
 from beyond.sim.splits import SPLITS
 
@@ -30,6 +32,14 @@ class SensorConfig:
             raise ValueError(f"sensor_height must be positive, got {self.sensor_height}")
         if not (0.0 <= self.min_depth < self.max_depth):
             raise ValueError(f"need 0 <= min_depth < max_depth, got {self.min_depth}, {self.max_depth}")
+
+    def depth_as_normalised(self, depth):
+        """A depth observation of this sensor as normalised depth in [0, 1] (what the agents' map and
+        stop rule read): unchanged if ``normalize_depth``, else clipped metres rescaled."""
+        if self.normalize_depth:
+            return depth
+        d = np.clip(np.asarray(depth, dtype=np.float32), self.min_depth, self.max_depth)
+        return (d - np.float32(self.min_depth)) * np.float32(1.0 / (self.max_depth - self.min_depth))
 
 
 @dataclass(frozen=True)

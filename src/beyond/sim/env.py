@@ -26,7 +26,8 @@ from beyond.config import from_dict
 from beyond.sim.categories import NUM_CATEGORIES
 from beyond.sim.config import EnvConfig, EpisodeConfig
 from beyond.sim.dataset import ObjectNavDataset
-from beyond.sim.task import ObjectNavTask, parse_action
+from beyond.sim.actions import NUM_ACTIONS, parse_action
+from beyond.sim.task import ObjectNavTask
 
 STEP_PENALTY = 1e-4
 SUCCESS_REWARD = 2.5
@@ -92,7 +93,7 @@ class ObjectNavEnv(gym.Env):
         self.task = ObjectNavTask(self.config, scene_dir)
         self.shuffle = shuffle
         self.observation_space = observation_space(self.config)
-        self.action_space = spaces.Discrete(6)
+        self.action_space = spaces.Discrete(NUM_ACTIONS)
         self._order = np.arange(len(self.dataset.episodes))
         self._cursor = 0
         self._last_obs = None

@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 
 def wrap_angle(a: float) -> float:
@@ -38,12 +39,17 @@ def quaternion_to_yaw(q) -> float:
     return wrap_angle(2 * math.atan2(y, w))
 
 
+def _in_frame(origin_xz, yaw: float, xz) -> tuple[float, float]:
+    """World point ``xz`` as (metres forward, metres right) of a frame at ``origin_xz`` facing ``yaw``."""
+    dx, dz = float(xz[0] - origin_xz[0]), float(xz[1] - origin_xz[1])
+    fx, fz = forward_vector(yaw)
+    rx, rz = -fz, fx  # right = forward turned 90 degrees clockwise: (cos yaw, -sin yaw)
+    return dx * fx + dz * fz, dx * rx + dz * rz
+
+
 def episodic_gps(start_xz, start_yaw: float, xz) -> np.ndarray:
     """Displacement from the start in the start frame: [metres forward, metres right] (float32)."""
-    dx, dz = float(xz[0] - start_xz[0]), float(xz[1] - start_xz[1])
-    fx, fz = forward_vector(start_yaw)
-    rx, rz = -fz, fx  # right = forward turned 90 degrees clockwise: (cos yaw, -sin yaw)
-    return np.array([dx * fx + dz * fz, dx * rx + dz * rz], dtype=np.float32)
+    return np.array(_in_frame(start_xz, start_yaw, xz), dtype=np.float32)
 
 
 def episodic_compass(start_yaw: float, yaw: float) -> np.ndarray:
@@ -51,12 +57,36 @@ def episodic_compass(start_yaw: float, yaw: float) -> np.ndarray:
     return np.array([wrap_angle(yaw - start_yaw)], dtype=np.float32)
 
 
-def polar_goal(agent_xz, agent_yaw: float, goal_xz) -> np.ndarray:
-    """Habitat pointgoal [rho, phi]: distance and angle to the goal, phi positive = to the left."""
-    dx, dz = float(goal_xz[0] - agent_xz[0]), float(goal_xz[1] - agent_xz[1])
-    rho = math.hypot(dx, dz)
+@njit(cache=True, nogil=True)
+def body_to_episodic(cos_heading, sin_heading, ahead, right):
+    """The episodic (forward, right) offset of a point ``ahead`` / ``right`` metres of an agent
+    whose compass is ``heading`` (positive = turned left), given as its cosine and sine: one step
+    ahead moves the GPS by (cos, -sin), one step right by (sin, cos). Scalars or arrays; compiled,
+    so the mapping kernels share it. Rotating by ``-heading`` (``sin_heading`` negated) is the
+    inverse: an episodic offset in the agent's own (ahead, right) frame."""
+    return ahead * cos_heading + right * sin_heading, right * cos_heading - ahead * sin_heading
+
+
+def polar(ahead: float, right: float) -> np.ndarray:
+    """Habitat's pointgoal [rho (m), phi (rad)] of a point ``ahead`` / ``right`` metres of the
+    agent: rho = hypot, phi = atan2(-right, ahead) (positive = to the left). float32 (2,)."""
+    rho = math.hypot(ahead, right)
     if rho < 1e-9:
-        return np.array([0.0, 0.0], dtype=np.float32)
-    fx, fz = forward_vector(agent_yaw)
-    forward, right = dx * fx + dz * fz, dx * (-fz) + dz * fx
-    return np.array([rho, math.atan2(-right, forward)], dtype=np.float32)
+        return np.zeros(2, dtype=np.float32)
+    return np.array([rho, math.atan2(-right, ahead)], dtype=np.float32)
+
+
+def episodic_polar(agent_forward_right, agent_compass: float, goal_forward_right) -> np.ndarray:
+    """Pointgoal [rho, phi] (``polar``) from an agent at episodic position ``agent_forward_right``
+    with compass ``agent_compass`` to the episodic point ``goal_forward_right``."""
+    df = float(goal_forward_right[0]) - float(agent_forward_right[0])
+    dr = float(goal_forward_right[1]) - float(agent_forward_right[1])
+    th = float(agent_compass)
+    ahead, right = body_to_episodic(math.cos(th), -math.sin(th), df, dr)
+    return polar(ahead, right)
+
+
+def polar_goal(agent_xz, agent_yaw: float, goal_xz) -> np.ndarray:
+    """Pointgoal [rho, phi] (``polar``) from an agent at world ``agent_xz`` facing ``agent_yaw`` to
+    the world point ``goal_xz``."""
+    return polar(*_in_frame(agent_xz, agent_yaw, goal_xz))

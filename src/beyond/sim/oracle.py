@@ -27,15 +27,13 @@ import numpy as np
 from numba import njit
 
 from beyond.heap import heap_pop, heap_push
+from beyond.sim.actions import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 from beyond.sim.navigation import DistanceField, NavGrid, _compiled, _field_at, _move_forward
 from beyond.sim.scene import CompiledScene, Scene
 
-STOP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT = 0, 1, 2, 3
-ACTION_NAMES = ("STOP", "MOVE_FORWARD", "TURN_LEFT", "TURN_RIGHT")
 MIN_PROGRESS = 1e-3  # metres: a forward step "makes progress" if it reduces the distance by more
 
-__all__ = ["STOP", "MOVE_FORWARD", "TURN_LEFT", "TURN_RIGHT", "ACTION_NAMES", "GreedyOracle",
-           "OracleEpisode", "oracle_action_for", "apply_action"]
+__all__ = ["GreedyOracle", "OracleEpisode", "oracle_action_for", "apply_action"]
 
 
 # ------------------------------------------------------------------------------------------

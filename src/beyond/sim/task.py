@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from beyond.sim.actions import LOOK_UP, MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT, parse_action
 from beyond.sim.assets import load_assets
 from beyond.sim.categories import require_category
 from beyond.sim.config import EnvConfig
@@ -23,29 +24,6 @@ from beyond.sim.goals import view_point_array
 from beyond.sim.metrics import soft_spl, spl, success
 from beyond.sim.navigation import move_forward
 from beyond.sim.renderer import Renderer
-
-STOP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT, LOOK_UP, LOOK_DOWN = range(6)
-ACTION_NAMES = ("STOP", "MOVE_FORWARD", "TURN_LEFT", "TURN_RIGHT", "LOOK_UP", "LOOK_DOWN")
-
-
-def parse_action(action) -> int:
-    """An action id from an int, a numpy integer, an action name, or Habitat's {"action": ...}."""
-    if isinstance(action, dict):
-        if "action" not in action:
-            raise ValueError(f"action dict {action!r} has no 'action' key")
-        action = action["action"]
-    if isinstance(action, str):
-        if action.upper() not in ACTION_NAMES:
-            raise ValueError(f"unknown action name {action!r}; expected one of {', '.join(ACTION_NAMES)}")
-        return ACTION_NAMES.index(action.upper())
-    if isinstance(action, np.ndarray) and action.size == 1:
-        action = action.reshape(()).item()
-    if isinstance(action, (bool, np.bool_)) or not isinstance(action, (int, np.integer)):
-        raise ValueError(f"action must be an integer id 0-5 or a name, got {action!r}")
-    if not 0 <= int(action) <= 5:
-        raise ValueError(f"action {int(action)} is outside 0-5 ({', '.join(ACTION_NAMES)})")
-    return int(action)
-
 
 @dataclass
 class AgentState:
