@@ -42,5 +42,18 @@ def open_room(tmp_path_factory):
     return make
 
 
+@pytest.fixture
+def one_torch_thread():
+    """Torch on one intra-op thread for the test, restored after it: on a small machine whose
+    other cores are busy (parallel test runs), 2 OpenMP threads run the segmentation network
+    ~30x slower than one."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 def angle_close(a, b, tol=1e-4):
     return abs((a - b + math.pi) % (2 * math.pi) - math.pi) < tol

@@ -4,6 +4,7 @@ import imageio.v3 as iio
 import pytest
 
 from beyond.cli import main
+from beyond.eval.video import frame_size
 from beyond.sim.dataset import ObjectNavDataset
 from beyond.sim.scene import Scene
 
@@ -22,7 +23,7 @@ def test_scene_export(tmp_path, capsys):
     assert scene.scene_id == summary["scene_id"] == "apt_0000012" and summary["split"] == "train"
     assert iio.imread(tmp_path / "s.png").ndim == 3
     code, out, _ = run(capsys, "scene", "--split", "test", "--index", "2", "--out", str(tmp_path / "t.json"))
-    assert json.loads(out)["seed"] == 2_000_002
+    assert code == 0 and json.loads(out)["seed"] == 2_000_002
 
 
 def test_generate_oracle_and_demo(tmp_path, capsys):
@@ -41,13 +42,20 @@ def test_generate_oracle_and_demo(tmp_path, capsys):
                        "--set", "sensor.height=72")
     assert code == 0
     frames = list(iio.imiter(video))
-    assert len(frames) == json.loads(out)["episodes"][0]["num_steps"] + 1
-    assert frames[0].shape[0] == 240
+    # a title card and an end card, each held 1 s at 8 frames/s
+    assert len(frames) == json.loads(out)["episodes"][0]["num_steps"] + 1 + 2 * 8
+    assert frames[0].shape[:2] == frame_size()
+    code, out, err = run(capsys, "demo", "--dataset", path, "--out", str(tmp_path / "none.mp4"), "--episodes", "0")
+    assert code == 2 and "--episodes must be >= 1, got 0" in err and not (tmp_path / "none.mp4").exists()
+    code, out, err = run(capsys, "demo", "--dataset", path, "--out", str(tmp_path / "none.mp4"), "--episode", "2",
+                         "--episodes", "2")
+    assert code == 2 and "the dataset has 3 episodes" in err
 
 
 def test_explicit_seed_range(tmp_path, capsys):
     code, out, _ = run(capsys, "generate", "--split", "train", "--seeds", "500:502", "--episodes-per-scene", "1",
                        "--out", str(tmp_path), "--quiet")
+    assert code == 0
     ds = ObjectNavDataset.load(json.loads(out)["out"])
     assert sorted(ds.scene_ids()) == ["train/apt_0000500", "train/apt_0000501"]
 

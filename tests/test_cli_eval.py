@@ -5,6 +5,7 @@ import imageio.v3 as iio
 import pytest
 
 from beyond.cli import main
+from beyond.eval.video import frame_size
 from beyond.sim.config import EpisodeConfig
 from beyond.sim.episodes import generate_dataset
 
@@ -78,7 +79,7 @@ def test_eval_generated_episodes_and_show(tmp_path, capsys):
     assert sorted(obj["frames"]) == expected
     assert sorted(p.name for p in shown.glob("frame_*.png")) == expected
     frame = iio.imread(shown / expected[-1])
-    assert frame.shape[0] == 240 and frame.shape[1] > 3 * 240 * 64 / 48
+    assert frame.shape[:2] == frame_size()
     assert iio.imread(shown / "trajectory.png").ndim == 3
     assert obj["metrics"]["spl"] == record["spl"] and obj["metrics"]["num_steps"] == n
 
@@ -104,7 +105,7 @@ def test_eval_shards_and_video(dataset_file, tmp_path, capsys):
     assert [r["episode_index"] for r in recs] == [1]
     assert json.loads(text)["shard"] == [1, 2]
     frames = list(iio.imiter(tmp_path / "video" / "oracle" / f"{recs[0]['episode_id']}.mp4"))
-    assert len(frames) == recs[0]["num_steps"] + 1
+    assert len(frames) == recs[0]["num_steps"] + 1 + 8  # the end card: 1 s at 8 frames/s
 
 
 @pytest.mark.parametrize("extra,message", [
@@ -139,3 +140,51 @@ def test_eval_bad_dataset_and_resume_mismatch(dataset_file, tmp_path, capsys):
     assert code == 2 and "resolution" in err
     code, _, err = run(capsys, *base, *SMALL, "--seed", "9")
     assert code == 2 and "seed" in err
+
+
+def test_video_after_a_finished_evaluation_replays_the_resumed_episodes(dataset_file, tmp_path, capsys):
+    """The README's order: evaluate, then ask for videos with the same --out. The results are
+    resumed, and every episode still gets its video, from an exact replay."""
+    out, video = tmp_path / "runs", tmp_path / "video"
+    base = ["eval", "--agent", "oracle", "--dataset", dataset_file, "--out", out, "--json", "--quiet", *SMALL]
+    assert run(capsys, *base)[0] == 0
+    before = (out / "oracle.jsonl").read_text()
+    code, text, _ = run(capsys, *base, "--video", video)
+    assert code == 0
+    summary = json.loads(text)["agents"]["oracle"]
+    assert summary["evaluated"] == 0 and summary["skipped"] == 3 and summary["replayed"] == 3
+    assert (out / "oracle.jsonl").read_text() == before  # nothing appended
+    recs = [json.loads(x) for x in before.splitlines()[1:]]
+    for r in recs:
+        assert (video / "oracle" / f"{r['episode_id']}.mp4").is_file()
+    # Videos already there are not made again.
+    code, text, _ = run(capsys, *base, "--video", video)
+    assert code == 0 and json.loads(text)["agents"]["oracle"]["replayed"] == 0
+    # A record the replay does not reproduce is an error that names the episode.
+    (video / "oracle" / f"{recs[1]['episode_id']}.mp4").unlink()
+    lines = before.splitlines()
+    tampered = json.loads(lines[2])
+    tampered["actions"] = tampered["actions"][:-1] + [3]
+    lines[2] = json.dumps(tampered)
+    (out / "oracle.jsonl").write_text("\n".join(lines) + "\n")
+    code, _, err = run(capsys, *base, "--video", video)
+    assert code == 2 and f"replay of episode {recs[1]['episode_id']}" in err and "actions differ" in err
+
+
+def test_eval_says_when_the_dataset_is_smaller_or_empty(dataset_file, tmp_path, capsys):
+    code, text, err = run(capsys, "eval", "--agent", "random", "--dataset", dataset_file, "--out", tmp_path / "r",
+                          "--episodes", "10", "--json", "--quiet", *SMALL)
+    assert code == 0 and "holds 3 episodes, fewer than --episodes 10" in err
+    assert json.loads(text)["agents"]["random"]["evaluated"] == 3
+    empty = tmp_path / "empty.json.gz"
+    with gzip.open(empty, "wt") as f:
+        json.dump({"episodes": [], "goals_by_category": {}}, f)
+    code, _, err = run(capsys, "eval", "--agent", "random", "--dataset", empty, "--out", tmp_path / "e", "--quiet")
+    assert code == 2 and "holds no episodes" in err
+
+
+@pytest.mark.parametrize("flag", ["--scenes", "--episodes-per-scene"])
+def test_generate_rejects_zero_instead_of_using_the_default(tmp_path, capsys, flag):
+    code, _, err = run(capsys, "generate", "--split", "val", flag, "0", "--out", tmp_path, "--quiet")
+    assert code == 2 and f"{flag} must be >= 1, got 0" in err
+    assert not (tmp_path / "val.json.gz").exists()

@@ -11,7 +11,7 @@ def run(capsys, *argv):
     return code, out, err
 
 
-def test_seg_data_then_eval_seg_with_the_shipped_model(tmp_path, capsys):
+def test_seg_data_then_eval_seg_with_the_shipped_model(tmp_path, capsys, one_torch_thread):
     out = tmp_path / "val"
     code, text, _ = run(capsys, "seg-data", "--split", "val", "--frames", "8", "--frames-per-scene", "4",
                         "--out", str(out), "--quiet")
@@ -20,9 +20,13 @@ def test_seg_data_then_eval_seg_with_the_shipped_model(tmp_path, capsys):
     assert code == 0
     result = json.loads(text)
     assert result["frames"] == 8 and result["resolution"] == [640, 480] and result["threshold"] == 0.55
-    assert 0.0 <= result["miou"] <= 1.0 and len(result["per_category"]) == 21
-    # the shipped model is far better than chance even on 8 frames
-    assert result["pixel_accuracy"] > 0.8
+    assert len(result["per_category"]) == 21
+    # the shipped model is far better than chance even on 8 frames: labelling everything background
+    # would score mIoU 0 and a pixel accuracy of the background share (0.746 here; the model 0.949,
+    # mIoU 0.632 over 12 categories when written)
+    background = 1.0 - sum(row["pixels"] for row in result["per_category"])
+    assert result["pixel_accuracy"] > background + 0.1
+    assert result["miou"] > 0.4
 
 
 def test_seg_commands_name_bad_input(tmp_path, capsys):
@@ -45,17 +49,31 @@ def test_bench_seg_reports_latency(capsys):
     assert result["weights"] == "shipped"
 
 
-def test_eval_perception_switch_names_the_agent(tmp_path, capsys):
-    pytest.importorskip("torch")
+def test_eval_perception_switch_runs_a_learned_episode(tmp_path, capsys, one_torch_thread):
     code, _, _ = run(capsys, "generate", "--split", "val", "--scenes", "1", "--episodes-per-scene", "1",
                      "--out", str(tmp_path), "--quiet")
     assert code == 0
+    # small frames and at most 60 steps: the learned episode stays cheap
     code, text, _ = run(capsys, "eval", "--agent", "frontier", "--perception", "learned", "--dataset",
                         str(tmp_path / "val.json.gz"), "--out", str(tmp_path / "eval"), "--json", "--quiet",
-                        "--set", "sensor.width=320", "--set", "sensor.height=240")
+                        "--set", "sensor.width=320", "--set", "sensor.height=240", "--set", "task.max_steps=60")
     assert code == 0
     summary = json.loads(text)
-    assert (tmp_path / "eval" / "frontier+learned.jsonl").is_file()
-    header = json.loads((tmp_path / "eval" / "frontier+learned.jsonl").read_text().splitlines()[0])
+    lines = (tmp_path / "eval" / "frontier+learned.jsonl").read_text().splitlines()
+    assert len(lines) == 2  # the header and the one episode
+    header, rec = (json.loads(line) for line in lines)
     assert header["agent"] == "frontier+learned"
-    assert "frontier+learned" in json.dumps(summary)
+    assert header["env"]["sensor"]["width"] == 320 and header["env"]["task"]["max_steps"] == 60
+    # the episode really ran: steps taken, valid action ids, metrics in range
+    assert rec["kind"] == "episode" and rec["episode_index"] == 0
+    assert 0 < rec["num_steps"] == len(rec["actions"]) <= 60
+    assert all(isinstance(a, int) and 0 <= a <= 5 for a in rec["actions"])  # STOP..LOOK_DOWN
+    # it ended by STOP or at the step limit
+    assert rec["actions"][-1] == 0 or rec["num_steps"] == 60
+    assert rec["success"] in (0.0, 1.0) and (rec["success"] == 0.0 or rec["actions"][-1] == 0)
+    assert 0.0 <= rec["spl"] <= rec["success"] and 0.0 <= rec["softspl"] <= 1.0
+    assert rec["distance_to_goal"] >= 0.0 and 0 <= rec["num_collisions"] <= rec["num_steps"]
+    agent = summary["agents"]["frontier+learned"]
+    assert agent["episodes"] == 1 and agent["evaluated"] == 1
+    for m in ("success", "spl", "softspl"):
+        assert agent["metrics"][m]["mean"] == pytest.approx(rec[m])

@@ -59,10 +59,17 @@ def cmd_generate(args) -> int:
     from beyond.sim.episodes import generate_dataset
     from beyond.sim.splits import parse_seed_range
 
+    for flag, value in (("--scenes", args.scenes), ("--episodes-per-scene", args.episodes_per_scene)):
+        if value is not None and value < 1:
+            raise ValueError(f"{flag} must be >= 1, got {value}")
+    if args.first_scene is not None and args.first_scene < 0:
+        raise ValueError(f"--first-scene must be >= 0, got {args.first_scene}")
     cfg = _env_config(args).episodes
-    cfg = replace(cfg, split=args.split, num_scenes=args.scenes or cfg.num_scenes,
+    cfg = replace(cfg, split=args.split,
+                  num_scenes=args.scenes if args.scenes is not None else cfg.num_scenes,
                   first_scene=args.first_scene if args.first_scene is not None else cfg.first_scene,
-                  episodes_per_scene=args.episodes_per_scene or cfg.episodes_per_scene)
+                  episodes_per_scene=(args.episodes_per_scene if args.episodes_per_scene is not None
+                                      else cfg.episodes_per_scene))
     seeds = parse_seed_range(args.seeds) if args.seeds else None
     ds = generate_dataset(cfg, seeds=seeds, progress=not args.quiet)
     path = Path(args.out) / f"{cfg.split}.json.gz"
@@ -74,39 +81,10 @@ def cmd_generate(args) -> int:
 
 # ---- beyond demo -------------------------------------------------------------------------------
 def cmd_demo(args) -> int:
-    import imageio.v2 as imageio
+    from beyond.eval.demo import write_demo
 
-    from beyond.sim.env import ObjectNavEnv
-    from beyond.sim.goals import view_point_array
-    from beyond.sim.oracle_rollout import oracle_for
-    from beyond.sim.visualize import TopDownCanvas, depth_image, instance_image, side_by_side
-
-    cfg = _env_config(args)
-    cfg = replace(cfg, sensor=replace(cfg.sensor, semantic=True))
-    env = ObjectNavEnv(cfg, dataset=args.dataset)
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    results = []
-    with imageio.get_writer(out, fps=args.fps, macro_block_size=1) as writer:
-        for k in range(args.episode, args.episode + args.episodes):
-            obs, info = env.reset(options={"episode_index": k})
-            canvas = TopDownCanvas(env.task.assets.scene, view_points=view_point_array(env.task.goals))
-            oracle = oracle_for(env.task)
-
-            def frame(o):
-                s = env.task.agent_state
-                top = canvas.draw(s.position[0], s.position[2], s.yaw)
-                return side_by_side([o["rgb"], depth_image(o["depth"]), instance_image(o["semantic"]), top], 240)
-
-            writer.append_data(frame(obs))
-            done = False
-            while not done:
-                s = env.task.agent_state
-                obs, _, term, trunc, info = env.step(oracle.act(s.position[0], s.position[2], s.yaw))
-                writer.append_data(frame(obs))
-                done = term or trunc
-            results.append({k2: info[k2] for k2 in ("episode_id", "object_category", "success", "spl", "num_steps")})
-    print(json.dumps({"out": str(out), "episodes": results}))
+    print(json.dumps(write_demo(_env_config(args), args.dataset, args.out, args.episode, args.episodes, args.fps,
+                                progress=not args.quiet)))
     return 0
 
 
@@ -118,21 +96,27 @@ def cmd_oracle(args) -> int:
     cfg = _env_config(args)
     # The oracle reads ground truth, not pixels: a tiny frame keeps the check fast.
     cfg = replace(cfg, sensor=replace(cfg.sensor, width=args.width, height=args.height))
+    if args.episodes is not None and args.episodes < 1:
+        raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
     env = ObjectNavEnv(cfg, dataset=args.dataset)
     n = len(env.dataset.episodes) if args.episodes is None else min(args.episodes, len(env.dataset.episodes))
+    if args.episodes is not None and n < args.episodes:
+        print(f"beyond oracle: the dataset holds {n} episodes, fewer than --episodes {args.episodes}: running all {n}",
+              file=sys.stderr)
     results = run_oracle(env, range(n), progress=not args.json)
     summary = summarize(results)
     if args.json:
         print(json.dumps(summary))
     else:
-        from rich.console import Console
         from rich.table import Table
+
+        from beyond.console import print_table
 
         t = Table(title=f"Greedy oracle on {args.dataset or 'generated episodes'}")
         for k in summary:
             t.add_column(k)
         t.add_row(*(f"{v:.3f}" if isinstance(v, float) else str(v) for v in summary.values()))
-        Console().print(t)
+        print_table(t)
     return 0
 
 
@@ -141,6 +125,7 @@ def cmd_eval(args) -> int:
     import time
 
     from beyond.agents.factory import build_agent, with_perception
+    from beyond.console import print_table
     from beyond.eval.results import render_table, results_json, summarize
     from beyond.eval.runner import eval_dataset, evaluate, parse_shard
 
@@ -166,7 +151,7 @@ def cmd_eval(args) -> int:
         res = evaluate(name, dataset, cfg, path, indices=indices, identity=identity, shard=shard,
                        workers=args.workers, seed=args.seed, video_dir=args.video, progress=not args.quiet)
         s = summarize(res.records, agent=name)
-        s.update(results=str(path), evaluated=len(res.evaluated), skipped=res.skipped,
+        s.update(results=str(path), evaluated=len(res.evaluated), skipped=res.skipped, replayed=len(res.replayed),
                  wall_s=round(time.perf_counter() - t0, 3),
                  mean_episode_s=(sum(r["time_s"] for r in res.records) / len(res.records)) if res.records else None)
         summaries[name] = s
@@ -175,13 +160,11 @@ def cmd_eval(args) -> int:
         print(json.dumps(results_json(summaries, dataset=source, episodes=len(indices),
                                       shard=list(shard) if shard else None)))
     else:
-        from rich.console import Console
-
-        console = Console()
-        console.print(render_table(summaries, title=f"ObjectNav on {source}"
-                                   + (f", shard {shard[0]}/{shard[1]}" if shard else "")))
+        print_table(render_table(summaries, title=f"ObjectNav on {source}"
+                                 + (f", shard {shard[0]}/{shard[1]}" if shard else "")))
         for name, s in summaries.items():
-            console.print(f"{name}: {s['results']} ({s['evaluated']} evaluated, {s['skipped']} resumed)")
+            replayed = f", {s['replayed']} replayed for their videos" if s["replayed"] else ""
+            print(f"{name}: {s['results']} ({s['evaluated']} evaluated, {s['skipped']} resumed{replayed})")
     return 0
 
 
@@ -362,6 +345,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--episodes", type=int, default=1)
     s.add_argument("--fps", type=int, default=8)
     s.add_argument("--out", required=True, help="output .mp4 (or .gif)")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_config_args(s)
     s.set_defaults(func=cmd_demo)
 
@@ -451,6 +435,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    from beyond.console import announce_compilation
+
+    announce_compilation()
     try:
         return args.func(args)
     except (ConfigError, ValueError, FileNotFoundError) as e:

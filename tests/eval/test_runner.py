@@ -13,7 +13,7 @@ from beyond.agents.random_agent import RandomAgent
 from beyond.eval.results import summarize
 from beyond.eval.runner import (EpisodeRunner, dataset_identity, episode_seed, evaluate, parse_shard, read_results,
                                 shard_indices, with_sensors)
-from beyond.eval.video import PANEL, EpisodeFrames, agent_map_image, letterbox
+from beyond.eval.video import AGENT, PANEL, EpisodeFrames, agent_map_image, frame_size, letterbox
 from beyond.sim.categories import NUM_CATEGORIES
 from beyond.sim.config import EnvConfig, EpisodeConfig, SensorConfig, TaskConfig
 from beyond.sim.dataset import ObjectNavDataset
@@ -176,12 +176,10 @@ def test_resume_mismatch_is_an_error_naming_it(dataset, tmp_path):
         run("oracle", dataset, path)
     moved = ObjectNavDataset([replace(e, scene_id="test/apt_2000000") for e in dataset.episodes],
                              dataset.goals_by_category)
-    with pytest.raises(ValueError, match="dataset.hash"):
+    with pytest.raises(ValueError, match="mismatched dataset: index 0 is '.*' of val/.* in the file, '.*' of test/apt_2000000"):
         run("random", moved, path)  # refused before any episode of it is loaded
     with pytest.raises(ValueError, match="dataset.split: None in the file, 'test' now"):
         run("random", dataset, path, identity=dataset_identity(dataset, [0, 1, 2], split="test"))
-    with pytest.raises(ValueError, match="dataset.num_episodes"):
-        run("random", dataset, path, indices=[0, 1])
     with pytest.raises(ValueError, match="config.*max_steps"):
         evaluate("random", dataset, replace(SMALL, task=TaskConfig(max_steps=100)), path, progress=False)
     with pytest.raises(ValueError, match="env.*forward_step"):
@@ -191,6 +189,15 @@ def test_resume_mismatch_is_an_error_naming_it(dataset, tmp_path):
     with pytest.raises(ValueError, match="seed"):
         run("random", dataset, path, seed=3)
     assert len(read_results(path)[1]) == 1  # nothing was written by the refused runs
+
+
+def test_resume_with_fewer_or_more_of_the_same_episodes(dataset, tmp_path):
+    path = tmp_path / "r.jsonl"
+    first = run("random", dataset, path, indices=[0, 1])
+    fewer = run("random", dataset, path, indices=[0])
+    assert fewer.evaluated == [] and fewer.skipped == 1 and fewer.records == first.records[:1]
+    more = run("random", dataset, path, indices=[0, 1, 2])
+    assert more.evaluated == [2] and more.skipped == 2 and [r["episode_index"] for r in more.records] == [0, 1, 2]
 
 
 def test_a_file_being_written_is_refused(dataset, tmp_path):
@@ -237,8 +244,9 @@ def test_video_has_one_frame_per_step_plus_one(dataset, tmp_path):
     res = run("oracle", dataset, tmp_path / "o.jsonl", indices=[0, 2], video_dir=tmp_path / "video")
     for r in res.records:
         frames = list(iio.imiter(tmp_path / "video" / "oracle" / f"{r['episode_id']}.mp4"))
-        assert len(frames) == r["num_steps"] + 1
-        assert frames[0].shape[0] == PANEL and frames[0].shape[1] % 2 == 0
+        assert len(frames) == r["num_steps"] + 1 + 8  # and the end card, held 1 s at 8 frames/s
+        assert frames[0].shape[:2] == frame_size() and frames[0].shape[1] % 2 == 0
+        assert not list((tmp_path / "video" / "oracle").glob("*.part.mp4"))  # only whole videos remain
 
 
 def test_agent_map_panel():
@@ -256,7 +264,7 @@ def test_agent_map_panel():
     assert tuple(img[30, 30]) == tuple(category_colours()[5])
     assert tuple(img[40, 5]) == (255, 0, 255)  # the target, highlighted
     assert tuple(img[50, 22]) == (40, 90, 230)
-    assert tuple(img[50, 29]) == (220, 30, 30)
+    assert tuple(img[50, 29]) == AGENT
     assert tuple(img[5, 55]) == (20, 170, 40) and tuple(img[20, 40]) == (250, 150, 0)
     assert tuple(img[45, 35]) == (0, 190, 200)
     # a big, mostly empty map is cropped to a square around what is on it
@@ -264,7 +272,7 @@ def test_agent_map_panel():
     big[0, 200, 200:230] = 1
     crop = agent_map_image({"map": big, "agent_cell": (210, 215)}, min_crop=80, margin=20)
     assert crop.shape == (80, 80, 3)
-    assert (np.all(crop == (95, 95, 95), axis=2)).sum() == 30 and (np.all(crop == (220, 30, 30), axis=2)).any()
+    assert (np.all(crop == (95, 95, 95), axis=2)).sum() == 30 and (np.all(crop == AGENT, axis=2)).any()
     assert agent_map_image({"map": big}, crop=True).shape == (80, 80, 3)
     explored = np.zeros((500, 500), bool)
     explored[100:300, 150:250] = True
@@ -284,7 +292,7 @@ def test_frames_keep_one_size_whatever_the_map_source(dataset):
     m = np.zeros((NUM_CATEGORIES + 4, 100, 100), dtype=np.float32)
     a = frames.frame(obs, {})
     b = frames.frame(obs, {"map": m, "agent_cell": (50, 50)})
-    assert a.shape == b.shape and a.shape[0] == PANEL
+    assert a.shape == b.shape == frames.shape
     assert not np.array_equal(a, b)
 
 

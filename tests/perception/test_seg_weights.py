@@ -3,6 +3,8 @@ import pytest
 import torch
 
 from beyond.perception.learned import LearnedPerception
+from beyond.perception.seg_data import SegDataConfig, render_scene_frames
+from beyond.perception.seg_metrics import confusion_matrix, mean_iou
 from beyond.perception.seg_model import NUM_CLASSES, SegmentationNet, SegModelConfig
 from beyond.perception.seg_weights import SHIPPED_WEIGHTS, WEIGHTS_FORMAT, load_weights, save_weights
 
@@ -75,9 +77,42 @@ def test_corrupt_and_foreign_files_are_errors(tmp_path):
 def test_the_shipped_weights_load_strictly():
     assert SHIPPED_WEIGHTS.is_file(), "the package must ship its segmentation weights"
     assert SHIPPED_WEIGHTS.stat().st_size < 5_000_000
-    model, card = load_weights()
+    model, _ = load_weights()
     assert model.config.num_classes == NUM_CLASSES
-    assert card["miou"] >= 0.6
+
+
+# A fixed set of 60 frames (3 in each of the 20 val apartments the model card's figures come
+# from, seeds 1,000,000-1,000,019; val scenes are never trained on), rendered at the challenge's
+# 640x480 at test time, deterministically in (config seed, scene seed).
+FIXED_VAL_FRAMES = SegDataConfig(split="val", num_scenes=20, frames_per_scene=3, scenes_per_shard=20)
+# Measured on this set with the shipped weights (torch 2.13 CPU): mIoU 0.769 over the 20
+# categories present, pixel accuracy 0.960 (docs/models/segmentation.md: 0.681 and 0.948 on 600
+# frames). The floors are ~0.1 below what was measured and under the card's figures, far above
+# chance: labelling everything background gives mIoU 0 and pixel accuracy 0.79 on this set, a
+# randomly initialised network mIoU 0.006.
+MIOU_FLOOR = 0.65
+PIXEL_ACCURACY_FLOOR = 0.9
+
+
+def test_the_shipped_model_segments_val_frames(one_torch_thread):
+    """mIoU of the shipped model, as the agent gets its labels (LearnedPerception.labels at the
+    0.55 threshold, 640x480) on frames rendered now, not the figure stored in the weights file."""
+    perception = LearnedPerception()  # the shipped weights
+    conf = np.zeros((NUM_CLASSES, NUM_CLASSES), np.int64)
+    for seed in FIXED_VAL_FRAMES.seeds:
+        frames = render_scene_frames(seed, FIXED_VAL_FRAMES)
+        assert frames["rgb"].shape[1:] == (480, 640, 3)
+        for rgb, depth, labels in zip(frames["rgb"], frames["depth"], frames["labels"]):
+            pred = perception.labels({"rgb": rgb, "depth": depth.astype(np.float32)[..., None]})
+            assert pred.shape == labels.shape
+            conf += confusion_matrix(pred.astype(np.int64) + 1, labels.astype(np.int64) + 1, NUM_CLASSES)
+    assert conf.sum() == 60 * 640 * 480
+    present = int((conf[1:].sum(axis=1) > 0).sum())
+    assert present >= 15, f"only {present} categories in the fixed frames"  # 20 when measured
+    miou = mean_iou(conf)
+    pixel_accuracy = float(np.trace(conf) / conf.sum())
+    assert miou >= MIOU_FLOOR, f"mIoU {miou:.3f} on the fixed val frames (measured 0.769)"
+    assert pixel_accuracy >= PIXEL_ACCURACY_FLOOR, f"pixel accuracy {pixel_accuracy:.3f} (measured 0.960)"
 
 
 def test_perception_checks_its_input():

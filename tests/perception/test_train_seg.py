@@ -28,8 +28,7 @@ def _config(data_dir, **kw):
     return TrainSegConfig(**base)
 
 
-def test_short_training_lowers_the_loss(data_dir, tmp_path):
-    torch.set_num_threads(1)
+def test_short_training_lowers_the_loss(data_dir, tmp_path, one_torch_thread):
     cfg = _config(data_dir, steps=60, eval_every=60, checkpoint_every=60)
     train_segmentation(cfg, tmp_path, device="cpu", progress=False)
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
@@ -46,8 +45,7 @@ def test_short_training_lowers_the_loss(data_dir, tmp_path):
     assert lines[-1]["step"] == 60
 
 
-def test_resume_continues_exactly(data_dir, tmp_path):
-    torch.set_num_threads(1)
+def test_resume_continues_exactly(data_dir, tmp_path, one_torch_thread):
     cfg = _config(data_dir)
     train_segmentation(cfg, tmp_path / "straight", device="cpu", progress=False)
     r = train_segmentation(cfg, tmp_path / "resumed", device="cpu", progress=False, stop_after=10)

@@ -45,9 +45,11 @@ def test_local_goal_line_of_sight_around_a_corner():
     idx = {tuple(p): i for i, p in enumerate(res.path)}
     assert idx[seen] <= idx[far]
     assert line_of_sight(free, res.path[0], seen)
-    # the farthest such cell: the next path cell up to the distance is hidden
-    if idx[seen] < idx[far]:
-        assert not line_of_sight(free, res.path[0], res.path[idx[seen] + 1])
+    # the wall hides the cell 40 cells along (seen 30 < far 37 path cells when written), and the
+    # local goal is the farthest visible cell: the next path cell is hidden
+    assert idx[seen] < idx[far]
+    assert not line_of_sight(free, res.path[0], far)
+    assert not line_of_sight(free, res.path[0], res.path[idx[seen] + 1])
     assert idx[seen] > 5
     # in the open, line of sight changes nothing
     straight = np.array([[30, c] for c in range(30, 55)])

@@ -1,4 +1,6 @@
 import gzip
+import os
+import stat
 import json
 
 import pytest
@@ -14,6 +16,15 @@ def test_round_trip_reproduces_episodes(val_dataset, tmp_path):
     assert loaded.episodes == val_dataset.episodes
     assert [e.info for e in loaded.episodes] == [e.info for e in val_dataset.episodes]
     assert loaded.goals_by_category == val_dataset.goals_by_category
+
+
+def test_saved_files_follow_the_umask(val_dataset, tmp_path):
+    old = os.umask(0o022)
+    try:
+        path = val_dataset.save(tmp_path / "val.json.gz")
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o644
 
 
 def test_habitat_layout(val_dataset, tmp_path):

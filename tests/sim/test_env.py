@@ -8,7 +8,8 @@ from gymnasium.utils.env_checker import check_env
 import beyond  # noqa: F401  (registers the environment)
 from beyond.sim.config import EnvConfig, SensorConfig, TaskConfig
 from beyond.sim.env import ObjectNavEnv
-from beyond.sim.oracle_rollout import run_oracle, summarize
+from beyond.sim.metrics import path_length
+from beyond.sim.oracle_rollout import run_oracle, run_oracle_episode, summarize
 
 from tests.conftest import SMALL, angle_close
 
@@ -113,10 +114,23 @@ def test_episode_end_stop_and_step_limit(open_room):
 
 def test_oracle_succeeds_and_metrics_follow_definitions(open_room, small_config):
     env = ObjectNavEnv(small_config, dataset=open_room(start_xz=(9.0, 9.5), yaw=0.3), scene_dir=open_room.scene_dir)
-    [r] = run_oracle(env, progress=False)
+    # the path length from the poses, independently of the task's own running sum: the episode's
+    # start (9, 9.5), then the agent's position after every step
+    xz = [(9.0, 9.5)]
+    r = run_oracle_episode(env, 0, on_step=lambda obs, info: xz.append(
+        (float(env.task.agent_state.position[0]), float(env.task.agent_state.position[2]))))
     assert r["success"] == 1.0 and r["distance_to_goal"] < 0.1
+    assert len(xz) == r["num_steps"] + 1
+    L_ = path_length(xz)
+    assert math.isclose(L_, sum(math.hypot(b[0] - a[0], b[1] - a[1]) for a, b in zip(xz, xz[1:])))
+    # forward steps are 0.25 m (or shorter, at contact); turns and STOP do not move
+    assert 0.0 < L_ <= 0.25 * r["num_steps"] + 1e-9
     d0 = env.task.start_distance
-    L_ = env.task.path_length
+    # in the empty room the geodesic start distance is about the straight line to the bed's view
+    # region, the points within 1 m of the bed (0.2-2.0 x 0.2-2.3 m): 9.04 m (d0 9.09 m when written;
+    # the distance field is an upper bound within 2 %, on a 5 cm grid)
+    straight = math.hypot(9.0 - 2.0, 9.5 - 2.3) - 1.0
+    assert straight - 0.1 <= d0 <= 1.02 * straight + 0.1
     assert math.isclose(r["spl"], d0 / max(d0, L_), rel_tol=1e-9)
     assert 0.9 < r["spl"] <= 1.0
 

@@ -34,7 +34,18 @@ def test_path_length():
     assert path_length([(1, 1)]) == 0.0
 
 
-@pytest.mark.parametrize("d0,L,dt", [(2.0, 2.5, 0.05), (7.3, 9.1, 0.0)])
-def test_spl_equals_soft_spl_on_exact_success(d0, L, dt):
-    if dt == 0.0:
-        assert math.isclose(spl(1.0, d0, L), soft_spl(dt, d0, L))
+@pytest.mark.parametrize("d0,L,dt,expected_spl,expected_soft_spl", [
+    # stopped 5 cm short (a success): SPL 2 / 2.5 = 0.8; SoftSPL (1 - 0.05 / 2) * 0.8 = 0.78
+    (2.0, 2.5, 0.05, 0.8, 0.78),
+    # stopped exactly at the goal: both 7.3 / 9.1
+    (7.3, 9.1, 0.0, 7.3 / 9.1, 7.3 / 9.1),
+])
+def test_spl_and_soft_spl_on_success(d0, L, dt, expected_spl, expected_soft_spl):
+    s = success(True, dt)
+    assert s == 1.0
+    assert math.isclose(spl(s, d0, L), expected_spl, rel_tol=1e-12)
+    assert math.isclose(soft_spl(dt, d0, L), expected_soft_spl, rel_tol=1e-12)
+    if dt > 0.0:  # SoftSPL also charges the distance left, SPL does not
+        assert soft_spl(dt, d0, L) < spl(s, d0, L)
+    else:  # on exact success the two agree
+        assert math.isclose(spl(s, d0, L), soft_spl(dt, d0, L), rel_tol=1e-12)

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+import skfmm  # a test dependency (pyproject's "test" extra), as in tests/planning/test_astar.py
 
 from beyond.sim.builder import single_room_scene, two_closed_rooms_scene, wall_with_gap_scene
 from beyond.sim.navigation import (
@@ -356,7 +357,6 @@ def test_distance_field_cluttered_room_matches_visibility_graph():
 
 
 def test_distance_field_agrees_with_scikit_fmm():
-    skfmm = pytest.importorskip("skfmm")
     g = NavGrid.build(cluttered_room(7))
     comp = g.largest_component()
     rng = np.random.default_rng(3)

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from beyond.sim.apartment import generate_apartment
 from beyond.sim.builder import SceneBuilder, single_room_scene, two_closed_rooms_scene, wall_with_gap_scene
 from beyond.sim.navigation import NavGrid
 from beyond.sim.oracle import (
@@ -133,12 +134,9 @@ def test_oracle_reaches_view_point_sets():
 
 
 def test_oracle_on_generated_apartments():
-    apartment = pytest.importorskip("beyond.sim.apartment")
-    if not hasattr(apartment, "generate_apartment"):
-        pytest.skip("beyond.sim.apartment.generate_apartment is not available")
     eps = []
     for seed in (0, 1, 2):
-        eps += run_episodes(apartment.generate_apartment(seed), n_goals=5, n_starts=8, seed=seed)
+        eps += run_episodes(generate_apartment(seed), n_goals=5, n_starts=8, seed=seed)
     assert len(eps) >= 100
     assert np.mean([e.success for e in eps]) >= 0.99
     assert np.mean([e.spl for e in eps]) >= 0.9

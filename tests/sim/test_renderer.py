@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from beyond.sim.apartment import generate_apartment
 from beyond.sim.builder import SceneBuilder, single_room_scene, wall_with_gap_scene
 from beyond.sim.renderer import Renderer, RenderOutput, acceleration_grid, cast_rays
 from beyond.sim.scene import Material, Pattern
@@ -160,10 +161,7 @@ def random_poses(cs, rng, n, y_choices=(0.88,)):
 
 
 def _apartments():
-    mod = pytest.importorskip("beyond.sim.apartment")
-    if not hasattr(mod, "generate_apartment"):
-        pytest.skip("generate_apartment not available yet")
-    return [mod.generate_apartment(seed).compile() for seed in (0, 1, 2)]
+    return [generate_apartment(seed).compile() for seed in (0, 1, 2)]
 
 
 # ------------------------------------------------------------------------------------------

@@ -15,12 +15,15 @@ Results file (JSON lines, one object per line, flushed per line):
   "split", "generated", "num_episodes", "hash"}, "config": {"resolution", "hfov", "max_steps",
   "success_distance"}, "env": {"sensor": {...}, "task": {...}}, "shard": [i, n] | null}``;
 - then one record per finished episode, in completion order: ``{"kind": "episode",
-  "episode_id", "episode_index", "scene_id", "object_category", "success", "spl", "softspl",
+  "episode_id", "episode_index", "episode_key", "scene_id", "object_category", "success", "spl", "softspl",
   "distance_to_goal", "num_steps", "num_collisions", "time_s", "agent_seed", "actions": [...]}``.
 
 Re-running the same evaluation on an existing file resumes it: the header must match (agent,
-seed, dataset identity, config, shard; otherwise a ``ValueError`` names what differs), finished
-episodes are skipped and a torn last line (a crash mid-write) is dropped and redone.
+seed, split, config, shard; otherwise a ``ValueError`` names what differs) and every record must be
+of the dataset's episode at its index (``episode_key``); finished episodes are skipped and a torn
+last line (a crash mid-write) is dropped and redone. The episodes asked for may be fewer or more
+than before (``--episodes 5`` on a file of 100 resumes those 5); the header's dataset entry
+describes the evaluation that started the file.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import os
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -40,7 +44,7 @@ from beyond.sim.config import EnvConfig
 from beyond.sim.dataset import ObjectNavDataset
 from beyond.sim.actions import parse_action
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: records carry their episode_key
 STANDARD_SENSORS = frozenset({"rgb", "depth", "objectgoal", "gps", "compass"})
 OPTIONAL_SENSORS = ("semantic", "semantic_category")  # boolean switches of SensorConfig
 RECORD_METRICS = ("success", "spl", "softspl", "distance_to_goal")
@@ -52,14 +56,23 @@ def episode_seed(seed: int, episode_index: int) -> int:
     return int(np.random.SeedSequence([int(seed), int(episode_index)]).generate_state(1, np.uint32)[0])
 
 
+def _episode_identity(e) -> bytes:
+    return json.dumps([e.episode_id, e.scene_id, e.object_category, list(e.start_position),
+                       list(e.start_rotation)]).encode()
+
+
 def dataset_hash(dataset: ObjectNavDataset, indices) -> str:
     """SHA-256 (first 16 hex digits) over the ids, scenes, categories and starts of the episodes."""
     h = hashlib.sha256()
     for k in indices:
-        e = dataset.episodes[k]
-        h.update(json.dumps([e.episode_id, e.scene_id, e.object_category, list(e.start_position),
-                             list(e.start_rotation)]).encode())
+        h.update(_episode_identity(dataset.episodes[k]))
     return h.hexdigest()[:16]
+
+
+def episode_key(dataset: ObjectNavDataset, k: int) -> str:
+    """SHA-256 (first 16 hex digits) of episode ``k``'s id, scene, category and start: what a
+    record is checked against when a results file is resumed."""
+    return hashlib.sha256(_episode_identity(dataset.episodes[k])).hexdigest()[:16]
 
 
 def dataset_identity(dataset: ObjectNavDataset, indices, path=None, split=None, generated=None) -> dict:
@@ -127,8 +140,9 @@ def check_header(found: dict, expected: dict, path) -> None:
     for key in ("agent", "seed", "shard"):
         problems += _diff({key: found.get(key)}, {key: expected[key]})
     ds_found, ds_exp = found.get("dataset") or {}, expected["dataset"]
-    for key in ("split", "num_episodes", "hash"):  # not the path: a moved copy of the file is the same dataset
-        problems += _diff({f"dataset.{key}": ds_found.get(key)}, {f"dataset.{key}": ds_exp.get(key)})
+    # Not the path (a moved copy of the file is the same dataset), nor the episode count and hash:
+    # a later evaluation may ask for fewer or more of the same episodes (check_records).
+    problems += _diff({"dataset.split": ds_found.get("split")}, {"dataset.split": ds_exp.get("split")})
     problems += _diff({"config": found.get("config")}, {"config": expected["config"]})
     problems += _diff({"env": found.get("env")}, {"env": expected["env"]})
     if problems:
@@ -136,6 +150,22 @@ def check_header(found: dict, expected: dict, path) -> None:
         kinds = sorted({k.split(".")[0] for k, _, _ in problems})
         raise ValueError(f"{path} holds results of a different evaluation (mismatched {', '.join(kinds)}: {what}); "
                          f"resume with the same settings, or use another --out / delete the file")
+
+
+def check_records(records: list[dict], dataset: ObjectNavDataset, path) -> None:
+    """ValueError unless every record is of the dataset's episode at its index (``episode_key``);
+    records past the dataset's end (a generated dataset of fewer scenes this time) are not checked."""
+    wrong = []
+    for r in records:
+        k = int(r["episode_index"])
+        if 0 <= k < len(dataset.episodes) and r.get("episode_key") != episode_key(dataset, k):
+            e = dataset.episodes[k]
+            wrong.append(f"index {k} is {r['episode_id']!r} of {r.get('scene_id')} in the file, "
+                         f"{e.episode_id!r} of {e.scene_id} in the dataset")
+    if wrong:
+        raise ValueError(f"{path} holds results of other episodes (mismatched dataset: {'; '.join(wrong[:3])}"
+                         f"{f'; and {len(wrong) - 3} more' if len(wrong) > 3 else ''}); resume with the same dataset, "
+                         f"or use another --out / delete the file")
 
 
 # ---- the results file ---------------------------------------------------------------------------
@@ -182,6 +212,22 @@ def _append(f, obj: dict) -> None:
 
 
 # ---- one episode --------------------------------------------------------------------------------
+def video_path(video_dir, agent: str, episode_id: str) -> Path:
+    """Where ``beyond eval --video DIR`` writes the video of one episode."""
+    return Path(video_dir) / agent / f"{episode_id}.mp4"
+
+
+def check_replay(recorded: dict, replayed: dict) -> None:
+    """ValueError unless a replayed episode took the recorded actions to the recorded metrics."""
+    diffs = [f"{m}: recorded {recorded[m]!r}, replayed {replayed[m]!r}" for m in (*RECORD_METRICS, "num_steps")
+             if not math.isclose(float(recorded[m]), float(replayed[m]), rel_tol=1e-9, abs_tol=1e-9)]
+    if recorded.get("actions") != replayed["actions"]:
+        diffs.append("the actions differ")
+    if diffs:
+        raise ValueError(f"replay of episode {recorded['episode_id']} (index {recorded['episode_index']}) differs from "
+                         f"its record (non-deterministic agent, or another config): " + "; ".join(diffs))
+
+
 class EpisodeRunner:
     """An environment and the agent factory of one process (the parent or a pool worker)."""
 
@@ -205,7 +251,7 @@ class EpisodeRunner:
         return {k: v for k, v in obs.items() if k in self.visible}
 
     def video_path(self, episode_id: str) -> Path:
-        return self.video_dir / self.agent_name / f"{episode_id}.mp4"
+        return video_path(self.video_dir, self.agent_name, episode_id)
 
     def run(self, k: int) -> dict:
         from beyond.eval.video import EpisodeVideo, safe_debug_state
@@ -220,9 +266,14 @@ class EpisodeRunner:
             agent.bind_ground_truth(env.task)
         video = None
         if self.video_dir is not None:
-            video = EpisodeVideo(self.video_path(info["episode_id"]), env, self.fps)
-            video.add(obs, safe_debug_state(agent))
+            # Written under a temporary name and renamed when complete: a video file that exists
+            # is a whole episode (resumed evaluations rely on that to decide what to replay).
+            final = self.video_path(info["episode_id"])
+            partial = final.with_name(final.stem + ".part" + final.suffix)
+            video = EpisodeVideo(partial, env, self.fps)
+            video.add(obs, safe_debug_state(agent), info)
         actions: list[int] = []
+        complete = False
         try:
             done = False
             while not done:
@@ -230,13 +281,21 @@ class EpisodeRunner:
                 obs, _, term, trunc, info = env.step(action)
                 actions.append(action)
                 if video is not None:
-                    video.add(obs, safe_debug_state(agent))
+                    video.add(obs, safe_debug_state(agent), info)
                 done = term or trunc
+            if video is not None:
+                video.end_episode(info)
+            complete = True
         finally:
             if video is not None:
                 video.close()
+                if complete:
+                    os.replace(partial, final)
+                else:
+                    partial.unlink(missing_ok=True)
         rec = {"kind": "episode", "episode_id": info["episode_id"], "episode_index": int(k),
-               "scene_id": info["scene_id"], "object_category": info["object_category"]}
+               "episode_key": episode_key(env.dataset, k), "scene_id": info["scene_id"],
+               "object_category": info["object_category"]}
         for m in RECORD_METRICS:
             rec[m] = float(info[m])
         rec.update(num_steps=int(info["num_steps"]), num_collisions=int(info["num_collisions"]),
@@ -273,6 +332,7 @@ class EvalResult:
     records: list[dict]  # every record in the file, sorted by episode index
     evaluated: list[int]  # the episode indices run by this call
     skipped: int  # already in the file
+    replayed: list[int]  # episodes already in the file, run again (and checked) for their videos
 
 
 def parse_shard(text: str | None) -> tuple[int, int] | None:
@@ -307,6 +367,9 @@ def evaluate(agent: str, dataset: ObjectNavDataset, env_config: EnvConfig, out: 
     ``shard`` (i, n) keeps the indices k with k % n == i; ``workers`` > 1 runs episodes in a
     process pool (spawn: each worker builds its own env and agents); ``max_episodes`` stops after
     that many newly evaluated episodes (an interruption on purpose, for tests and budgets).
+    With ``video_dir``, every episode asked for gets its video: an episode whose result was already
+    in the file and whose video is missing is run again (agents are seeded per episode, so the
+    replay is exact; a replay that differs from the record is a ValueError).
     """
     build_agent(agent, seed, env_config)  # unknown names fail here, before any file is touched
     if workers < 1:
@@ -329,21 +392,34 @@ def evaluate(agent: str, dataset: ObjectNavDataset, env_config: EnvConfig, out: 
         found, records = read_results(out, repair=True) if existed else (None, [])
         if found is not None:
             check_header(found, header, out)
+            check_records(records, dataset, out)
         done = {int(r["episode_index"]) for r in records}
         todo = [k for k in shard_indices(indices, shard) if k not in done]
         skipped = len(shard_indices(indices, shard)) - len(todo)
         if max_episodes is not None:
             todo = todo[:max(0, int(max_episodes))]
+        recorded = {int(r["episode_index"]): r for r in records}
+        replays = [] if video_dir is None else [
+            k for k in shard_indices(indices, shard)
+            if k in recorded and not video_path(video_dir, agent, recorded[k]["episode_id"]).is_file()]
         if found is None:
             f.seek(0)
             f.truncate()
             _append(f, header)
-        if todo:
-            from tqdm import tqdm
+        from tqdm import tqdm
 
+        kwargs = {"agent": agent, "env_config": env_config, "dataset": dataset, "seed": seed,
+                  "video_dir": str(video_dir) if video_dir is not None else None, "fps": fps}
+        if replays:
+            bar = tqdm(total=len(replays), desc=f"videos of resumed {agent} episodes", unit="ep", disable=not progress)
+            try:
+                for rec in _results(kwargs, replays, workers):
+                    check_replay(recorded[rec["episode_index"]], rec)
+                    bar.update(1)
+            finally:
+                bar.close()
+        if todo:
             bar = tqdm(total=len(todo), desc=f"eval {agent}", unit="ep", disable=not progress)
-            kwargs = {"agent": agent, "env_config": env_config, "dataset": dataset, "seed": seed,
-                      "video_dir": str(video_dir) if video_dir is not None else None, "fps": fps}
             try:
                 for rec in _results(kwargs, todo, workers):
                     _append(f, rec)
@@ -361,7 +437,7 @@ def evaluate(agent: str, dataset: ObjectNavDataset, env_config: EnvConfig, out: 
         k = int(r["episode_index"])
         if k in wanted and k not in unique:
             unique[k] = r
-    return EvalResult(out, header, [unique[k] for k in sorted(unique)], evaluated, skipped)
+    return EvalResult(out, header, [unique[k] for k in sorted(unique)], evaluated, skipped, replays)
 
 
 def _lock(f, path) -> None:
@@ -421,6 +497,8 @@ def eval_dataset(env_config: EnvConfig, split: str | None = None, episodes: int 
         dataset = generated_dataset(cfg)
         generated = asdict(cfg)
         generated["categories"] = list(generated["categories"])
+    if not dataset.episodes:
+        raise ValueError(f"{dataset_path or 'the generated dataset'} holds no episodes: nothing to evaluate")
     n = len(dataset.episodes) if episodes is None else min(episodes, len(dataset.episodes))
     indices = list(range(n))
     return dataset, indices, dataset_identity(dataset, indices, dataset_path, split, generated)

@@ -35,8 +35,9 @@ def evaluate_segmentation(data_dir, weights=None, threshold: float = DEFAULT_THR
 
 
 def render_seg_table(result: dict) -> None:
-    from rich.console import Console
     from rich.table import Table
+
+    from beyond.console import print_table
 
     t = Table(title=f"segmentation: {result['frames']} frames at {result['resolution'][0]}x{result['resolution'][1]}, "
                     f"threshold {result['threshold']:.2f}")
@@ -49,4 +50,4 @@ def render_seg_table(result: dict) -> None:
     t.add_row("mIoU", f"{result['miou']:.3f}", "")
     t.add_row("pixel accuracy", f"{result['pixel_accuracy']:.3f}", "")
     t.add_row("label precision", f"{result['label_precision']:.3f}", "")
-    Console().print(t)
+    print_table(t)

@@ -121,6 +121,7 @@ class ObjectNavDataset:
         try:
             with os.fdopen(fd, "wb") as raw, gzip.GzipFile(fileobj=raw, mode="wb", mtime=0) as gz:
                 gz.write(data)
+            os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; a dataset is an ordinary file
             os.replace(tmp, path)
         except BaseException:
             if os.path.exists(tmp):
@@ -165,6 +166,12 @@ class ObjectNavDataset:
             raise FileNotFoundError(f"episode dataset {p} does not exist")
         st = p.stat()
         return _load_cached(str(p), st.st_mtime_ns, st.st_size)
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 @lru_cache(maxsize=8)

@@ -102,7 +102,16 @@ class ObjectNavEnv(gym.Env):
     def current_episode(self):
         return self.task.episode
 
+    RESET_OPTIONS = ("episode_index", "episode_id")
+
     def _next_index(self, options) -> int:
+        if options is not None and not isinstance(options, dict):
+            raise TypeError(f"reset options must be a dict, got {type(options).__name__}")
+        unknown = sorted(set(options or {}) - set(self.RESET_OPTIONS))
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {unknown}; valid options: {', '.join(self.RESET_OPTIONS)}")
+        if options and len(options) > 1:
+            raise ValueError("give one of the reset options episode_index and episode_id, not both")
         if options and "episode_index" in options:
             k = int(options["episode_index"])
             if not 0 <= k < len(self.dataset.episodes):
@@ -130,6 +139,8 @@ class ObjectNavEnv(gym.Env):
         return obs, self._info()
 
     def step(self, action):
+        if self.task.episode is None:
+            raise RuntimeError("call reset() before step(): no episode has started")
         obs = self.task.step(parse_action(action))
         info = self._info()
         d = info["distance_to_goal"]

@@ -81,6 +81,8 @@ class ObjectNavTask:
         return self.observations()
 
     def step(self, action) -> dict:
+        if self.episode is None:
+            raise RuntimeError("call reset() before step(): no episode has started")
         if self.episode_over:
             raise RuntimeError("episode is over; call reset() before step()")
         a = parse_action(action)

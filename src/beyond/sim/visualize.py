@@ -6,6 +6,13 @@ import numpy as np
 
 from beyond.sim.topdown import topdown_image
 
+# The agent marker: black with a white outline, far from every (bright, saturated) category colour
+# of ``category_colours()`` and from the greys of floors and obstacles.
+AGENT_COLOUR = (0, 0, 0)
+AGENT_OUTLINE = (255, 255, 255)
+TRAIL_COLOUR = (30, 30, 220)
+VIEW_POINT_COLOUR = (40, 200, 40)
+
 
 def depth_image(depth: np.ndarray) -> np.ndarray:
     """A normalised depth frame (H, W[, 1]) in [0, 1] as grey RGB, near = bright."""
@@ -34,25 +41,33 @@ class TopDownCanvas:
             for x, z in view_points:
                 r, c = self._cell(x, z)
                 if 0 <= r < self.base.shape[0] and 0 <= c < self.base.shape[1]:
-                    self.base[r, c] = (40, 200, 40)
+                    self.base[r, c] = VIEW_POINT_COLOUR
         self.trail: list[tuple[int, int]] = []
 
     def _cell(self, x, z):
         return int((z - self.origin[1]) / self.res), int((x - self.origin[0]) / self.res)
 
-    def draw(self, x: float, z: float, yaw: float) -> np.ndarray:
+    def draw(self, x: float, z: float, yaw: float, agent: bool = True) -> np.ndarray:
+        """The floor plan with the trail so far (this position appended) and, with ``agent``, the
+        agent: a black square with a white outline and a heading tick."""
         self.trail.append(self._cell(x, z))
         img = self.base.copy()
         for r, c in self.trail:
-            img[max(r - 1, 0):r + 1, max(c - 1, 0):c + 1] = (30, 30, 220)
-        r, c = self._cell(x, z)
-        img[max(r - 3, 0):r + 4, max(c - 3, 0):c + 4] = (220, 30, 30)
-        for k in range(1, 9):  # heading
-            rr = int(round(r - np.cos(yaw) * k))
-            cc = int(round(c - np.sin(yaw) * k))
-            if 0 <= rr < img.shape[0] and 0 <= cc < img.shape[1]:
-                img[rr, cc] = (220, 30, 30)
+            img[max(r - 1, 0):r + 1, max(c - 1, 0):c + 1] = TRAIL_COLOUR
+        if agent:
+            r, c = self._cell(x, z)
+            img[max(r - 4, 0):max(r + 5, 0), max(c - 4, 0):max(c + 5, 0)] = AGENT_OUTLINE
+            img[max(r - 3, 0):max(r + 4, 0), max(c - 3, 0):max(c + 4, 0)] = AGENT_COLOUR
+            for k in range(1, 10):  # heading
+                rr = int(round(r - np.cos(yaw) * k))
+                cc = int(round(c - np.sin(yaw) * k))
+                if 0 <= rr < img.shape[0] and 0 <= cc < img.shape[1]:
+                    img[rr, cc] = AGENT_COLOUR
         return img
+
+    def cell_of(self, x: float, z: float) -> tuple[float, float]:
+        """(row, col) of a world point on the floor plan, as floats (cell centres at .5)."""
+        return (z - self.origin[1]) / self.res, (x - self.origin[0]) / self.res
 
 
 def side_by_side(images, height: int) -> np.ndarray:
