@@ -6,14 +6,13 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import beyond  # noqa: F401  (registers the environment)
+from beyond.sim.actions import MOVE_FORWARD as F, STOP, TURN_LEFT as L, TURN_RIGHT as R
 from beyond.sim.config import EnvConfig, SensorConfig, TaskConfig
 from beyond.sim.env import ObjectNavEnv
 from beyond.sim.metrics import path_length
 from beyond.sim.oracle_rollout import run_oracle, run_oracle_episode, summarize
 
 from tests.conftest import SMALL, angle_close
-
-F, L, R, STOP = 1, 2, 3, 0
 
 
 def test_check_env_passes(val_dataset, small_config):

@@ -10,9 +10,8 @@ import pytest
 from beyond.sim.apartment import generate_apartment
 from beyond.sim.builder import SceneBuilder, single_room_scene, two_closed_rooms_scene, wall_with_gap_scene
 from beyond.sim.navigation import NavGrid
-from beyond.sim.oracle import (
-    MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT, GreedyOracle, apply_action, oracle_action_for,
-)
+from beyond.sim.actions import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
+from beyond.sim.oracle import GreedyOracle, apply_action, oracle_action_for
 
 
 def three_rooms_with_doors():

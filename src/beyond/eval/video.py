@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from beyond.mapping import semantic_map as channels
 from beyond.sim.categories import CATEGORY_NAMES, NUM_CATEGORIES
 from beyond.sim.topdown import category_colours
 from beyond.sim.visualize import (AGENT_COLOUR, AGENT_OUTLINE, TRAIL_COLOUR, VIEW_POINT_COLOUR, TopDownCanvas,
@@ -40,8 +41,9 @@ from beyond.sim.visualize import (AGENT_COLOUR, AGENT_OUTLINE, TRAIL_COLOUR, VIE
 
 PANEL = 240  # camera panel height in pixels (default); the map panel is 2 * PANEL square
 
-MAP_CHANNELS = NUM_CATEGORIES + 4  # 25
-OBSTACLE_CH, OCCUPIED_CH, TRAJECTORY_CH, AGENT_CH = 0, NUM_CATEGORIES + 1, NUM_CATEGORIES + 2, NUM_CATEGORIES + 3
+# The map's channels, as the mapping module defines them.
+MAP_CHANNELS, OBSTACLE_CH, OCCUPIED_CH = channels.NUM_CHANNELS, channels.OBSTACLE, channels.OCCUPIED
+TRAJECTORY_CH, AGENT_CH = channels.TRAJECTORY, channels.AGENT
 
 # The agent's map.
 FREE = (250, 250, 250)
