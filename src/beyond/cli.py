@@ -189,7 +189,7 @@ def cmd_show(args) -> int:
         raise ValueError(f"{args.results} has no episode {args.episode!r} (episodes: {ids})")
     rec = matches[0]
     dataset, _ = dataset_from_header(header, args.dataset)
-    env = ObjectNavEnv(env_config_from_header(header, semantic=True), dataset=dataset)
+    env = ObjectNavEnv(env_config_from_header(header, semantic_category=True), dataset=dataset)
     obs, info = env.reset(options={"episode_index": int(rec["episode_index"])})
     if info["episode_id"] != rec["episode_id"]:
         raise ValueError(f"episode index {rec['episode_index']} is {info['episode_id']!r} in the dataset, "

@@ -15,6 +15,9 @@ from beyond.sim.oracle_rollout import run_oracle, run_oracle_episode, summarize
 from tests.conftest import SMALL, angle_close
 
 
+# gps is unbounded by definition, and the render check wants a registry spec: both warnings are expected.
+@pytest.mark.filterwarnings("ignore:.*Box observation space (minimum|maximum) value is")
+@pytest.mark.filterwarnings("ignore:.*Not able to test alternative render modes")
 def test_check_env_passes(val_dataset, small_config):
     env = ObjectNavEnv(small_config, dataset=val_dataset)
     check_env(env, skip_render_check=False)

@@ -23,7 +23,7 @@ def write_demo(env_config, dataset, out_path, first_episode: int = 0, num_episod
     """Renders the greedy oracle in episodes ``first_episode .. first_episode + num_episodes - 1``
     of ``dataset`` (an ``ObjectNavDataset``, a json.gz path, or None: generated from the config)
     into one video at ``out_path`` (.mp4, or .gif). ``env_config``: an ``EnvConfig`` or a dict;
-    the ``semantic`` sensor is switched on for the labels panel. ``progress``: a tqdm bar over the
+    the ``semantic_category`` sensor is switched on for the labels panel. ``progress``: a tqdm bar over the
     steps, on stderr. Returns ``{"out", "episodes": [{episode_id, object_category, success, spl,
     num_steps}, ...], "frames"}``."""
     from beyond.sim.env import ObjectNavEnv, make_config
@@ -39,7 +39,7 @@ def write_demo(env_config, dataset, out_path, first_episode: int = 0, num_episod
     if fps < 1:
         raise ValueError(f"--fps must be >= 1, got {fps}")
     cfg = make_config(env_config)
-    cfg = replace(cfg, sensor=replace(cfg.sensor, semantic=True))
+    cfg = replace(cfg, sensor=replace(cfg.sensor, semantic_category=True))
     env = ObjectNavEnv(cfg, dataset=dataset)
     n = len(env.dataset.episodes)
     if first_episode + num_episodes > n:

@@ -5,7 +5,8 @@ For each episode index k: a fresh agent ``build_agent(name, episode_seed(seed, k
 ``GroundTruthAgent`` ``agent.bind_ground_truth(env.task)``, then
 ``obs, r, term, trunc, info = env.step(agent.act(obs)["action"])`` until ``term or trunc``.
 The agent sees only the standard sensors plus the ones it lists in ``required_sensors`` (the
-``semantic`` sensor switched on for videos is hidden from it), so videos never change results.
+``semantic_category`` sensor switched on for videos is hidden from agents that do not ask for it),
+so videos never change results.
 Because every episode gets its own agent, seeded from the episode index, results are the same
 whatever the number of workers, the shard or the order in which episodes run or resume.
 
@@ -241,7 +242,7 @@ class EpisodeRunner:
         self.agent_sensors = frozenset(probe.required_sensors)
         cfg = with_sensors(env_config, self.agent_sensors)
         if video_dir is not None:
-            cfg = with_sensors(cfg, {"semantic"})
+            cfg = with_sensors(cfg, {"semantic_category"})
         self.visible = STANDARD_SENSORS | self.agent_sensors
         self.env = ObjectNavEnv(cfg, dataset=dataset)
         self.video_dir = Path(video_dir) if video_dir is not None else None

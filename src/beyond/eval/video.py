@@ -4,7 +4,7 @@ Every frame has a header strip (``find: <category>``, the step, the geodesic dis
 the episode), a title over every panel, and two rows::
 
     | header: find: chair    step 12 / 500    distance to goal 3.41 m          episode 2/3 (id 17) |
-    | RGB                    | depth                  | labels (ground truth)                      |
+    | RGB                    | depth                  | goal categories (ground truth)              |
     | categories (legend)    | agent's map  /  floor plan (ground truth)      | key, results so far|
 
 The camera panels are ``height`` tall (4:3, letterboxed); the map panel is ``2 * height`` square,
@@ -70,17 +70,19 @@ HIGHLIGHT = (70, 60, 90)
 
 
 def labels_image(obs: dict) -> np.ndarray:
-    """Ground-truth labels as colours: instance ids (``semantic``) or goal categories
-    (``semantic_category``, category colours, black for none); black if neither sensor is on."""
-    if "semantic" in obs:
-        return instance_image(obs["semantic"])
+    """Ground-truth labels as colours: goal categories (``semantic_category``) in the legend's
+    category colours, black for none; else instance ids (``semantic``) in hashed colours; black if
+    neither sensor is on."""
     h, w = obs["rgb"].shape[:2]
-    img = np.zeros((h, w, 3), dtype=np.uint8)
     if "semantic_category" in obs:
+        img = np.zeros((h, w, 3), dtype=np.uint8)
         lab = np.asarray(obs["semantic_category"]).reshape(h, w)
         ok = (lab >= 0) & (lab < NUM_CATEGORIES)
         img[ok] = category_colours()[lab[ok]]
-    return img
+        return img
+    if "semantic" in obs:
+        return instance_image(obs["semantic"])
+    return np.zeros((h, w, 3), dtype=np.uint8)
 
 
 def letterbox(img: np.ndarray, size: int = PANEL, fill=(0, 0, 0), width: int | None = None) -> np.ndarray:
@@ -418,7 +420,7 @@ class EpisodeFrames:
         out = np.empty((L.height, L.width, 3), dtype=np.uint8)
         out[:] = BACKGROUND
         cams = [("RGB", obs["rgb"]), ("depth (near = bright)", depth_image(obs["depth"])),
-                ("labels (ground truth)", labels_image(obs))]
+                ("goal categories (ground truth)", labels_image(obs))]
         for i, (_, img) in enumerate(cams):
             x = i * L.cam_w
             out[L.cam_top:L.cam_top + L.cam_h, x:x + L.cam_w] = _fit(np.asarray(img), L.cam_h, L.cam_w, (0, 0, 0))[0]
@@ -485,7 +487,7 @@ class EpisodeFrames:
         dist = f"distance to goal {_number(st['distance_to_goal'])} m"
         d.text((x, y), dist, font=mid, fill=TEXT, anchor="lm")
         x += d.textlength(dist, font=mid) + 3 * L.pad
-        right = f"episode {st['episode_id']}"
+        right = f"episode id {st['episode_id']}"
         if self.episode_number is not None:
             right = f"episode {self.episode_number}" + (f"/{self.num_episodes}" if self.num_episodes else "") \
                     + f"  (id {st['episode_id']})"
@@ -598,10 +600,10 @@ class EpisodeFrames:
         im = Image.new("RGB", (L.width, L.height), BACKGROUND)
         d = ImageDraw.Draw(im)
         st = self.status(info)
-        head = f"episode {st['episode_id']}"
+        head = f"episode id {st['episode_id']}"
         if self.episode_number is not None:
-            head = f"episode {self.episode_number}" + (f"/{self.num_episodes}" if self.num_episodes else "") \
-                   + f": {st['episode_id']}"
+            head = f"episode {self.episode_number}" + (f" of {self.num_episodes}" if self.num_episodes else "") \
+                   + f"  (id {st['episode_id']})"
         cat = str(st["object_category"])
         lines = [(head, _font(L.f_big), TEXT), (f"find: {cat}", _font(int(L.f_big * 1.3)), TEXT),
                  (f"scene {st['scene_id']}", _font(L.f_card), DIM),
