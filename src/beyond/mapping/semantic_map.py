@@ -205,11 +205,15 @@ def _project(depth, labels, has_labels, stride, f, cos_p, sin_p, cam_h, dmin, ds
     H, W = depth.shape
     size = grid.shape[1]
     lo, hi = _DEPTH_EPS, 1.0 - _DEPTH_EPS
-    # A point at z-depth z is (ahead, right) = z (ahead_v, x_c[u]) metres from the camera;
-    # body_to_episodic turns that into an episodic offset from the agent's GPS (gf, gr).
-    xc = np.empty(W)
+    # A point at z-depth z is (ahead, right) = z (ahead_v, x_c[u]) metres from the camera, and
+    # body_to_episodic turns that into an episodic offset from the agent's GPS (gf, gr). The
+    # rotation is linear, so it is applied once per column to (0, x_c[u]) and once per row to
+    # (ahead_v, 0): a pixel's offset is z times the sum (in cells).
+    cf = np.empty(W)
+    cr = np.empty(W)
     for u in range(W):
-        xc[u] = (u + 0.5 - 0.5 * W) / f
+        df, dr = body_to_episodic(cth, sth, 0.0, (u + 0.5 - 0.5 * W) / f)
+        cf[u], cr[u] = df * inv_res, dr * inv_res
     # floor(q + 0.5) as int(q + 0.5 + BIG) - BIG: truncation, valid while |q| < BIG cells
     gfc = gf * inv_res + 0.5 + _BIG
     grc = gr * inv_res + 0.5 + _BIG
@@ -219,6 +223,8 @@ def _project(depth, labels, has_labels, stride, f, cos_p, sin_p, cam_h, dmin, ds
         yc = (0.5 * H - v - 0.5) / f
         up = sin_p + yc * cos_p  # height gained per metre of z-depth
         ahead = cos_p - yc * sin_p  # level forward distance per metre of z-depth
+        af, ar = body_to_episodic(cth, sth, ahead, 0.0)
+        af, ar = af * inv_res, ar * inv_res
         for u in range(off, W, stride):
             d = depth[v, u]
             if d <= lo or d >= hi:
@@ -227,9 +233,8 @@ def _project(depth, labels, has_labels, stride, f, cos_p, sin_p, cam_h, dmin, ds
             h = cam_h + z * up
             if h > hmax:
                 continue  # ceiling, upper walls: they say nothing about the floor below
-            df, dr = body_to_episodic(cth, sth, z * ahead, z * xc[u])
-            row = r0 - (int(gfc + df * inv_res) - _BIG)
-            col = c0 + (int(grc + dr * inv_res) - _BIG)
+            row = r0 - (int(gfc + z * (af + cf[u])) - _BIG)
+            col = c0 + (int(grc + z * (ar + cr[u])) - _BIG)
             if row < 0 or row >= size or col < 0 or col >= size:
                 continue
             explored[row, col] = 1
