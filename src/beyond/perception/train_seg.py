@@ -24,11 +24,11 @@ import torch
 from torch.nn import functional as F
 from tqdm import tqdm
 
+from beyond.checkpoint import atomic_torch_save, read_torch_file
 from beyond.perception.seg_data import load_seg_data, read_meta
 from beyond.perception.seg_metrics import DEFAULT_THRESHOLD, confusion_matrix, mean_iou
 from beyond.perception.seg_model import SegmentationNet, SegModelConfig
-from beyond.perception.seg_weights import (atomic_torch_save, load_weights, model_from_state, read_torch_file,
-                                           save_weights)
+from beyond.perception.seg_weights import load_weights, model_from_state, save_weights
 
 CHECKPOINT_FORMAT = "beyond-seg-train-v1"
 
