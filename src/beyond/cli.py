@@ -292,6 +292,38 @@ def cmd_eval_seg(args) -> int:
 
 
 # ---- beyond bench ------------------------------------------------------------------------------
+DEFAULT_PLANNER_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "planner.yaml"
+
+
+def cmd_train_planner(args) -> int:
+    import os
+    import subprocess
+
+    from beyond.rl.distributed import launched_by_torchrun
+    from beyond.rl.train_planner import PlannerTrainConfig, train_planner
+
+    if args.nproc < 1:
+        raise ValueError(f"--nproc must be >= 1, got {args.nproc}")
+    path = args.config if args.config else (DEFAULT_PLANNER_CONFIG if DEFAULT_PLANNER_CONFIG.is_file() else None)
+    cfg = load_config(PlannerTrainConfig, path, args.set or [])  # a bad config fails here, before any launch
+    if args.nproc > 1 and not launched_by_torchrun():
+        # Launch torchrun with this same command (minus --nproc): one process per rank.
+        argv = [a for a in sys.argv[1:]]
+        i = argv.index("--nproc") if "--nproc" in argv else None
+        if i is not None:
+            del argv[i:i + 2]
+        argv = [a for a in argv if not a.startswith("--nproc=")]
+        cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", f"--nproc-per-node={args.nproc}",
+               "-m", "beyond.cli", *argv]
+        print(f"beyond train-planner: launching {args.nproc} ranks: {' '.join(cmd[1:])}", file=sys.stderr)
+        return subprocess.call(cmd, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    result = train_planner(cfg, args.out, device=args.device, progress=not args.quiet, stop_after=args.stop_after)
+    if os.environ.get("RANK", "0") == "0":
+        state = "done" if result["finished"] else "stopped; rerun the same command to resume"
+        print(json.dumps({"out": args.out, "state": state, **result}))
+    return 0
+
+
 def cmd_bench(args) -> int:
     if args.target == "sim":
         from beyond.sim.bench import bench_sim
@@ -395,6 +427,16 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true")
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=cmd_eval_seg)
+
+    s = sub.add_parser("train-planner", help="train the local planner (PointNav on RGB-D) with DD-PPO (resumable)")
+    s.add_argument("--config", help="YAML config (default: configs/planner.yaml)")
+    s.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config value (repeatable)")
+    s.add_argument("--nproc", type=int, default=1, help="DD-PPO ranks on this machine (launches torchrun; default 1)")
+    s.add_argument("--device", default="cpu", help="cpu or cuda (NCCL across ranks on CUDA, gloo on CPU)")
+    s.add_argument("--out", default="runs/planner", help="run directory (a rerun resumes it; default runs/planner)")
+    s.add_argument("--stop-after", type=int, dest="stop_after", help="stop after N updates (checkpointed)")
+    s.add_argument("--quiet", action="store_true")
+    s.set_defaults(func=cmd_train_planner)
 
     s = sub.add_parser("bench", help="benchmarks, printed as JSON")
     s.add_argument("target", choices=["sim", "map", "plan", "seg"])

@@ -75,6 +75,42 @@ def bench_env(resolutions=((640, 480), (128, 128)), steps: int = 200, repeats: i
     return out
 
 
+def bench_pointnav(width: int = 80, height: int = 60, num_envs: int = 8, steps: int = 250, repeats: int = 5,
+                   scenes: int = 8, episodes_per_scene: int = 48, episodes_per_goal=(1, 8)) -> dict:
+    """Steps/s of BatchedPointNavEnv (one thread, shuffled, LOCAL episodes of ``scenes`` train
+    scenes) with random actions: uniform over STOP/MOVE_FORWARD/TURN_LEFT/TURN_RIGHT (episodes of
+    ~4 steps: mostly resets, whose cost is the goal's distance field) and over the three moves only
+    (500-step episodes: the step cost), for each ``episodes_per_goal`` of the dataset."""
+    from beyond.sim.config import EnvConfig, SensorConfig
+    from beyond.sim.pointnav import LOCAL, generate_pointnav_dataset
+    from beyond.sim.vector import BatchedPointNavEnv
+
+    cfg = EnvConfig(sensor=SensorConfig(width=width, height=height))
+    out: dict = {"resolution": f"{width}x{height}", "num_envs": num_envs}
+    for k in episodes_per_goal:
+        ds = generate_pointnav_dataset("train", scenes, episodes_per_scene=episodes_per_scene, min_geodesic=LOCAL[0],
+                                       max_geodesic=LOCAL[1], episodes_per_goal=k, progress=False)
+        env = BatchedPointNavEnv(num_envs, cfg, dataset=ds, shuffle=True)
+        res = {}
+        for name, low in (("random_steps_per_s", 0), ("no_stop_steps_per_s", 1)):
+            rng = np.random.default_rng(0)
+            env.reset(seed=0)
+            ended = [0]
+
+            def go():
+                for _ in range(steps):
+                    _, _, term, trunc, _ = env.step(rng.integers(low, 4, size=num_envs))
+                    ended[0] += int((term | trunc).sum())
+
+            go()  # warm-up: scene assets, compilation
+            ended[0] = 0
+            res[name] = _median_rate(go, steps * num_envs, repeats)
+            res[name.replace("steps_per_s", "episode_end_fraction")] = ended[0] / (steps * num_envs * repeats)
+        env.close()
+        out[f"episodes_per_goal_{k}"] = res
+    return out
+
+
 def bench_navigation(repeats: int = 5) -> dict:
     """Median timings of the navigation pieces on a generated val apartment."""
     from beyond.sim.apartment import generate_apartment

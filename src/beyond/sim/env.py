@@ -11,6 +11,9 @@ episode's ids; ``success``/``spl`` are final once the episode has ended.
 The reward is a plain shaping signal, not part of the challenge: -1e-4 per step, the decrease in
 geodesic distance to the goal, +2.5 on success (the paper's reward without its imitation term,
 which needs the agent's planner; the RL code adds that).
+
+``DatasetEnv`` is what ObjectNavEnv shares with ``beyond.sim.pointnav.PointNavEnv``: the episode
+order, the reset options, the reward of habitat-lab's shape and the info dict.
 """
 
 from __future__ import annotations
@@ -50,14 +53,15 @@ def resolve_dataset(dataset, config: EnvConfig) -> ObjectNavDataset:
     raise TypeError(f"dataset must be an ObjectNavDataset, a path or None, got {type(dataset).__name__}")
 
 
-def observation_space(config: EnvConfig) -> spaces.Dict:
+def sensor_spaces(config: EnvConfig) -> dict:
+    """The spaces of the sensors every task has: rgb, depth, gps, compass and, when configured, the
+    ground-truth semantic sensors (the goal sensor is the task's own)."""
     s = config.sensor
     depth_hi = 1.0 if s.normalize_depth else s.max_depth
     depth_lo = 0.0 if s.normalize_depth else s.min_depth
     d = {
         "rgb": spaces.Box(0, 255, (s.height, s.width, 3), np.uint8),
         "depth": spaces.Box(depth_lo, depth_hi, (s.height, s.width, 1), np.float32),
-        "objectgoal": spaces.Box(0, NUM_CATEGORIES - 1, (1,), np.int64),
         "gps": spaces.Box(-np.inf, np.inf, (2,), np.float32),
         "compass": spaces.Box(-np.pi, np.pi, (1,), np.float32),
     }
@@ -65,6 +69,13 @@ def observation_space(config: EnvConfig) -> spaces.Dict:
         d["semantic"] = spaces.Box(0, np.iinfo(np.int32).max, (s.height, s.width, 1), np.int32)
     if s.semantic_category:
         d["semantic_category"] = spaces.Box(-1, NUM_CATEGORIES - 1, (s.height, s.width, 1), np.int16)
+    return d
+
+
+def observation_space(config: EnvConfig) -> spaces.Dict:
+    d = sensor_spaces(config)
+    d = {"rgb": d.pop("rgb"), "depth": d.pop("depth"),
+         "objectgoal": spaces.Box(0, NUM_CATEGORIES - 1, (1,), np.int64), **d}
     return spaces.Dict(d)
 
 
@@ -78,23 +89,23 @@ def make_config(config: EnvConfig | dict | None) -> EnvConfig:
     return config
 
 
-class ObjectNavEnv(gym.Env):
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+class DatasetEnv(gym.Env):
+    """A gymnasium env over a task and an episode dataset (``dataset.episodes``). Subclasses set
+    ``dataset``, ``task``, ``observation_space``, ``slack_reward``, ``success_reward`` and call
+    ``_init_episodes``; they define ``_reset_task(episode)`` and may add ``_episode_info()``.
 
-    def __init__(self, config: EnvConfig | dict | None = None, dataset=None, shuffle: bool = False,
-                 render_mode: str | None = None, scene_dir: str | None = None):
-        self.config = make_config(config)
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"unsupported render_mode {render_mode!r}; only 'rgb_array'")
-        self.render_mode = render_mode
-        self.dataset = resolve_dataset(dataset, self.config)
-        if not self.dataset.episodes:
-            raise ValueError("the episode dataset is empty")
-        self.task = ObjectNavTask(self.config, scene_dir)
+    Episode order: the dataset's, or with ``shuffle`` a permutation drawn from ``np_random`` at
+    every seeded reset (``_episode_order``). The reward: ``slack_reward`` per step, plus the
+    decrease of ``info["distance_to_goal"]``, plus ``success_reward`` on success."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+    RESET_OPTIONS = ("episode_index", "episode_id")
+    reshuffle_each_pass = False  # with shuffle, a new permutation after every pass over the episodes
+
+    def _init_episodes(self, shuffle: bool, order: np.ndarray | None) -> None:
         self.shuffle = shuffle
-        self.observation_space = observation_space(self.config)
         self.action_space = spaces.Discrete(NUM_ACTIONS)
-        self._order = np.arange(len(self.dataset.episodes))
+        self._order = order  # None: drawn at the first reset
         self._cursor = 0
         self._last_obs = None
 
@@ -102,7 +113,9 @@ class ObjectNavEnv(gym.Env):
     def current_episode(self):
         return self.task.episode
 
-    RESET_OPTIONS = ("episode_index", "episode_id")
+    def _episode_order(self) -> np.ndarray:
+        n = len(self.dataset.episodes)
+        return self.np_random.permutation(n) if self.shuffle else np.arange(n)
 
     def _next_index(self, options) -> int:
         if options is not None and not isinstance(options, dict):
@@ -122,18 +135,28 @@ class ObjectNavEnv(gym.Env):
                 if e.episode_id == str(options["episode_id"]):
                     return k
             raise ValueError(f"no episode with id {options['episode_id']!r}")
-        k = int(self._order[self._cursor % len(self._order)])
+        if self._cursor >= len(self._order):
+            self._cursor = 0
+            if self.shuffle and self.reshuffle_each_pass:
+                self._order = self._episode_order()
+        k = int(self._order[self._cursor])
         self._cursor += 1
         return k
 
+    def _reset_task(self, episode) -> dict:
+        raise NotImplementedError
+
+    def _episode_info(self) -> dict:
+        return {}
+
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        if seed is not None:
-            n = len(self.dataset.episodes)
-            self._order = self.np_random.permutation(n) if self.shuffle else np.arange(n)
+        if seed is not None or self._order is None:
+            self._order = self._episode_order()
             self._cursor = 0
-        episode = self.dataset.episodes[self._next_index(options)]
-        obs = self.task.reset(episode, self.dataset.goals_for(episode))
+        self._episode_index = self._next_index(options)
+        episode = self.dataset.episodes[self._episode_index]
+        obs = self._reset_task(episode)
         self._prev_distance = self.task.start_distance
         self._last_obs = obs
         return obs, self._info()
@@ -144,22 +167,67 @@ class ObjectNavEnv(gym.Env):
         obs = self.task.step(parse_action(action))
         info = self._info()
         d = info["distance_to_goal"]
-        reward = -STEP_PENALTY + (self._prev_distance - d) + SUCCESS_REWARD * info["success"]
+        reward = self.slack_reward + (self._prev_distance - d) + self.success_reward * info["success"]
         self._prev_distance = d
         terminated = self.task.called_stop
         truncated = self.task.episode_over and not terminated
         self._last_obs = obs
         return obs, float(reward), terminated, truncated, info
 
+    def get_state(self) -> dict:
+        """Everything the next steps depend on: the episode order and cursor, the random generator,
+        the current episode and its progress (restored exactly by ``set_state``)."""
+        if self.task.episode is None:
+            raise RuntimeError("get_state() before the first reset()")
+        return {"order": None if self._order is None else [int(k) for k in self._order], "cursor": self._cursor,
+                "np_random": self.np_random.bit_generator.state, "episode_index": self._episode_index,
+                "prev_distance": self._prev_distance, "task": self.task.get_state()}
+
+    def set_state(self, state: dict) -> dict:
+        """Restores ``get_state``'s state (same dataset and config); returns the observations."""
+        self.np_random.bit_generator.state = state["np_random"]
+        self._order = None if state["order"] is None else np.array(state["order"], dtype=np.int64)
+        self._cursor = int(state["cursor"])
+        self._episode_index = int(state["episode_index"])
+        self._reset_task(self.dataset.episodes[self._episode_index])
+        obs = self.task.set_state(state["task"])
+        self._prev_distance = float(state["prev_distance"])
+        self._last_obs = obs
+        return obs
+
     def _info(self) -> dict:
         t = self.task
         info = t.get_metrics()
         info.update(collided=t.collided, num_steps=t.num_steps, num_collisions=t.num_collisions,
-                    episode_id=t.episode.episode_id, scene_id=t.episode.scene_id,
-                    object_category=t.episode.object_category)
+                    episode_id=t.episode.episode_id, scene_id=t.episode.scene_id)
+        info.update(self._episode_info())
         return info
 
     def render(self):
         if self._last_obs is None:
             return None
         return self._last_obs["rgb"].copy()
+
+
+class ObjectNavEnv(DatasetEnv):
+    slack_reward = -STEP_PENALTY
+    success_reward = SUCCESS_REWARD
+
+    def __init__(self, config: EnvConfig | dict | None = None, dataset=None, shuffle: bool = False,
+                 render_mode: str | None = None, scene_dir: str | None = None):
+        self.config = make_config(config)
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"unsupported render_mode {render_mode!r}; only 'rgb_array'")
+        self.render_mode = render_mode
+        self.dataset = resolve_dataset(dataset, self.config)
+        if not self.dataset.episodes:
+            raise ValueError("the episode dataset is empty")
+        self.task = ObjectNavTask(self.config, scene_dir)
+        self.observation_space = observation_space(self.config)
+        self._init_episodes(shuffle, np.arange(len(self.dataset.episodes)))
+
+    def _reset_task(self, episode) -> dict:
+        return self.task.reset(episode, self.dataset.goals_for(episode))
+
+    def _episode_info(self) -> dict:
+        return {"object_category": self.task.episode.object_category}

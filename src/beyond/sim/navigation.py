@@ -510,10 +510,12 @@ def _node_edges(nodes, nav, near, rects, r, ox, oz, res, cell_reach, node_reach)
     return ptr, edst, ew
 
 
-@njit(cache=True)
-def _dijkstra(init, n_nodes, masks, off_i, off_j, cost, eptr, edst, ew):
+@njit(cache=True, nogil=True)
+def _dijkstra(init, n_nodes, masks, off_i, off_j, cost, eptr, edst, ew, limit):
     """Multi-source Dijkstra over the cells (grid moves allowed by ``masks``, costs in metres) and
-    ``n_nodes`` extra vertices joined by the CSR edges (eptr, edst, ew). Returns the cell distances."""
+    ``n_nodes`` extra vertices joined by the CSR edges (eptr, edst, ew). Returns the cell distances.
+    The search stops once the smallest open distance exceeds ``limit``: every distance <= limit is
+    then final (and identical to the unbounded search's), every other one is set to inf."""
     nx, nz = init.shape
     n_cells = nx * nz
     dist = np.full(n_cells + n_nodes, np.inf)
@@ -536,6 +538,11 @@ def _dijkstra(init, n_nodes, masks, off_i, off_j, cost, eptr, edst, ew):
         n -= 1
         if d > dist[u]:
             continue
+        if d > limit:
+            for c in range(n_cells):
+                if dist[c] > limit:
+                    dist[c] = np.inf
+            break
         if u < n_cells:
             m = mflat[u]
             if m != 0:
@@ -788,10 +795,16 @@ class NavGrid:
             self._graph = (masks, nodes, eptr, edst, ew)
         return self._graph
 
-    def distance_field(self, sources_xz) -> "DistanceField":
+    def distance_field(self, sources_xz, max_distance: float = math.inf) -> "DistanceField":
         """Multi-source geodesic distances (metres) on the navigable area (see the class docstring).
         Each source seeds the navigable cells of its 4x4 block with |source - centre|. Raises
-        ValueError for a non-finite source or one with no navigable cell within one cell of its own."""
+        ValueError for a non-finite source or one with no navigable cell within one cell of its own.
+
+        A finite ``max_distance`` stops the search there (cheaper): cells farther away read inf, and
+        a point's ``distance`` is exact (the unbounded field's value) wherever it is below
+        ``max_distance``; at or beyond it, it is inf or an upper bound (``DistanceField.max_distance``)."""
+        if not (max_distance > 0):
+            raise ValueError(f"max_distance must be positive, got {max_distance}")
         pts = np.asarray(sources_xz, dtype=np.float64)
         if pts.ndim == 1 and pts.shape[0] == 2:
             pts = pts[None, :]
@@ -807,8 +820,9 @@ class NavGrid:
             raise ValueError(f"source point ({x:.4f}, {z:.4f}) (index {bad}) is off the navigable area: "
                              f"no navigable cell within one cell ({self.resolution} m) of it")
         masks, nodes, eptr, edst, ew = self.graph()
-        field = _dijkstra(init, len(nodes), masks, _OFF_I, _OFF_J, _COST * self.resolution, eptr, edst, ew)
-        return DistanceField(self, field, pts)
+        field = _dijkstra(init, len(nodes), masks, _OFF_I, _OFF_J, _COST * self.resolution, eptr, edst, ew,
+                          float(max_distance))
+        return DistanceField(self, field, pts, float(max_distance))
 
     def geodesic_distance(self, a_xz, b_xz) -> float:
         """Geodesic distance from point a to point b (inf if not connected)."""
@@ -819,10 +833,12 @@ class DistanceField:
     """Geodesic distance to a set of sources. ``field`` (nx, nz) float64 holds cell-centre
     distances (inf where unreachable or not navigable); ``distance``/``distances`` evaluate it at
     continuous points as the min over the 4x4 surrounding cells c of field[c] + |p - centre(c)|
-    and over the sources s within ~2 cells of |p - s| (so it is 0 at a source)."""
+    and over the sources s within ~2 cells of |p - s| (so it is 0 at a source). A field searched only
+    up to a finite ``max_distance`` (``NavGrid.distance_field``) is exact below it only."""
 
-    def __init__(self, navgrid: NavGrid, field: np.ndarray, sources: np.ndarray):
+    def __init__(self, navgrid: NavGrid, field: np.ndarray, sources: np.ndarray, max_distance: float = math.inf):
         self.navgrid, self.field, self.sources = navgrid, field, sources
+        self.max_distance = float(max_distance)
         nx, nz = field.shape
         g = navgrid
         ci = np.clip(np.floor((sources[:, 0] - g.origin[0]) / g.resolution), 0, nx - 1).astype(np.int64)

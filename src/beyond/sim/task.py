@@ -5,6 +5,11 @@ first observations, ``step(action)`` the next ones, ``episode_over`` and ``get_m
 habitat-lab's definitions. Observations are what an agent may use; the ground truth (the scene,
 the agent's world pose, the goal distance field) is exposed only through the explicitly named
 attributes ``assets``, ``agent_state`` and ``goal_field``, for oracles and tests.
+
+``EmbodiedTask`` holds what every task of the simulator shares (scene assets, the start check,
+kinematics and action ids, the cameras, the episode counters, the rgb/depth/gps/compass sensors);
+``ObjectNavTask`` here and ``beyond.sim.pointnav.PointNavTask`` add their goal, its sensor and
+their metrics.
 """
 
 from __future__ import annotations
@@ -34,32 +39,33 @@ class AgentState:
     pitch: float = 0.0
 
 
-class ObjectNavTask:
+class EmbodiedTask:
+    """The machinery shared by the simulator's tasks. A subclass's ``reset`` calls ``_load_scene``,
+    ``_check_start`` and ``_begin`` (in that order, with its own goal checks between them) and
+    defines ``_goal_observations`` (its goal sensor), ``distance_to_goal`` and ``get_metrics``."""
+
     def __init__(self, config: EnvConfig = EnvConfig(), scene_dir: str | None = None):
         self.config = config
         self.scene_dir = scene_dir
-        self._field_cache: dict[tuple, object] = {}
-        self.episode: ObjectNavEpisode | None = None
+        self.episode = None
         self.renderer: Renderer | None = None
         self.episode_over = True
 
     # ---- episode lifecycle -----------------------------------------------------------------
-    def reset(self, episode: ObjectNavEpisode, goals: tuple[ObjectGoal, ...]) -> dict:
+    def _load_scene(self, episode) -> None:
         task = self.config.task
         self.assets = load_assets(episode.scene_id, self.scene_dir, task.agent_radius, task.agent_height)
-        self.target = require_category(episode.object_category)
-        if not goals:
-            raise ValueError(f"episode {episode.episode_id} has no goals")
+
+    def _check_start(self, episode) -> np.ndarray:
+        """The episode's start position, checked to be on the navigable area of the loaded scene."""
         start = np.array(episode.start_position, dtype=np.float64)
         if not np.all(np.isfinite(start)) or not self.assets.navgrid.is_navigable(start[0], start[2]):
             raise ValueError(f"episode {episode.episode_id}: start position {episode.start_position} is not on the "
                              f"navigable area of {episode.scene_id}")
-        key = (episode.scene_id, episode.object_category, id(goals))
-        if key not in self._field_cache:
-            if len(self._field_cache) > 64:
-                self._field_cache.clear()
-            self._field_cache[key] = (goals, self.assets.navgrid.distance_field(view_point_array(goals)))
-        self.goals, self.goal_field = self._field_cache[key]
+        return start
+
+    def _begin(self, episode, start: np.ndarray) -> None:
+        """Places the agent at the start and zeroes the episode's counters (the goal is set up)."""
         yaw = quaternion_to_yaw(episode.start_rotation)
         self.episode = episode
         self.agent_state = AgentState(start.copy(), yaw, 0.0)
@@ -75,10 +81,6 @@ class ObjectNavTask:
         self.called_stop = False
         self.path_length = 0.0
         self.episode_over = False
-        self.start_distance = self.distance_to_goal()
-        if not math.isfinite(self.start_distance):
-            raise ValueError(f"episode {episode.episode_id}: no goal view point is reachable from the start")
-        return self.observations()
 
     def step(self, action) -> dict:
         if self.episode is None:
@@ -109,7 +111,29 @@ class ObjectNavTask:
             self.episode_over = True
         return self.observations()
 
-    # ---- observations and metrics ------------------------------------------------------------
+    # ---- observations ------------------------------------------------------------------------
+    # Fields of an episode in progress, beyond the episode itself and its start (``get_state``).
+    STATE_FIELDS = ("num_steps", "num_collisions", "collided", "called_stop", "path_length", "episode_over")
+
+    def get_state(self) -> dict:
+        """The episode's progress: the agent's pose and the counters (for exact training resumes)."""
+        s = self.agent_state
+        return {"position": [float(v) for v in s.position], "yaw": float(s.yaw), "pitch": float(s.pitch),
+                **{k: getattr(self, k) for k in self.STATE_FIELDS}}
+
+    def set_state(self, state: dict) -> dict:
+        """After ``reset`` of the same episode: puts the agent and the counters where ``state``
+        says; returns the observations from there."""
+        self.agent_state.position[:] = state["position"]
+        self.agent_state.yaw, self.agent_state.pitch = float(state["yaw"]), float(state["pitch"])
+        for k in self.STATE_FIELDS:
+            setattr(self, k, type(getattr(self, k))(state[k]))
+        return self.observations()
+
+    def _goal_observations(self) -> dict:
+        """The task's goal sensor(s), placed after rgb and depth."""
+        raise NotImplementedError
+
     def observations(self) -> dict:
         sensor, s = self.config.sensor, self.agent_state
         cam = np.array([s.position[0], s.position[1] + sensor.sensor_height, s.position[2]])
@@ -119,18 +143,45 @@ class ObjectNavTask:
         if sensor.normalize_depth:
             depth -= np.float32(sensor.min_depth)
             depth *= np.float32(1.0 / (sensor.max_depth - sensor.min_depth))
-        obs = {
-            "rgb": frame.rgb,
-            "depth": depth[..., None],
-            "objectgoal": np.array([self.target], dtype=np.int64),
-            "gps": episodic_gps(self.start_xz, self.start_yaw, (s.position[0], s.position[2])),
-            "compass": episodic_compass(self.start_yaw, s.yaw),
-        }
+        obs = {"rgb": frame.rgb, "depth": depth[..., None]}
+        obs.update(self._goal_observations())
+        obs["gps"] = episodic_gps(self.start_xz, self.start_yaw, (s.position[0], s.position[2]))
+        obs["compass"] = episodic_compass(self.start_yaw, s.yaw)
         if sensor.semantic:
             obs["semantic"] = frame.instance[..., None]
         if sensor.semantic_category:
             obs["semantic_category"] = self.assets.compiled.instance_task_id[frame.instance].astype(np.int16)[..., None]
         return obs
+
+
+class ObjectNavTask(EmbodiedTask):
+    def __init__(self, config: EnvConfig = EnvConfig(), scene_dir: str | None = None):
+        super().__init__(config, scene_dir)
+        self._field_cache: dict[tuple, object] = {}
+        self.episode: ObjectNavEpisode | None = None
+
+    # ---- episode lifecycle -----------------------------------------------------------------
+    def reset(self, episode: ObjectNavEpisode, goals: tuple[ObjectGoal, ...]) -> dict:
+        self._load_scene(episode)
+        self.target = require_category(episode.object_category)
+        if not goals:
+            raise ValueError(f"episode {episode.episode_id} has no goals")
+        start = self._check_start(episode)
+        key = (episode.scene_id, episode.object_category, id(goals))
+        if key not in self._field_cache:
+            if len(self._field_cache) > 64:
+                self._field_cache.clear()
+            self._field_cache[key] = (goals, self.assets.navgrid.distance_field(view_point_array(goals)))
+        self.goals, self.goal_field = self._field_cache[key]
+        self._begin(episode, start)
+        self.start_distance = self.distance_to_goal()
+        if not math.isfinite(self.start_distance):
+            raise ValueError(f"episode {episode.episode_id}: no goal view point is reachable from the start")
+        return self.observations()
+
+    # ---- observations and metrics ------------------------------------------------------------
+    def _goal_observations(self) -> dict:
+        return {"objectgoal": np.array([self.target], dtype=np.int64)}
 
     def distance_to_goal(self) -> float:
         """Geodesic distance from the agent to the nearest view point of any goal instance."""

@@ -1,0 +1,103 @@
+"""DD-PPO's plumbing (Wijmans et al. 2020; SPEC.md section 8): one process per rank, gradients
+averaged by DistributedDataParallel, and straggler pre-emption through a shared counter.
+
+A trainer launched by ``torchrun`` (``torch.distributed.run``) finds RANK, WORLD_SIZE,
+LOCAL_RANK, MASTER_ADDR and MASTER_PORT in its environment; without them it is the only rank and
+no process group is made. gloo serves the CPU, NCCL CUDA devices. Every blocking call has a
+timeout, so a rank that never joins or that dies mid-training ends the others with an error
+instead of a hang.
+"""
+
+from __future__ import annotations
+
+import datetime
+import os
+from dataclasses import dataclass
+
+import torch
+import torch.distributed as dist
+
+
+@dataclass(frozen=True)
+class Rank:
+    rank: int = 0
+    world_size: int = 1
+    local_rank: int = 0
+
+    @property
+    def distributed(self) -> bool:
+        return self.world_size > 1
+
+    @property
+    def is_main(self) -> bool:
+        return self.rank == 0
+
+
+def launched_by_torchrun() -> bool:
+    return all(k in os.environ for k in ("RANK", "WORLD_SIZE", "MASTER_ADDR", "MASTER_PORT"))
+
+
+def init_distributed(device: torch.device, timeout_s: float = 120.0) -> Rank:
+    """Joins the process group torchrun set up (gloo on CPU, NCCL on CUDA), or returns rank 0 of 1."""
+    if not launched_by_torchrun():
+        return Rank()
+    rank, world = int(os.environ["RANK"]), int(os.environ["WORLD_SIZE"])
+    local = int(os.environ.get("LOCAL_RANK", rank))
+    if world == 1:
+        return Rank(rank, world, local)
+    backend = "nccl" if device.type == "cuda" else "gloo"
+    try:
+        dist.init_process_group(backend, rank=rank, world_size=world,
+                                timeout=datetime.timedelta(seconds=timeout_s))
+    except Exception as e:  # noqa: BLE001 - torch raises several kinds for a rendezvous that fails
+        raise RuntimeError(f"rank {rank} of {world}: the process group did not form within {timeout_s:.0f} s "
+                           f"({type(e).__name__}: {e})") from e
+    return Rank(rank, world, local)
+
+
+def close_distributed() -> None:
+    if dist.is_available() and dist.is_initialized():
+        dist.destroy_process_group()
+
+
+class StragglerCounter:
+    """How many ranks have finished collecting their rollout of an update (DD-PPO's pre-emption).
+
+    The counter lives in torchrun's store (or, without torchrun's agent, in a TCPStore that rank 0
+    hosts at MASTER_PORT + 1); each rank adds 1 to the
+    update's own key when its rollout is complete, and a rank still collecting stops once
+    ``sync_frac`` of the ranks are done (and it has its minimum of steps). One key per update, so
+    no rank ever reads a counter another has reset."""
+
+    def __init__(self, rank: Rank, timeout_s: float = 120.0):
+        self.rank = rank
+        self.store = None
+        if rank.distributed:
+            host, port, timeout = os.environ["MASTER_ADDR"], int(os.environ["MASTER_PORT"]), \
+                datetime.timedelta(seconds=timeout_s)
+            if os.environ.get("TORCHELASTIC_USE_AGENT_STORE") == "True":
+                # torchrun's agent hosts a store at MASTER_PORT: every rank is a client of it
+                store = dist.TCPStore(host, port, is_master=False, timeout=timeout)
+            else:
+                store = dist.TCPStore(host, port + 1, rank.world_size, rank.is_main, timeout)
+            self.store = dist.PrefixStore("beyond_ddppo", store)
+
+    def done(self, update: int) -> None:
+        if self.store is not None:
+            self.store.add(f"rollouts_done_{update}", 1)
+
+    def count(self, update: int) -> int:
+        return 0 if self.store is None else int(self.store.add(f"rollouts_done_{update}", 0))
+
+
+def all_sum(values: list[float], rank: Rank, device: torch.device) -> list[float]:
+    """The element-wise sum of ``values`` over the ranks (identity on one rank)."""
+    t = torch.tensor(values, dtype=torch.float64, device=device)
+    if rank.distributed:
+        dist.all_reduce(t)
+    return t.tolist()
+
+
+def barrier(rank: Rank) -> None:
+    if rank.distributed:
+        dist.barrier()

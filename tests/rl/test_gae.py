@@ -1,0 +1,59 @@
+import pytest
+import torch
+
+from beyond.rl.gae import compute_gae
+
+# T = 3 steps, N = 2 envs, gamma = lambda = 0.5 (so the factors are easy by hand).
+REWARDS = torch.tensor([[1.0, 0.0], [2.0, 0.0], [3.0, 1.0]])
+VALUES = torch.tensor([[0.5, 1.0], [1.0, 1.0], [2.0, 1.0]])
+DONES = torch.tensor([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])  # env 0 ends at t=1, env 1 at t=2
+LAST_VALUE = torch.tensor([4.0, 10.0])
+
+# env 0 (done at t=1, so t=1 does not look at t=2; t=2 bootstraps from last_value 4):
+#   t=2: delta = 3 + 0.5 * 4 - 2 = 3                  A = 3
+#   t=1: delta = 2 + 0 - 1 = 1                        A = 1            (no carry over the done)
+#   t=0: delta = 1 + 0.5 * 1 - 0.5 = 1                A = 1 + 0.25 * 1 = 1.25
+# env 1 (done at t=2: last_value 10 is ignored):
+#   t=2: delta = 1 + 0 - 1 = 0                        A = 0
+#   t=1: delta = 0 + 0.5 * 1 - 1 = -0.5               A = -0.5
+#   t=0: delta = 0 + 0.5 * 1 - 1 = -0.5               A = -0.5 + 0.25 * -0.5 = -0.625
+EXPECTED_ADV = torch.tensor([[1.25, -0.625], [1.0, -0.5], [3.0, 0.0]])
+EXPECTED_RET = EXPECTED_ADV + VALUES  # [[1.75, 0.375], [2, 0.5], [5, 1]]
+
+
+def test_hand_computed_case():
+    adv, ret = compute_gae(REWARDS, VALUES, DONES, LAST_VALUE, gamma=0.5, gae_lambda=0.5)
+    torch.testing.assert_close(adv, EXPECTED_ADV)
+    torch.testing.assert_close(ret, EXPECTED_RET)
+    torch.testing.assert_close(ret, torch.tensor([[1.75, 0.375], [2.0, 0.5], [5.0, 1.0]]))
+
+
+def test_bootstrap_uses_last_value_not_zeros():
+    adv, _ = compute_gae(REWARDS, VALUES, DONES, LAST_VALUE, gamma=0.5, gae_lambda=0.5)
+    adv_zero, _ = compute_gae(REWARDS, VALUES, DONES, torch.zeros(2), gamma=0.5, gae_lambda=0.5)
+    # env 0 did not end at the last step: its final advantage is 3 with V(o_T) = 4, 1 with zeros
+    assert adv[2, 0] == 3.0 and adv_zero[2, 0] == 1.0
+    # env 1 did end there: its bootstrap is irrelevant
+    torch.testing.assert_close(adv[:, 1], adv_zero[:, 1])
+
+
+def test_bool_dones_and_no_dones_monte_carlo():
+    # gamma = lambda = 1, no dones: A_t = sum of rewards from t + last_value - V_t
+    r = torch.tensor([[1.0], [2.0], [3.0]])
+    v = torch.tensor([[0.5], [0.25], [0.125]])
+    adv, ret = compute_gae(r, v, torch.zeros(3, 1, dtype=torch.bool), torch.tensor([7.0]), 1.0, 1.0)
+    torch.testing.assert_close(ret, torch.tensor([[13.0], [12.0], [10.0]]))
+    torch.testing.assert_close(adv, ret - v)
+
+
+def test_pure_and_shape_checks():
+    inputs = [x.clone() for x in (REWARDS, VALUES, DONES, LAST_VALUE)]
+    compute_gae(*inputs, gamma=0.9, gae_lambda=0.9)
+    for a, b in zip(inputs, (REWARDS, VALUES, DONES, LAST_VALUE)):
+        assert torch.equal(a, b)
+    with pytest.raises(ValueError, match="last_value"):
+        compute_gae(REWARDS, VALUES, DONES, torch.zeros(3), 0.9, 0.9)
+    with pytest.raises(ValueError, match="T, N"):
+        compute_gae(REWARDS[:2], VALUES, DONES, LAST_VALUE, 0.9, 0.9)
+    with pytest.raises(ValueError, match="gamma"):
+        compute_gae(REWARDS, VALUES, DONES, LAST_VALUE, 1.5, 0.9)
