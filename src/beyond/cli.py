@@ -124,12 +124,12 @@ def cmd_oracle(args) -> int:
 def cmd_eval(args) -> int:
     import time
 
-    from beyond.agents.factory import build_agent, with_perception
+    from beyond.agents.factory import agent_spec, build_agent
     from beyond.console import print_table
     from beyond.eval.results import render_table, results_json, summarize
     from beyond.eval.runner import eval_dataset, evaluate, parse_shard
 
-    agents = [with_perception(name, args.perception) for name in args.agent]
+    agents = [agent_spec(name, args.perception, args.local_planner) for name in args.agent]
     if len(set(agents)) != len(agents):
         raise ValueError(f"an agent is named twice in --agent {' --agent '.join(agents)}")
     if args.workers < 1:
@@ -341,6 +341,10 @@ def cmd_bench(args) -> int:
         from beyond.planning.bench import bench_plan
 
         result = bench_plan(repeats=2) if args.quick else bench_plan()
+    elif args.target == "planner":
+        from beyond.policies.bench import bench_planner
+
+        result = bench_planner(repeats=20 if args.quick else 200)
     else:  # pragma: no cover - argparse restricts choices
         raise ValueError(args.target)
     print(json.dumps(result, indent=None if args.json else 2))
@@ -439,7 +443,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_train_planner)
 
     s = sub.add_parser("bench", help="benchmarks, printed as JSON")
-    s.add_argument("target", choices=["sim", "map", "plan", "seg"])
+    s.add_argument("target", choices=["sim", "map", "plan", "seg", "planner"])
     s.add_argument("--json", action="store_true", help="one JSON object on one line")
     s.add_argument("--frames", type=int, default=300, help="frames per measurement (sim)")
     s.add_argument("--quick", action="store_true", help="fewer repeats (for tests)")
@@ -451,6 +455,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--perception", choices=["gt", "learned"], default="gt",
                    help="segmentation of the agents that map categories: the simulator's ground truth (gt, "
                         "default) or the shipped network (learned); results go to <agent>+learned.jsonl")
+    s.add_argument("--local-planner", choices=["greedy", "learned"], default="greedy", dest="local_planner",
+                   help="local controller of the agents that plan on a map: the greedy turn-then-step controller "
+                        "(default) or the shipped learned planner; results go to <agent>[+learned]+planner.jsonl")
     s.add_argument("--split", choices=["train", "val", "test"],
                    help="split of the generated episodes (default: the config's); with --dataset, a check")
     s.add_argument("--episodes", type=int, help="only the first N episodes")

@@ -10,8 +10,11 @@ from beyond.sim.config import EnvConfig
 
 AGENT_NAMES = ("random", "oracle", "frontier")
 PERCEPTIONS = ("gt", "learned")
-# Agents that segment the RGB frame; "<name>+learned" is the agent with learned segmentation.
+LOCAL_PLANNERS = ("greedy", "learned")
+# Agents built of the modular parts: "<name>+learned" has learned segmentation, "<name>+planner"
+# the learned local planner (both: "<name>+learned+planner").
 PERCEIVING_AGENTS = ("frontier",)
+MODIFIERS = ("learned", "planner")
 LEARNED_STOP_MIN_PIXELS = 1000  # at 640x480; chosen on the segmentation val frames (model card)
 
 
@@ -25,12 +28,21 @@ def learned_map_config():
     return MapConfig(label_votes=True, max_height=MapConfig.obstacle_max_height)
 
 
-def with_perception(name: str, perception: str) -> str:
-    """The agent spec of ``name`` with ``perception`` ("gt" or "learned"); agents that do not
-    segment (random, the oracle) are returned unchanged."""
+def agent_spec(name: str, perception: str = "gt", local_planner: str = "greedy") -> str:
+    """The agent spec of ``name`` with ``perception`` ("gt" or "learned") and ``local_planner``
+    ("greedy" or "learned"); agents without those parts (random, the oracle) are returned as they are."""
     if perception not in PERCEPTIONS:
         raise ValueError(f"unknown perception {perception!r}; expected one of {', '.join(PERCEPTIONS)}")
-    return f"{name}+learned" if perception == "learned" and name in PERCEIVING_AGENTS else name
+    if local_planner not in LOCAL_PLANNERS:
+        raise ValueError(f"unknown local planner {local_planner!r}; expected one of {', '.join(LOCAL_PLANNERS)}")
+    if name not in PERCEIVING_AGENTS:
+        return name
+    return name + ("+learned" if perception == "learned" else "") + ("+planner" if local_planner == "learned" else "")
+
+
+def with_perception(name: str, perception: str) -> str:
+    """``agent_spec`` with the greedy local planner."""
+    return agent_spec(name, perception)
 
 
 def build_perception(perception: str):
@@ -46,14 +58,19 @@ def build_perception(perception: str):
 
 
 def build_agent(name: str, seed: int = 0, env: EnvConfig = EnvConfig()) -> Agent:
-    """A fresh agent called ``name``: one of ``AGENT_NAMES``, or ``"<agent>+learned"`` for an
-    agent of ``PERCEIVING_AGENTS`` with learned segmentation (default: ground-truth labels).
+    """A fresh agent called ``name``: one of ``AGENT_NAMES``, or for an agent of
+    ``PERCEIVING_AGENTS`` ``"<agent>+learned"`` (learned segmentation instead of ground-truth
+    labels), ``"<agent>+planner"`` (the learned local planner instead of the greedy controller) or
+    ``"<agent>+learned+planner"``.
     ``seed`` seeds agents that draw random numbers (the others ignore it); ``env`` is the
     environment's config: the agents' camera geometry and step sizes are its sensor's and task's."""
-    name, _, perception = name.partition("+")
-    if perception and (name not in PERCEIVING_AGENTS or perception != "learned"):
-        raise ValueError(f"unknown agent {name + '+' + perception!r}; '+learned' applies to "
-                         f"{', '.join(PERCEIVING_AGENTS)}")
+    spec = name
+    name, *mods = name.split("+")
+    if mods and (name not in PERCEIVING_AGENTS or any(m not in MODIFIERS for m in mods) or len(set(mods)) < len(mods)
+                 or mods != sorted(mods, key=MODIFIERS.index)):
+        raise ValueError(f"unknown agent {spec!r}; '+learned' (learned segmentation) and then '+planner' (learned "
+                         f"local planner) apply to {', '.join(PERCEIVING_AGENTS)}")
+    perception = "learned" if "learned" in mods else "gt"
     if not isinstance(env, EnvConfig):
         raise TypeError(f"env must be an EnvConfig, got {type(env).__name__}")
     if name == "random":
@@ -68,12 +85,18 @@ def build_agent(name: str, seed: int = 0, env: EnvConfig = EnvConfig()) -> Agent
         from beyond.agents.frontier import FrontierAgent
         from beyond.agents.stop_rule import StopRuleConfig
 
+        controller = None
+        if "planner" in mods:
+            from beyond.policies.local_planner import LearnedPlanner
+
+            controller = LearnedPlanner()
         if perception == "learned":
             # Learned labels make mistakes that ground truth does not: a stop needs a larger
             # confident target (StopRuleConfig.min_pixels), and the other views of the same place
             # must agree with it (the map's label votes).
             return FrontierAgent(perception=build_perception("learned"), sensor=env.sensor, task=env.task,
                                  stop_config=StopRuleConfig(min_pixels=LEARNED_STOP_MIN_PIXELS),
-                                 map_config=learned_map_config())
-        return FrontierAgent(perception=build_perception("gt"), sensor=env.sensor, task=env.task)
+                                 map_config=learned_map_config(), controller=controller)
+        return FrontierAgent(perception=build_perception("gt"), sensor=env.sensor, task=env.task,
+                             controller=controller)
     raise ValueError(f"unknown agent {name!r}; expected one of {', '.join(AGENT_NAMES)}")

@@ -157,6 +157,6 @@ class FrontierAgent(ModularAgent):
 
     def __init__(self, perception: Perception | None = None, *, sensor: SensorConfig = SensorConfig(),
                  task: TaskConfig = TaskConfig(), config: ModularAgentConfig = ModularAgentConfig(),
-                 stop_config: StopRuleConfig = StopRuleConfig(), map_config: MapConfig = MapConfig()):
+                 stop_config: StopRuleConfig = StopRuleConfig(), map_config: MapConfig = MapConfig(), controller=None):
         super().__init__(perception or GroundTruthPerception(), FrontierGoalSelector(), sensor=sensor, task=task,
-                         config=config, stop_config=stop_config, map_config=map_config)
+                         config=config, stop_config=stop_config, map_config=map_config, controller=controller)

@@ -87,6 +87,7 @@ class ModularAgent(Agent):
         self.perception = perception
         self.goal_selector = goal_selector
         self.controller = controller if controller is not None else GreedyController()
+        self.fallback = GreedyController()
         self.sensor, self.task = sensor, task
         self.stop_rule = StopRule(stop_config, sensor)
         self.map = SemanticMap(map_config, sensor)
@@ -109,6 +110,7 @@ class ModularAgent(Agent):
         self.path = None
         self.pitch = 0.0  # the camera tilt this agent's LOOK_UP / LOOK_DOWN actions have set
         self.collisions_in_a_row = 0
+        self.local_planner_stops = 0
         self.recovery: list[int] = []
         self._last_look = -10**9
 
@@ -247,7 +249,16 @@ class ModularAgent(Agent):
             local = local_goal_cell(result.path, c.local_goal_distance / res, free=~obstacles)
         self.local_goal = local
         pointgoal = episodic_polar(step.gps, step.compass, self.map.cell_to_episodic(*local))
-        return int(self.controller.act(pointgoal, step.observations))
+        action = int(self.controller.act(pointgoal, step.observations))
+        if action == STOP:
+            # A learned planner's STOP means "local goal reached", never the end of the episode
+            # (only the stop rule ends it, SPEC.md 6.1): re-plan to the path's end and take the
+            # greedy step toward it.
+            self.local_planner_stops += 1
+            end = tuple(int(v) for v in result.path[-1]) if len(result.path) else goal
+            self.local_goal = end
+            action = self.fallback.act(episodic_polar(step.gps, step.compass, self.map.cell_to_episodic(*end)))
+        return action
 
     def debug_state(self) -> dict:
         return {"map": self.map.grid, "agent_cell": self.map.agent_cell(), "global_goal": self.global_goal,

@@ -31,6 +31,7 @@ import torch
 from beyond.checkpoint import atomic_torch_save, read_torch_file
 from beyond.policies.planner_net import PlannerNet, PlannerNetConfig
 from beyond.policies.planner_weights import planner_from_state, save_planner
+from beyond.rl.bc import bc_update
 from beyond.rl.distributed import Rank, StragglerCounter, all_sum, close_distributed, init_distributed
 from beyond.rl.ppo import PPOConfig, ppo_update, scheduled_lr
 from beyond.rl.rollout import RolloutStorage
@@ -60,6 +61,10 @@ class PlannerTrainConfig:
     eval_every: int = 50  # updates
     checkpoint_every: int = 10  # updates
     seed: int = 0
+    # DAgger warm start: the first bc_frames are behaviour cloning of the greedy oracle, the envs
+    # executing the oracle's action with a probability decaying linearly from 1 to 0 over them.
+    bc_frames: int = 0
+    bc_lr: float = 1e-3
     ppo: PPOConfig = field(default_factory=lambda: PPOConfig(lr=2.5e-4, epochs=2, minibatches=2, entropy_coef=0.01))
     net: PlannerNetConfig = PlannerNetConfig()
 
@@ -70,6 +75,8 @@ class PlannerTrainConfig:
                      "val_episodes", "eval_every", "checkpoint_every"):
             if getattr(self, name) < 1:
                 raise ValueError(f"PlannerTrainConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if not 0 <= self.bc_frames <= self.total_frames:
+            raise ValueError(f"bc_frames must be in [0, total_frames], got {self.bc_frames}")
         if not 0.0 < self.sync_frac <= 1.0:
             raise ValueError(f"sync_frac must be in (0, 1], got {self.sync_frac}")
         if self.ppo.minibatches > self.num_envs:
@@ -112,10 +119,26 @@ class RolloutStats:
     reward: float = 0.0  # summed episode returns
 
 
+def oracle_actions(envs) -> torch.Tensor:
+    """The greedy oracle's action in every sub-environment (ground truth: labels only)."""
+    from beyond.sim.oracle_rollout import oracle_for
+
+    out = []
+    for env in envs.envs:
+        task = env.task
+        task.distance_to_goal()  # extends a bounded goal field if the agent has gone past its bound
+        s = task.agent_state
+        out.append(oracle_for(task).act(s.position[0], s.position[2], s.yaw))
+    return torch.tensor(out, dtype=torch.long)
+
+
 def collect_rollout(envs, policy: PlannerNet, storage: RolloutStorage, counter: StragglerCounter, update: int,
-                    config: PlannerTrainConfig, rank: Rank, generator: torch.Generator) -> RolloutStats:
+                    config: PlannerTrainConfig, rank: Rank, generator: torch.Generator,
+                    expert_beta: float | None = None) -> RolloutStats:
     """Steps the envs with the policy until the rollout is full, or (DD-PPO pre-emption) until
-    ``sync_frac`` of the ranks are done and this one has at least a quarter of its steps."""
+    ``sync_frac`` of the ranks are done and this one has at least a quarter of its steps. With
+    ``expert_beta`` (DAgger), the storage's actions are the oracle's and the envs execute the
+    oracle's with that probability, the policy's otherwise."""
     stats = RolloutStats()
     min_steps = max(1, config.rollout_steps // 4)
     need = math.ceil(config.sync_frac * rank.world_size)
@@ -124,9 +147,15 @@ def collect_rollout(envs, policy: PlannerNet, storage: RolloutStorage, counter: 
             break
         obs, hidden, masks = storage.last_inputs()
         action, logprob, value, next_hidden = act(policy, obs, hidden, masks, generator)
-        env_obs, rewards, terms, truncs, info = envs.step(action.numpy())
+        if expert_beta is not None:
+            label = oracle_actions(envs)
+            take = torch.rand(envs.num_envs, generator=generator) < expert_beta
+            action, executed = label, torch.where(take, label, action)
+        else:
+            executed = action
+        env_obs, rewards, terms, truncs, info = envs.step(executed.numpy())
         dones = torch.from_numpy(terms | truncs)
-        prev = torch.where(dones, torch.zeros_like(action), action + 1)
+        prev = torch.where(dones, torch.zeros_like(executed), executed + 1)
         storage.insert(action, logprob, value, torch.from_numpy(rewards).float(), dones,
                        policy_obs(env_obs, prev), next_hidden)
         stats.steps += envs.num_envs
@@ -325,6 +354,7 @@ def train_planner(config: PlannerTrainConfig, out: str | Path, device: str = "cp
         counter = StragglerCounter(rank)
         per_update = config.num_envs * config.rollout_steps * rank.world_size
         num_updates = max(1, math.ceil(config.total_frames / per_update))
+        bc_updates = math.ceil(config.bc_frames / per_update)
         writer = metrics_file = bar = None
         if rank.is_main:
             from torch.utils.tensorboard import SummaryWriter
@@ -336,15 +366,23 @@ def train_planner(config: PlannerTrainConfig, out: str | Path, device: str = "cp
         for update in range(start, num_updates):
             t0 = time.perf_counter()
             model.eval()
-            ro = collect_rollout(envs, model, storage, counter, update, config, rank, generators["actions"])
+            cloning = update < bc_updates
+            beta = 1.0 - update / bc_updates if cloning else None
+            ro = collect_rollout(envs, model, storage, counter, update, config, rank, generators["actions"], beta)
             with torch.no_grad():
                 _, last_value, _ = model(*storage.last_inputs())
             storage.compute_returns(last_value, config.ppo)
             model.train()
-            lr = scheduled_lr(config.ppo, update / num_updates)
-            stats = ppo_update(lambda b: evaluator(b["obs"], b["hidden"], b["masks"], b["actions"]),
-                               model.parameters(), optimizer, storage, config.ppo, lr, generators["minibatches"],
-                               update)
+            evaluate = lambda b: evaluator(b["obs"], b["hidden"], b["masks"], b["actions"])  # noqa: E731
+            if cloning:
+                lr = config.bc_lr
+                stats = bc_update(evaluate, model.parameters(), optimizer, storage, config.ppo.epochs,
+                                  config.ppo.minibatches, lr, config.ppo.max_grad_norm, config.ppo.value_coef,
+                                  generators["minibatches"], update)
+            else:
+                lr = scheduled_lr(config.ppo, (update - bc_updates) / max(1, num_updates - bc_updates))
+                stats = ppo_update(evaluate, model.parameters(), optimizer, storage, config.ppo, lr,
+                                   generators["minibatches"], update)
             storage.after_update()
             steps, episodes, success, spl, reward = all_sum(
                 [ro.steps, ro.episodes, ro.success, ro.spl, ro.reward], rank, torch.device("cpu"))
