@@ -1,0 +1,84 @@
+"""The learned local planner inside the modular agent: its STOP means 'local goal reached' and
+never reaches the environment; only the shared stop rule ends an episode."""
+
+import numpy as np
+import torch
+
+from beyond.agents.factory import agent_spec, build_agent
+from beyond.agents.frontier import FrontierAgent
+from beyond.policies.local_planner import LearnedPlanner
+from beyond.policies.planner_net import PlannerNet, PlannerNetConfig
+from beyond.sim.actions import NAVIGATION_ACTIONS, STOP
+from beyond.sim.config import EnvConfig, SensorConfig
+from beyond.sim.env import ObjectNavEnv
+
+
+class AlwaysStop:
+    """A local planner that says 'reached' on every step."""
+
+    def __init__(self):
+        self.calls = 0
+
+    def reset(self):
+        pass
+
+    def act(self, pointgoal, observations):
+        self.calls += 1
+        return STOP
+
+
+def test_the_planners_stop_never_ends_an_objectnav_episode(open_room):
+    cfg = EnvConfig(sensor=SensorConfig(width=64, height=48, semantic_category=True))
+    # Start far from the bed, facing away: the stop rule cannot fire for a while.
+    env = ObjectNavEnv(cfg, dataset=open_room(start_xz=(10.0, 10.0), yaw=0.0), scene_dir=open_room.scene_dir)
+    planner = AlwaysStop()
+    agent = FrontierAgent(controller=planner, sensor=cfg.sensor, task=cfg.task)
+    agent.reset()
+    obs, info = env.reset()
+    actions = []
+    for _ in range(40):
+        a = agent.act(obs)["action"]
+        actions.append(a)
+        obs, _, term, trunc, info = env.step(a)
+        if term or trunc:
+            break
+    assert planner.calls > 10 and agent.local_planner_stops == planner.calls
+    # every planner STOP became a step toward a re-planned goal, never the env's STOP
+    assert STOP not in actions[:-1] and not (term and info["success"] == 0.0)
+    assert info["num_steps"] >= 20
+
+
+def test_learned_planner_controller_gives_navigation_actions_and_keeps_its_memory():
+    torch.manual_seed(0)
+    net = PlannerNet(PlannerNetConfig(input_size=(60, 80)))
+    planner = LearnedPlanner(model=net)
+    rng = np.random.default_rng(0)
+    obs = {"rgb": rng.integers(0, 256, (480, 640, 3), dtype=np.uint8),
+           "depth": rng.random((480, 640, 1), dtype=np.float32)}
+    a = planner.act([2.0, 0.1], obs)
+    assert a in NAVIGATION_ACTIONS and int(planner.prev_action) == a + 1 and float(planner.mask) == 1.0
+    h = planner.hidden.clone()
+    planner.act([1.8, 0.1], obs)
+    assert not torch.equal(h, planner.hidden)
+    planner.reset()
+    assert float(planner.hidden.abs().sum()) == 0.0 and int(planner.prev_action) == 0
+    for bad in ([float("nan"), 0.0], [1.0]):
+        try:
+            planner.act(bad, obs)
+        except ValueError as e:
+            assert "local goal" in str(e)
+        else:
+            raise AssertionError("a bad local goal must be an error")
+
+
+def test_agent_specs_name_the_parts():
+    assert agent_spec("frontier", "gt", "learned") == "frontier+planner"
+    assert agent_spec("frontier", "learned", "learned") == "frontier+learned+planner"
+    assert agent_spec("oracle", "learned", "learned") == "oracle"
+    for bad in ("frontier+planner+learned", "frontier+planner+planner", "oracle+planner", "frontier+fast"):
+        try:
+            build_agent(bad)
+        except ValueError as e:
+            assert "unknown agent" in str(e)
+        else:
+            raise AssertionError(bad)

@@ -1,0 +1,65 @@
+"""The DD-PPO planner trainer at a tiny size: exact resume, config checks, the DAgger labels."""
+
+import json
+from dataclasses import replace
+
+import pytest
+import torch
+
+from beyond.policies.planner_net import PlannerNetConfig
+from beyond.policies.planner_weights import load_planner
+from beyond.rl.train_planner import PlannerTrainConfig, train_datasets, train_planner
+
+NET = PlannerNetConfig(input_size=(36, 48), conv_widths=(8, 8, 8), visual_features=16, goal_features=8,
+                       action_embedding=4, hidden_size=16)
+TINY = PlannerTrainConfig(total_frames=4 * 8 * 6, bc_frames=4 * 8 * 2, num_envs=4, rollout_steps=8, width=48,
+                          height=36, train_scenes=2, episodes_per_scene=16, val_scenes=1, val_episodes=2, eval_every=3,
+                          checkpoint_every=100, net=NET)
+
+
+@pytest.fixture(scope="module")
+def datasets():
+    return train_datasets(TINY)
+
+
+def test_train_kill_resume_gives_the_uninterrupted_parameters(tmp_path, datasets, one_torch_thread):
+    straight = train_planner(TINY, tmp_path / "straight", progress=False, datasets=datasets)
+    assert straight["finished"] and straight["frames"] == TINY.total_frames
+    part = train_planner(TINY, tmp_path / "resumed", progress=False, datasets=datasets, stop_after=3)
+    assert not part["finished"] and part["update"] == 3
+    train_planner(TINY, tmp_path / "resumed", progress=False, datasets=datasets)
+    a = torch.load(tmp_path / "straight" / "checkpoint.pt", weights_only=True)
+    b = torch.load(tmp_path / "resumed" / "checkpoint.pt", weights_only=True)
+    assert a["update"] == b["update"] == 6
+    for k in a["model"]:
+        assert torch.equal(a["model"][k], b["model"][k]), k
+    # the logs: one line per update, the first two behaviour cloning, then PPO; validation kept the best
+    lines = [json.loads(s) for s in (tmp_path / "straight" / "metrics.jsonl").read_text().splitlines()]
+    assert [r["update"] for r in lines] == [1, 2, 3, 4, 5, 6]
+    assert "loss/bc_loss" in lines[0] and "loss/policy_loss" in lines[2]
+    assert "val/success" in lines[2] and "val/success" in lines[5]
+    model, card = load_planner(tmp_path / "straight" / "best.pt")
+    assert model.config == NET and card["update"] in (3, 6)
+
+
+def test_a_resume_with_another_config_is_an_error(tmp_path, datasets, one_torch_thread):
+    train_planner(TINY, tmp_path / "run", progress=False, datasets=datasets, stop_after=1)
+    with pytest.raises(ValueError, match=r"another config \(differs in \['seed'\]\)"):
+        train_planner(replace(TINY, seed=1), tmp_path / "run", progress=False, datasets=datasets)
+    # a rank state that is not of the checkpoint's update (a crash between the writes) is named
+    state = torch.load(tmp_path / "run" / "rank0.pt", weights_only=True)
+    state["update"] = 7
+    torch.save(state, tmp_path / "run" / "rank0.pt")
+    with pytest.raises(ValueError, match="crash between the two writes"):
+        train_planner(TINY, tmp_path / "run", progress=False, datasets=datasets)
+
+
+def test_config_validation():
+    with pytest.raises(ValueError, match="regime"):
+        replace(TINY, regime="far")
+    with pytest.raises(ValueError, match="input size"):
+        replace(TINY, width=80)
+    with pytest.raises(ValueError, match="bc_frames"):
+        replace(TINY, bc_frames=TINY.total_frames + 1)
+    with pytest.raises(ValueError, match="minibatches"):
+        replace(TINY, num_envs=1)
