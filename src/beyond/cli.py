@@ -324,6 +324,42 @@ def cmd_train_planner(args) -> int:
     return 0
 
 
+def cmd_eval_planner(args) -> int:
+    import math
+
+    from beyond.policies.planner_weights import SHIPPED_PLANNER, load_planner
+    from beyond.rl.train_planner import REGIMES, evaluate_planner
+    from beyond.sim.pointnav_dataset import generate_pointnav_dataset
+
+    if args.episodes < 1 or args.scenes < 1:
+        raise ValueError("--episodes and --scenes must be >= 1")
+    lo, hi = REGIMES[args.regime]
+    per_scene = math.ceil(args.episodes / args.scenes)
+    dataset = generate_pointnav_dataset(args.split, args.scenes, first_scene=args.first_scene,
+                                        episodes_per_scene=per_scene, min_geodesic=lo, max_geodesic=hi,
+                                        seed=args.seed, progress=False)
+    model, card = load_planner(args.weights or SHIPPED_PLANNER)
+    env_cfg = _env_config(args)
+    result = evaluate_planner(model, dataset, env_cfg, args.episodes, progress=not args.quiet)
+    result.update(regime=args.regime, split=args.split, scenes=[args.first_scene, args.first_scene + args.scenes - 1],
+                  resolution=[env_cfg.sensor.width, env_cfg.sensor.height], weights=str(args.weights or "shipped"))
+    print(json.dumps(result))
+    return 0
+
+
+def cmd_plot_training(args) -> int:
+    from beyond.eval.plot import plot_runs
+
+    runs = {}
+    for item in args.runs:
+        label, sep, path = item.partition("=")
+        runs[label if sep else Path(item).name] = path if sep else item
+    keys = [k for k in args.keys.split(",") if k]
+    out = plot_runs(runs, keys, args.out, title=args.title or "")
+    print(json.dumps({"out": str(out), "runs": list(runs), "keys": keys}))
+    return 0
+
+
 def cmd_bench(args) -> int:
     if args.target == "sim":
         from beyond.sim.bench import bench_sim
@@ -441,6 +477,27 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--stop-after", type=int, dest="stop_after", help="stop after N updates (checkpointed)")
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=cmd_train_planner)
+
+    s = sub.add_parser("eval-planner", help="PointNav figures of the local planner (success, SPL) on generated episodes")
+    s.add_argument("--weights", help="planner weights (default: the shipped ones)")
+    s.add_argument("--regime", choices=["local", "standard"], default="local",
+                   help="geodesic range: local 0.5-5 m (what A* hands the planner) or standard 1-30 m")
+    s.add_argument("--split", choices=["train", "val", "test"], default="val")
+    s.add_argument("--first-scene", type=int, default=20, dest="first_scene",
+                   help="first scene of the split (default 20: val 0-19 are for tuning)")
+    s.add_argument("--scenes", type=int, default=10)
+    s.add_argument("--episodes", type=int, default=100)
+    s.add_argument("--seed", type=int, default=1)
+    s.add_argument("--quiet", action="store_true")
+    _add_config_args(s)
+    s.set_defaults(func=cmd_eval_planner)
+
+    s = sub.add_parser("plot-training", help="training curves of runs (metrics.jsonl) against frames, as PNG")
+    s.add_argument("runs", nargs="+", help="run directories, optionally LABEL=DIR")
+    s.add_argument("--keys", default="val/success,val/spl", help="comma-separated metrics (default val/success,val/spl)")
+    s.add_argument("--title")
+    s.add_argument("--out", required=True, help="output .png")
+    s.set_defaults(func=cmd_plot_training)
 
     s = sub.add_parser("bench", help="benchmarks, printed as JSON")
     s.add_argument("target", choices=["sim", "map", "plan", "seg", "planner"])

@@ -60,6 +60,10 @@ def test_learned_planner_controller_gives_navigation_actions_and_keeps_its_memor
     h = planner.hidden.clone()
     planner.act([1.8, 0.1], obs)
     assert not torch.equal(h, planner.hidden)
+    planner.executed(4)  # the agent looked up: no navigation action for the network's input
+    assert int(planner.prev_action) == 0
+    planner.executed(1)
+    assert int(planner.prev_action) == 2
     planner.reset()
     assert float(planner.hidden.abs().sum()) == 0.0 and int(planner.prev_action) == 0
     for bad in ([float("nan"), 0.0], [1.0]):

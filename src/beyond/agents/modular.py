@@ -123,6 +123,9 @@ class ModularAgent(Agent):
                 break
         if action in (LOOK_UP, LOOK_DOWN):
             self.pitch += math.radians(self.task.tilt_angle) * (1 if action == LOOK_UP else -1)
+        executed = getattr(self.controller, "executed", None)
+        if executed is not None:  # a learned planner's previous-action input is what was really done
+            executed(action)
         self.last_action = action
         return {"action": int(action)}
 

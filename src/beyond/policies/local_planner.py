@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from beyond.policies.planner_net import PlannerNet
+from beyond.sim.actions import NAVIGATION_ACTIONS
 from beyond.policies.planner_weights import SHIPPED_PLANNER, load_planner
 
 
@@ -68,3 +69,10 @@ class LearnedPlanner:
         self.mask = torch.ones(1, device=dev)
         self.prev_action = action + 1
         return int(action)
+
+    def executed(self, action: int) -> None:
+        """The action the agent actually took this step (its own look-ups, recoveries and re-plans
+        included): the network's previous-action input, as in training. Actions outside the
+        planner's four count as none."""
+        a = int(action)
+        self.prev_action = torch.tensor([a + 1 if a in NAVIGATION_ACTIONS else 0], device=self.device)
