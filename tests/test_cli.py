@@ -68,3 +68,17 @@ def test_explicit_seed_range(tmp_path, capsys):
 def test_errors_exit_2_with_a_message(capsys, argv, message):
     code, _, err = run(capsys, *argv)
     assert code == 2 and message in err
+
+
+def test_generate_pointnav_episodes(tmp_path, capsys):
+    from beyond.sim.pointnav import PointNavDataset
+
+    code, out, _ = run(capsys, "generate", "--task", "pointnav", "--geodesic", "0.5:5", "--split", "val", "--scenes",
+                       "2", "--episodes-per-scene", "4", "--out", str(tmp_path), "--quiet")
+    assert code == 0 and json.loads(out)["task"] == "pointnav"
+    ds = PointNavDataset.load(tmp_path / "val.json.gz")
+    assert len(ds.episodes) == 8 and all(0.5 <= e.info["geodesic_distance"] <= 5.0 for e in ds.episodes)
+    assert all(len(e.goals) == 1 and e.goals[0].radius == 0.2 for e in ds.episodes)
+    code, _, err = run(capsys, "generate", "--task", "pointnav", "--geodesic", "5", "--split", "val",
+                       "--out", str(tmp_path / "x"), "--quiet")
+    assert code == 2 and "--geodesic must be A:B" in err

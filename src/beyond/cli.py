@@ -71,12 +71,37 @@ def cmd_generate(args) -> int:
                   episodes_per_scene=(args.episodes_per_scene if args.episodes_per_scene is not None
                                       else cfg.episodes_per_scene))
     seeds = parse_seed_range(args.seeds) if args.seeds else None
-    ds = generate_dataset(cfg, seeds=seeds, progress=not args.quiet)
     path = Path(args.out) / f"{cfg.split}.json.gz"
+    if args.task == "pointnav":
+        from beyond.sim.pointnav_dataset import generate_pointnav_dataset
+
+        lo, hi = _geodesic_range(args.geodesic) if args.geodesic else (cfg.min_geodesic, cfg.max_geodesic)
+        ds = generate_pointnav_dataset(cfg.split, cfg.num_scenes, first_scene=cfg.first_scene,
+                                       episodes_per_scene=cfg.episodes_per_scene, min_geodesic=lo, max_geodesic=hi,
+                                       seed=cfg.seed, seeds=seeds, progress=not args.quiet)
+        ds.save(path)
+        print(json.dumps({"out": str(path), "task": "pointnav", "episodes": len(ds.episodes),
+                          "scenes": len(ds.scene_ids()), "geodesic": [lo, hi]}))
+        return 0
+    if args.geodesic:
+        lo, hi = _geodesic_range(args.geodesic)
+        cfg = replace(cfg, min_geodesic=lo, max_geodesic=hi)
+    ds = generate_dataset(cfg, seeds=seeds, progress=not args.quiet)
     ds.save(path)
-    print(json.dumps({"out": str(path), "episodes": len(ds.episodes), "scenes": len(ds.scene_ids()),
-                      "goal_sets": len(ds.goals_by_category)}))
+    print(json.dumps({"out": str(path), "task": "objectnav", "episodes": len(ds.episodes),
+                      "scenes": len(ds.scene_ids()), "goal_sets": len(ds.goals_by_category)}))
     return 0
+
+
+def _geodesic_range(text: str) -> tuple[float, float]:
+    """'A:B' metres -> (A, B) with 0 <= A < B."""
+    try:
+        a, b = (float(v) for v in text.split(":"))
+    except ValueError:
+        raise ValueError(f"--geodesic must be A:B in metres, e.g. 0.5:5, got {text!r}") from None
+    if not 0 <= a < b or b == float("inf"):
+        raise ValueError(f"--geodesic {text}: need 0 <= A < B (finite)")
+    return a, b
 
 
 # ---- beyond demo -------------------------------------------------------------------------------
@@ -400,8 +425,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--png", help="also write a top-down picture")
     s.set_defaults(func=cmd_scene)
 
-    s = sub.add_parser("generate", help="generate an ObjectNav-v1 episode dataset (json.gz)")
+    s = sub.add_parser("generate", help="generate an episode dataset (ObjectNav-v1 or PointNav-v1 json.gz)")
     s.add_argument("--split", required=True, choices=["train", "val", "test"])
+    s.add_argument("--task", choices=["objectnav", "pointnav"], default="objectnav")
+    s.add_argument("--geodesic", help="geodesic start-to-goal range A:B in metres (PointNav: local 0.5:5, "
+                                      "standard 1:30; default the config's 1:30)")
     s.add_argument("--scenes", type=int, help="number of scenes (the split's first ones)")
     s.add_argument("--first-scene", type=int, help="index of the first scene within the split")
     s.add_argument("--seeds", help="explicit scene seeds instead: 'A:B', 'N' or 'A,B,C'")
