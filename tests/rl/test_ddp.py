@@ -2,7 +2,6 @@
 ranks pre-empted at different rollout lengths stay in lockstep, and a NaN on one rank makes
 every rank raise instead of leaving the others waiting in the all-reduce."""
 
-import os
 
 import pytest
 import torch

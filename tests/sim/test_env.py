@@ -6,7 +6,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import beyond  # noqa: F401  (registers the environment)
-from beyond.sim.actions import MOVE_FORWARD as F, STOP, TURN_LEFT as L, TURN_RIGHT as R
+from beyond.sim.actions import MOVE_FORWARD as F, TURN_LEFT as L, TURN_RIGHT as R
 from beyond.sim.config import EnvConfig, SensorConfig, TaskConfig
 from beyond.sim.env import ObjectNavEnv
 from beyond.sim.metrics import path_length

@@ -8,7 +8,6 @@ where ``episodic_polar`` is defined; it is re-exported here).
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 from numba import njit

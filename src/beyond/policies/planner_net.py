@@ -20,7 +20,6 @@ from dataclasses import asdict, dataclass
 
 import torch
 from torch import nn
-from torch.nn import functional as F
 
 from beyond.sim.actions import NAVIGATION_ACTIONS
 

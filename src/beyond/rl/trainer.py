@@ -1,0 +1,300 @@
+"""The DD-PPO training loop shared by the project's learned navigators (SPEC.md section 8).
+
+One process per rank (``torchrun``, or ``--nproc N`` which launches it); each rank steps its own
+batched envs with its own seeds, collects a rollout, and the PPO update's gradients are averaged
+by DistributedDataParallel. A rank stops collecting once ``sync_frac`` of the ranks have finished
+their rollout (and it has a quarter of its own). The loop, top to bottom (``train``)::
+
+    for update in range(start, num_updates):
+        collect a rollout (pre-empted if others are done)        # collect_rollout
+        bootstrap from the observation after the last step       # storage.compute_returns
+        DAgger update while update < bc_updates, else PPO at the scheduled learning rate
+        log; every eval_every updates evaluate on held-out val scenes and keep the best
+        (success, then SPL); every checkpoint_every updates write an atomic checkpoint
+
+What differs between the local planner and the end-to-end ObjectNav baseline (the network, the
+envs, the observations, the evaluation, the oracle's labels) comes in a ``TrainTask``; the run's
+settings in a frozen config with the fields ``train`` reads (``PlannerTrainConfig`` is one).
+
+Exact resume: a checkpoint holds the parameters, the optimiser, every random generator, the
+rollout storage's carried-over slot and each env's episode state, so train, kill, resume gives the
+parameters of an uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+from beyond.checkpoint import atomic_torch_save, load_state_strict, read_torch_file
+from beyond.rl.bc import bc_update
+from beyond.rl.distributed import Rank, StragglerCounter, all_sum, close_distributed, init_distributed
+from beyond.rl.ppo import ppo_update, scheduled_lr
+from beyond.rl.rollout import RolloutStorage
+
+
+@dataclass
+class TrainTask:
+    """What one kind of training needs besides the loop.
+
+    ``model`` has ``forward(obs, hidden, masks) -> (logits, value, hidden)``, ``initial_hidden``
+    and ``evaluate_actions`` (``beyond.policies.planner_net.PlannerNet``'s interface)."""
+
+    name: str  # names the checkpoint format and the progress bar
+    config_dict: dict  # the run's config as saved in checkpoints (a resume must match it)
+    make_model: Callable[[], torch.nn.Module]
+    make_envs: Callable[[], object]  # a BatchedEnv with same-step autoreset and get/set_state
+    policy_obs: Callable[[dict, torch.Tensor], dict]  # (batched env obs, prev action + 1) -> model input
+    obs_spec: dict
+    hidden_size: int
+    evaluate: Callable[[torch.nn.Module], dict]  # validation metrics with at least success and spl
+    save_weights: Callable[[torch.nn.Module, Path, dict], None]
+    oracle_actions: Callable[[object], torch.Tensor] | None = None  # DAgger labels (ground truth)
+
+
+# ---- the rollout loop -----------------------------------------------------------------------------
+@dataclass
+class RolloutStats:
+    steps: int = 0
+    episodes: int = 0
+    success: float = 0.0  # sums over the episodes that ended
+    spl: float = 0.0
+    reward: float = 0.0  # summed episode returns
+
+
+@torch.no_grad()
+def act(policy, obs, hidden, masks, generator: torch.Generator):
+    """A sampled action (from ``generator``, so rollouts are reproducible), its log-probability,
+    the value and the new hidden state."""
+    logits, value, h = policy(obs, hidden, masks)
+    action = torch.multinomial(torch.softmax(logits, dim=1), 1, generator=generator)[:, 0]
+    logprob = torch.log_softmax(logits, dim=1).gather(1, action[:, None])[:, 0]
+    return action, logprob, value, h
+
+
+def collect_rollout(task: TrainTask, envs, policy, storage: RolloutStorage, counter: StragglerCounter, update: int,
+                    config, rank: Rank, generator: torch.Generator, expert_beta: float | None = None) -> RolloutStats:
+    """Steps the envs with the policy until the rollout is full, or (DD-PPO pre-emption) until
+    ``sync_frac`` of the ranks are done and this one has at least a quarter of its steps. With
+    ``expert_beta`` (DAgger), the storage's actions are the oracle's and the envs execute the
+    oracle's with that probability, the policy's otherwise."""
+    stats = RolloutStats()
+    min_steps = max(1, config.rollout_steps // 4)
+    need = math.ceil(config.sync_frac * rank.world_size)
+    while storage.step < config.rollout_steps:
+        if rank.distributed and storage.step >= min_steps and counter.count(update) >= need:
+            break
+        obs, hidden, masks = storage.last_inputs()
+        action, logprob, value, next_hidden = act(policy, obs, hidden, masks, generator)
+        executed = action
+        if expert_beta is not None:
+            label = task.oracle_actions(envs)
+            take = torch.rand(envs.num_envs, generator=generator) < expert_beta
+            action, executed = label, torch.where(take, label, action)
+        env_obs, rewards, terms, truncs, info = envs.step(executed.numpy())
+        dones = torch.from_numpy(terms | truncs)
+        prev = torch.where(dones, torch.zeros_like(executed), executed + 1)
+        storage.insert(action, logprob, value, torch.from_numpy(rewards).float(), dones,
+                       task.policy_obs(env_obs, prev), next_hidden)
+        stats.steps += envs.num_envs
+        ended = info["_episode"]
+        stats.episodes += int(ended.sum())
+        stats.success += float(info["episode"]["success"][ended].sum())
+        stats.spl += float(info["episode"]["spl"][ended].sum())
+        stats.reward += float(info["episode"]["r"][ended].sum())
+    counter.done(update)
+    return stats
+
+
+# ---- checkpoints ------------------------------------------------------------------------------------
+def _rng_state(generators: dict) -> dict:
+    return {"torch": torch.get_rng_state(), **{k: g.get_state() for k, g in generators.items()}}
+
+
+def _set_rng_state(state: dict, generators: dict) -> None:
+    torch.set_rng_state(state["torch"])
+    for k, g in generators.items():
+        g.set_state(state[k])
+
+
+def _rank_state_path(out: Path, rank: int) -> Path:
+    return out / f"rank{rank}.pt"
+
+
+def save_checkpoint(out: Path, task: TrainTask, rank: Rank, update, frames, best, model, optimizer, storage, envs,
+                    generators) -> None:
+    """Each rank writes its own state (envs, carried-over rollout slot, generators) atomically;
+    rank 0 then writes the shared one (parameters, optimiser, counters). The shared file names the
+    update, so a set torn by a crash between the writes is detected at resume."""
+    own = {"update": update, "envs": envs.get_state(), "rng": _rng_state(generators),
+           "slot0": {"obs": {k: v[0].clone() for k, v in storage.obs.items()}, "hidden": storage.hidden[0].clone(),
+                     "masks": storage.masks[0].clone()}}
+    atomic_torch_save(own, _rank_state_path(out, rank.rank))
+    if rank.distributed:
+        torch.distributed.barrier()
+    if rank.is_main:
+        atomic_torch_save({"format": f"beyond-{task.name}-train-v1", "config": task.config_dict, "update": update,
+                           "frames": frames, "best": best, "world_size": rank.world_size,
+                           "model": model.state_dict(), "optimizer": optimizer.state_dict()}, out / "checkpoint.pt")
+    if rank.distributed:
+        torch.distributed.barrier()
+
+
+def load_checkpoint(out: Path, task: TrainTask, rank: Rank, model, optimizer, storage, envs,
+                    generators) -> tuple[int, int, dict]:
+    """(update, frames, best) of the run in ``out``, with everything restored; (0, 0, {}) if none."""
+    path = out / "checkpoint.pt"
+    if not path.exists():
+        return 0, 0, {}
+    ck = read_torch_file(path, "training checkpoint")
+    fmt = f"beyond-{task.name}-train-v1"
+    if ck.get("format") != fmt:
+        raise ValueError(f"{path}: format {ck.get('format')!r}, expected {fmt!r}")
+    mine = task.config_dict
+    if ck["config"] != mine:
+        diff = sorted(k for k in set(ck["config"]) | set(mine) if ck["config"].get(k) != mine.get(k))
+        raise ValueError(f"{path} is a run with another config (differs in {diff}); use another --out")
+    if ck["world_size"] != rank.world_size:
+        raise ValueError(f"{path} was trained with {ck['world_size']} ranks, now {rank.world_size}: resume with "
+                         f"--nproc {ck['world_size']}")
+    load_state_strict(model, ck["model"], str(path))
+    optimizer.load_state_dict(ck["optimizer"])
+    own = read_torch_file(_rank_state_path(out, rank.rank), "rank state")
+    if own["update"] != ck["update"]:
+        raise ValueError(f"{_rank_state_path(out, rank.rank)} is of update {own['update']}, the checkpoint of "
+                         f"{ck['update']} (a crash between the two writes): delete {out} or restore them together")
+    envs.set_state(own["envs"])
+    _set_rng_state(own["rng"], generators)
+    storage.reset(own["slot0"]["obs"], own["slot0"]["hidden"], own["slot0"]["masks"])
+    return int(ck["update"]), int(ck["frames"]), dict(ck["best"])
+
+
+# ---- the run ------------------------------------------------------------------------------------------
+class _Evaluator(torch.nn.Module):
+    """The PPO update's forward pass as a module, so DistributedDataParallel can wrap it."""
+
+    def __init__(self, net: torch.nn.Module):
+        super().__init__()
+        self.net = net
+
+    def forward(self, obs, hidden, masks, actions):
+        return self.net.evaluate_actions(obs, hidden, masks, actions)
+
+
+def train(task: TrainTask, config, out: str | Path, device: str = "cpu", progress: bool = True,
+          stop_after: int | None = None) -> dict:
+    """Trains (or resumes) the run in ``out``: ``checkpoint.pt`` + ``rank<k>.pt`` (resume state),
+    ``best.pt`` (weights, best validation success then SPL), ``model.pt`` (last), TensorBoard
+    scalars in ``tb/`` and ``metrics.jsonl``. ``stop_after``: return after that many updates of
+    this call (a checkpoint is written), as a kill would; rerun to resume."""
+    from torch.nn.parallel import DistributedDataParallel
+    from tqdm import tqdm
+
+    out = Path(out)
+    dev = torch.device(device)
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError("--device cuda: no CUDA device is available")
+    rank = init_distributed(dev)
+    if dev.type == "cuda":
+        dev = torch.device("cuda", rank.local_rank)
+    if rank.distributed:
+        torch.set_num_threads(1)  # one core per rank
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        torch.manual_seed(config.seed)  # the same initial parameters on every rank
+        model = task.make_model().to(dev)
+        evaluator = _Evaluator(model)
+        if rank.distributed:
+            evaluator = DistributedDataParallel(evaluator, device_ids=[dev.index] if dev.type == "cuda" else None)
+        optimizer = torch.optim.Adam(model.parameters(), lr=config.ppo.lr, eps=1e-5)
+        generators = {"actions": torch.Generator().manual_seed(config.seed * 7919 + rank.rank),
+                      "minibatches": torch.Generator().manual_seed(config.seed * 104729 + rank.rank)}
+        envs = task.make_envs()
+        first, _ = envs.reset(seed=config.seed * 1000 + rank.rank)
+        storage = RolloutStorage(config.rollout_steps, config.num_envs, task.obs_spec, (task.hidden_size,),
+                                 device="cpu")
+        storage.reset(task.policy_obs(first, torch.zeros(config.num_envs, dtype=torch.long)))
+        start, frames, best = load_checkpoint(out, task, rank, model, optimizer, storage, envs, generators)
+        counter = StragglerCounter(rank)
+        per_update = config.num_envs * config.rollout_steps * rank.world_size
+        num_updates = max(1, math.ceil(config.total_frames / per_update))
+        bc_updates = math.ceil(config.bc_frames / per_update)
+        writer = metrics_file = bar = None
+        if rank.is_main:
+            from torch.utils.tensorboard import SummaryWriter
+
+            writer = SummaryWriter(str(out / "tb"))
+            metrics_file = open(out / "metrics.jsonl", "a")
+            bar = tqdm(total=num_updates, initial=start, desc=f"train-{task.name}", unit="update",
+                       disable=not progress)
+        done_here = 0
+        for update in range(start, num_updates):
+            t0 = time.perf_counter()
+            model.eval()
+            cloning = update < bc_updates
+            beta = 1.0 - update / bc_updates if cloning else None
+            ro = collect_rollout(task, envs, model, storage, counter, update, config, rank, generators["actions"], beta)
+            with torch.no_grad():
+                _, last_value, _ = model(*storage.last_inputs())
+            storage.compute_returns(last_value, config.ppo)
+            model.train()
+            evaluate = lambda b: evaluator(b["obs"], b["hidden"], b["masks"], b["actions"])  # noqa: E731
+            if cloning:
+                lr = config.bc_lr
+                stats = bc_update(evaluate, model.parameters(), optimizer, storage, config.ppo.epochs,
+                                  config.ppo.minibatches, lr, config.ppo.max_grad_norm, config.ppo.value_coef,
+                                  generators["minibatches"], update)
+            else:
+                lr = scheduled_lr(config.ppo, (update - bc_updates) / max(1, num_updates - bc_updates))
+                stats = ppo_update(evaluate, model.parameters(), optimizer, storage, config.ppo, lr,
+                                   generators["minibatches"], update)
+            storage.after_update()
+            steps, episodes, success, spl, reward = all_sum(
+                [ro.steps, ro.episodes, ro.success, ro.spl, ro.reward], rank, torch.device("cpu"))
+            frames += int(steps)
+            dt = time.perf_counter() - t0
+            record = {"update": update + 1, "frames": frames, "fps": steps / dt, "lr": lr,
+                      **{f"loss/{k}": v for k, v in stats.items() if k != "lr"}}
+            if episodes:
+                record |= {"train/success": success / episodes, "train/spl": spl / episodes,
+                           "train/reward": reward / episodes, "train/episodes": episodes}
+            last = update + 1 == num_updates
+            if rank.is_main and ((update + 1) % config.eval_every == 0 or last):
+                ev = task.evaluate(model)
+                record |= {f"val/{k}": v for k, v in ev.items()}
+                if (ev["success"], ev["spl"]) > (best.get("success", -1.0), best.get("spl", -1.0)):
+                    best = {"success": ev["success"], "spl": ev["spl"], "update": update + 1, "frames": frames}
+                    task.save_weights(model, out / "best.pt", {"selection": "val success, then SPL", **best,
+                                                               "config": task.config_dict})
+            if rank.is_main:
+                for k, v in record.items():
+                    if k not in ("update", "frames"):
+                        writer.add_scalar(k, v, frames)
+                metrics_file.write(json.dumps(record) + "\n")
+                metrics_file.flush()
+                bar.update(1)
+                bar.set_postfix(fps=f"{record['fps']:.0f}", success=f"{record.get('train/success', float('nan')):.2f}",
+                                val=f"{best.get('success', float('nan')):.2f}")
+            done_here += 1
+            stopping = stop_after is not None and done_here >= stop_after
+            if (update + 1) % config.checkpoint_every == 0 or last or stopping:
+                save_checkpoint(out, task, rank, update + 1, frames, best, model, optimizer, storage, envs, generators)
+            if stopping:
+                break
+        finished = start + done_here >= num_updates
+        if rank.is_main:
+            task.save_weights(model, out / "model.pt", {"frames": frames, "config": task.config_dict})
+            bar.close()
+            writer.close()
+            metrics_file.close()
+        envs.close()
+        return {"update": start + done_here, "frames": frames, "finished": finished, "best": best,
+                "world_size": rank.world_size}
+    finally:
+        close_distributed()
