@@ -16,6 +16,8 @@ train:
   eval_every: 25
   checkpoint_every: 10
   seed: 0
+  bc_frames: 0               # DAgger warm start from the greedy oracle over the first bc_frames
+  bc_lr: 0.001
   ppo:
     lr: 0.00025
     epochs: 2

@@ -320,33 +320,53 @@ def cmd_eval_seg(args) -> int:
 DEFAULT_PLANNER_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "planner.yaml"
 
 
-def cmd_train_planner(args) -> int:
+DEFAULT_DDPPO_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "ddppo_objectnav.yaml"
+
+
+def _launch_ranks(args, what: str) -> int:
+    """Runs this same command under torchrun (minus --nproc): one process per rank."""
     import os
     import subprocess
 
+    argv = list(sys.argv[1:])
+    if "--nproc" in argv:
+        i = argv.index("--nproc")
+        del argv[i:i + 2]
+    argv = [a for a in argv if not a.startswith("--nproc=")]
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", f"--nproc-per-node={args.nproc}",
+           "-m", "beyond.cli", *argv]
+    print(f"beyond {what}: launching {args.nproc} ranks: {' '.join(cmd[1:])}", file=sys.stderr)
+    return subprocess.call(cmd, env={**os.environ, "OMP_NUM_THREADS": "1"})
+
+
+def _train_navigator(args, what: str, config_cls, default_config: Path, train_fn) -> int:
+    import os
+
     from beyond.rl.distributed import launched_by_torchrun
-    from beyond.rl.train_planner import PlannerTrainConfig, train_planner
 
     if args.nproc < 1:
         raise ValueError(f"--nproc must be >= 1, got {args.nproc}")
-    path = args.config if args.config else (DEFAULT_PLANNER_CONFIG if DEFAULT_PLANNER_CONFIG.is_file() else None)
-    cfg = load_config(PlannerTrainConfig, path, args.set or [])  # a bad config fails here, before any launch
+    path = args.config if args.config else (default_config if default_config.is_file() else None)
+    cfg = load_config(config_cls, path, args.set or [])  # a bad config fails here, before any launch
     if args.nproc > 1 and not launched_by_torchrun():
-        # Launch torchrun with this same command (minus --nproc): one process per rank.
-        argv = [a for a in sys.argv[1:]]
-        i = argv.index("--nproc") if "--nproc" in argv else None
-        if i is not None:
-            del argv[i:i + 2]
-        argv = [a for a in argv if not a.startswith("--nproc=")]
-        cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", f"--nproc-per-node={args.nproc}",
-               "-m", "beyond.cli", *argv]
-        print(f"beyond train-planner: launching {args.nproc} ranks: {' '.join(cmd[1:])}", file=sys.stderr)
-        return subprocess.call(cmd, env={**os.environ, "OMP_NUM_THREADS": "1"})
-    result = train_planner(cfg, args.out, device=args.device, progress=not args.quiet, stop_after=args.stop_after)
+        return _launch_ranks(args, what)
+    result = train_fn(cfg, args.out, device=args.device, progress=not args.quiet, stop_after=args.stop_after)
     if os.environ.get("RANK", "0") == "0":
         state = "done" if result["finished"] else "stopped; rerun the same command to resume"
         print(json.dumps({"out": args.out, "state": state, **result}))
     return 0
+
+
+def cmd_train_planner(args) -> int:
+    from beyond.rl.train_planner import PlannerTrainConfig, train_planner
+
+    return _train_navigator(args, "train-planner", PlannerTrainConfig, DEFAULT_PLANNER_CONFIG, train_planner)
+
+
+def cmd_train_ddppo(args) -> int:
+    from beyond.rl.train_ddppo import DDPPOTrainConfig, train_ddppo
+
+    return _train_navigator(args, "train-ddppo", DDPPOTrainConfig, DEFAULT_DDPPO_CONFIG, train_ddppo)
 
 
 def cmd_eval_planner(args) -> int:
@@ -506,6 +526,16 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=cmd_train_planner)
 
+    s = sub.add_parser("train-ddppo", help="train the end-to-end RGB-D DD-PPO ObjectNav baseline (resumable)")
+    s.add_argument("--config", help="YAML config (default: configs/ddppo_objectnav.yaml)")
+    s.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config value (repeatable)")
+    s.add_argument("--nproc", type=int, default=1, help="DD-PPO ranks on this machine (launches torchrun; default 1)")
+    s.add_argument("--device", default="cpu", help="cpu or cuda")
+    s.add_argument("--out", default="runs/ddppo", help="run directory (a rerun resumes it; default runs/ddppo)")
+    s.add_argument("--stop-after", type=int, dest="stop_after", help="stop after N updates (checkpointed)")
+    s.add_argument("--quiet", action="store_true")
+    s.set_defaults(func=cmd_train_ddppo)
+
     s = sub.add_parser("eval-planner", help="PointNav figures of the local planner (success, SPL) on generated episodes")
     s.add_argument("--weights", help="planner weights (default: the shipped ones)")
     s.add_argument("--regime", choices=["local", "standard"], default="local",
@@ -536,7 +566,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("eval", help="evaluate agents on episodes (resumable, parallel): success, SPL, SoftSPL, DTG")
     s.add_argument("--agent", action="append", required=True,
-                   help="agent to evaluate: random, oracle or frontier (repeatable; all on the same episodes)")
+                   help="agent to evaluate: random, oracle, frontier or ddppo (repeatable; all on the same episodes)")
     s.add_argument("--perception", choices=["gt", "learned"], default="gt",
                    help="segmentation of the agents that map categories: the simulator's ground truth (gt, "
                         "default) or the shipped network (learned); results go to <agent>+learned.jsonl")

@@ -8,7 +8,7 @@ from __future__ import annotations
 from beyond.agents.base import Agent
 from beyond.sim.config import EnvConfig
 
-AGENT_NAMES = ("random", "oracle", "frontier")
+AGENT_NAMES = ("random", "oracle", "frontier", "ddppo")
 PERCEPTIONS = ("gt", "learned")
 LOCAL_PLANNERS = ("greedy", "learned")
 # Agents built of the modular parts: "<name>+learned" has learned segmentation, "<name>+planner"
@@ -99,4 +99,8 @@ def build_agent(name: str, seed: int = 0, env: EnvConfig = EnvConfig()) -> Agent
                                  map_config=learned_map_config(), controller=controller)
         return FrontierAgent(perception=build_perception("gt"), sensor=env.sensor, task=env.task,
                              controller=controller)
+    elif name == "ddppo":
+        from beyond.agents.ddppo_agent import DDPPOAgent
+
+        return DDPPOAgent()
     raise ValueError(f"unknown agent {name!r}; expected one of {', '.join(AGENT_NAMES)}")

@@ -118,11 +118,13 @@ class PlannerNet(nn.Module):
     def initial_hidden(self, batch: int, device=None) -> torch.Tensor:
         return torch.zeros(batch, self.config.hidden_size, device=device)
 
+    def _goal(self, obs: dict) -> torch.Tensor:
+        """The goal's features [B, goal_features]: here the point goal's."""
+        return self.goal(goal_features(obs["pointgoal"], self.config.max_goal_distance))
+
     def _features(self, obs: dict) -> torch.Tensor:
-        c = self.config
-        x = frames_to_input(obs["rgb"], obs["depth"], c.input_size)
-        return torch.cat([self.visual(self.cnn(x)), self.goal(goal_features(obs["pointgoal"], c.max_goal_distance)),
-                          self.prev_action(obs["prev_action"].long())], dim=1)
+        x = frames_to_input(obs["rgb"], obs["depth"], self.config.input_size)
+        return torch.cat([self.visual(self.cnn(x)), self._goal(obs), self.prev_action(obs["prev_action"].long())], dim=1)
 
     def _recur(self, features: torch.Tensor, hidden: torch.Tensor, masks: torch.Tensor):
         """GRU over a (T, n) sequence of features [T*n, F] from hidden [n, H]; the state is

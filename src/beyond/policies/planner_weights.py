@@ -1,5 +1,7 @@
-"""Local-planner weights on disk: ``{"format", "model_config", "state_dict" (float16), "card"}``,
-loaded strictly (another format, architecture or any mismatched tensor is an error naming it)."""
+"""Weights of the recurrent navigation networks on disk: ``{"format", "model_config",
+"state_dict" (float16), "card"}``, loaded strictly (another format, architecture or any mismatched
+tensor is an error naming it). The local planner (``PlannerNet``) and the end-to-end ObjectNav
+baseline (``ObjectNavNet``) have formats of their own, so one is never loaded as the other."""
 
 from __future__ import annotations
 
@@ -9,16 +11,25 @@ from beyond.checkpoint import atomic_torch_save, half_state, load_state_strict, 
 from beyond.policies.planner_net import PlannerNet, PlannerNetConfig
 
 PLANNER_FORMAT = "beyond-planner-weights-v1"
+OBJECTNAV_FORMAT = "beyond-ddppo-objectnav-weights-v1"
 SHIPPED_PLANNER = Path(__file__).resolve().parent / "weights" / "local_planner.pt"
+SHIPPED_OBJECTNAV = Path(__file__).resolve().parent / "weights" / "ddppo_objectnav.pt"
+
+
+def _format_of(model) -> str:
+    from beyond.policies.objectnav_net import ObjectNavNet
+
+    return OBJECTNAV_FORMAT if isinstance(model, ObjectNavNet) else PLANNER_FORMAT
 
 
 def save_planner(model: PlannerNet, path: str | Path, card: dict | None = None) -> None:
-    atomic_torch_save({"format": PLANNER_FORMAT, "model_config": model.config.to_dict(),
+    """Saves a PlannerNet or an ObjectNavNet (each under its own format)."""
+    atomic_torch_save({"format": _format_of(model), "model_config": model.config.to_dict(),
                        "state_dict": half_state(model), "card": card or {}}, path)
 
 
-def planner_from_state(config_dict, state_dict, source: str) -> PlannerNet:
-    """A PlannerNet of ``config_dict`` holding exactly ``state_dict`` (strict)."""
+def planner_from_state(config_dict, state_dict, source: str, model_class=PlannerNet) -> PlannerNet:
+    """A ``model_class`` of ``config_dict`` holding exactly ``state_dict`` (strict)."""
     expected = set(PlannerNetConfig().to_dict())
     if not isinstance(config_dict, dict) or set(config_dict) != expected:
         got = sorted(config_dict) if isinstance(config_dict, dict) else type(config_dict).__name__
@@ -28,15 +39,26 @@ def planner_from_state(config_dict, state_dict, source: str) -> PlannerNet:
         config = PlannerNetConfig.from_dict(config_dict)
     except (TypeError, ValueError) as e:
         raise ValueError(f"{source}: invalid planner config: {e}") from None
-    model = PlannerNet(config)
+    model = model_class(config)
     load_state_strict(model, state_dict, source)
     return model
 
 
 def load_planner(path: str | Path = SHIPPED_PLANNER) -> tuple[PlannerNet, dict]:
     """The planner in a weights file (default: the shipped one), in eval mode, and its card."""
-    obj = read_torch_file(path, "local-planner weights")
-    if obj.get("format") != PLANNER_FORMAT:
-        raise ValueError(f"{path}: format {obj.get('format')!r}, expected {PLANNER_FORMAT!r}")
-    model = planner_from_state(obj.get("model_config"), obj.get("state_dict"), str(path))
+    return _load(path, PLANNER_FORMAT, PlannerNet, "local-planner weights")
+
+
+def load_objectnav_net(path: str | Path = SHIPPED_OBJECTNAV):
+    """The end-to-end ObjectNav baseline in a weights file (default: the shipped one) and its card."""
+    from beyond.policies.objectnav_net import ObjectNavNet
+
+    return _load(path, OBJECTNAV_FORMAT, ObjectNavNet, "ObjectNav DD-PPO weights")
+
+
+def _load(path, fmt: str, model_class, what: str):
+    obj = read_torch_file(path, what)
+    if obj.get("format") != fmt:
+        raise ValueError(f"{path}: format {obj.get('format')!r}, expected {fmt!r}")
+    model = planner_from_state(obj.get("model_config"), obj.get("state_dict"), str(path), model_class)
     return model.eval(), dict(obj.get("card") or {})

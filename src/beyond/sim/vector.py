@@ -181,7 +181,7 @@ class BatchedObjectNavEnv(BatchedEnv):
     (shuffled per sub-environment when ``shuffle``)."""
 
     def __init__(self, num_envs: int, config=None, dataset=None, shuffle: bool = False, threads: int | None = None,
-                 scene_dir: str | None = None):
+                 scene_dir: str | None = None, autoreset: str = "next_step"):
         if not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         self.config = make_config(config)
@@ -191,7 +191,7 @@ class BatchedObjectNavEnv(BatchedEnv):
             part = full.episodes[i::num_envs] or full.episodes  # more envs than episodes: share them
             sub = ObjectNavDataset(list(part), full.goals_by_category)
             envs.append(ObjectNavEnv(self.config, dataset=sub, shuffle=shuffle, scene_dir=scene_dir))
-        super().__init__(envs, threads)
+        super().__init__(envs, threads, autoreset)
 
 
 class BatchedPointNavEnv(BatchedEnv):

@@ -1,0 +1,144 @@
+"""``beyond train-ddppo``: the challenge's end-to-end baseline, RGB-D DD-PPO on ObjectNav.
+
+The "Habitat Team (RGBD+DD-PPO)" row of the paper's table: no map, no planner; RGB-D, the target
+category, GPS and compass into ``ObjectNavNet``, trained with the same DD-PPO loop as the local
+planner (``beyond.rl.trainer``) on ObjectNav episodes of train scenes, with the environment's
+reward (slack, the decrease of the geodesic distance to the nearest view point, +2.5 on success).
+Its STOP ends the episode, as in the challenge. Frames are rendered at the network's input size;
+``beyond eval --agent ddppo`` runs it on the agent's 640 x 480 frames, area-averaged.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+import torch
+
+from beyond.policies.objectnav_net import ObjectNavNet
+from beyond.policies.planner_net import PlannerNetConfig
+from beyond.policies.planner_weights import save_planner
+from beyond.rl.ppo import PPOConfig
+from beyond.rl.trainer import TrainTask, train
+
+
+@dataclass(frozen=True)
+class DDPPOTrainConfig:
+    SECTION = "train"
+
+    total_frames: int = 5_000_000
+    num_envs: int = 8  # per rank
+    rollout_steps: int = 64
+    sync_frac: float = 0.6
+    width: int = 80
+    height: int = 60
+    train_scenes: int = 200
+    episodes_per_scene: int = 20
+    val_first_scene: int = 0
+    val_scenes: int = 10
+    val_episodes: int = 30
+    eval_every: int = 100
+    checkpoint_every: int = 10
+    seed: int = 0
+    bc_frames: int = 0  # 0: pure DD-PPO, the challenge's baseline
+    bc_lr: float = 1e-3
+    ppo: PPOConfig = field(default_factory=lambda: PPOConfig(lr=2.5e-4, epochs=2, minibatches=2, entropy_coef=0.01))
+    net: PlannerNetConfig = PlannerNetConfig()
+
+    def __post_init__(self):
+        for name in ("total_frames", "num_envs", "rollout_steps", "train_scenes", "episodes_per_scene", "val_scenes",
+                     "val_episodes", "eval_every", "checkpoint_every"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"DDPPOTrainConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if not 0 <= self.bc_frames <= self.total_frames:
+            raise ValueError(f"bc_frames must be in [0, total_frames], got {self.bc_frames}")
+        if not 0.0 < self.sync_frac <= 1.0:
+            raise ValueError(f"sync_frac must be in (0, 1], got {self.sync_frac}")
+        if self.ppo.minibatches > self.num_envs:
+            raise ValueError(f"ppo.minibatches ({self.ppo.minibatches}) cannot exceed num_envs ({self.num_envs})")
+        if (self.height, self.width) != tuple(self.net.input_size):
+            raise ValueError(f"training frames {self.width}x{self.height} must be the network's input size "
+                             f"{self.net.input_size[1]}x{self.net.input_size[0]}")
+
+
+def to_dict(config: DDPPOTrainConfig) -> dict:
+    d = asdict(config)
+    d["net"] = config.net.to_dict()
+    return d
+
+
+def obs_spec(config: DDPPOTrainConfig) -> dict:
+    h, w = config.height, config.width
+    return {"rgb": ((h, w, 3), torch.uint8), "depth": ((h, w, 1), torch.float32), "objectgoal": ((), torch.long),
+            "gps": ((2,), torch.float32), "compass": ((), torch.float32), "prev_action": ((), torch.long)}
+
+
+def policy_obs(env_obs: dict, prev_action: torch.Tensor) -> dict:
+    """The network's input from a batched ObjectNav observation."""
+    return {"rgb": torch.from_numpy(env_obs["rgb"]), "depth": torch.from_numpy(env_obs["depth"]),
+            "objectgoal": torch.from_numpy(env_obs["objectgoal"]).reshape(-1),
+            "gps": torch.from_numpy(env_obs["gps"]), "compass": torch.from_numpy(env_obs["compass"]).reshape(-1),
+            "prev_action": prev_action}
+
+
+def env_config_for(config: DDPPOTrainConfig):
+    from beyond.sim.config import EnvConfig, SensorConfig
+
+    return EnvConfig(sensor=SensorConfig(width=config.width, height=config.height))
+
+
+def datasets_for(config: DDPPOTrainConfig):
+    from beyond.sim.config import EpisodeConfig
+    from beyond.sim.episodes import generate_dataset
+
+    train_ds = generate_dataset(EpisodeConfig(split="train", num_scenes=config.train_scenes,
+                                              episodes_per_scene=config.episodes_per_scene, seed=config.seed),
+                                progress=False)
+    per_scene = math.ceil(config.val_episodes / config.val_scenes)
+    val = generate_dataset(EpisodeConfig(split="val", num_scenes=config.val_scenes, first_scene=config.val_first_scene,
+                                         episodes_per_scene=per_scene, seed=config.seed), progress=False)
+    return train_ds, val
+
+
+@torch.no_grad()
+def evaluate_objectnav_net(model: ObjectNavNet, dataset, env_config, episodes: int | None = None) -> dict:
+    """Success, SPL, SoftSPL and distance to goal of the network acting alone (greedy actions)."""
+    from beyond.agents.ddppo_agent import DDPPOAgent
+    from beyond.sim.env import ObjectNavEnv
+
+    env = ObjectNavEnv(env_config, dataset=dataset)
+    n = len(env.dataset.episodes) if episodes is None else min(episodes, len(env.dataset.episodes))
+    agent = DDPPOAgent(model=model)
+    keys = ("success", "spl", "softspl", "distance_to_goal")
+    totals = dict.fromkeys(keys, 0.0)
+    for k in range(n):
+        agent.reset()
+        obs, info = env.reset(options={"episode_index": k})
+        done = False
+        while not done:
+            obs, _, term, trunc, info = env.step(agent.act(obs)["action"])
+            done = term or trunc
+        for key in keys:
+            totals[key] += float(info[key])
+    model.train()
+    return {key: v / max(n, 1) for key, v in totals.items()} | {"episodes": n}
+
+
+def ddppo_task(config: DDPPOTrainConfig, datasets=None) -> TrainTask:
+    from beyond.sim.vector import BatchedObjectNavEnv
+
+    train_ds, val = datasets if datasets is not None else datasets_for(config)
+    env_cfg = env_config_for(config)
+    return TrainTask(
+        name="ddppo", config_dict=to_dict(config), make_model=lambda: ObjectNavNet(config.net),
+        make_envs=lambda: BatchedObjectNavEnv(config.num_envs, env_cfg, dataset=train_ds, shuffle=True,
+                                              autoreset="same_step"),
+        policy_obs=policy_obs, obs_spec=obs_spec(config), hidden_size=config.net.hidden_size,
+        evaluate=lambda model: evaluate_objectnav_net(model, val, env_cfg, config.val_episodes),
+        save_weights=save_planner)
+
+
+def train_ddppo(config: DDPPOTrainConfig, out, device: str = "cpu", progress: bool = True,
+                stop_after: int | None = None, datasets=None) -> dict:
+    """``beyond.rl.trainer.train`` of the ObjectNav baseline's task."""
+    return train(ddppo_task(config, datasets), config, out, device, progress, stop_after)
