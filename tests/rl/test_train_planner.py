@@ -63,3 +63,20 @@ def test_config_validation():
         replace(TINY, bc_frames=TINY.total_frames + 1)
     with pytest.raises(ValueError, match="minibatches"):
         replace(TINY, num_envs=1)
+
+
+@pytest.mark.slow
+def test_two_ranks_through_torchrun(tmp_path):
+    """``beyond train-planner --nproc 2`` launches torchrun; both ranks train and checkpoint."""
+    import subprocess
+    import sys
+
+    sets = ["--set", "train.total_frames=512", "--set", "train.num_envs=4", "--set", "train.rollout_steps=16",
+            "--set", "train.train_scenes=2", "--set", "train.episodes_per_scene=16", "--set", "train.val_scenes=1",
+            "--set", "train.val_episodes=2", "--set", "train.eval_every=100"]
+    r = subprocess.run([sys.executable, "-m", "beyond.cli", "train-planner", "--nproc", "2", "--out", str(tmp_path),
+                        "--quiet", *sets], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    result = json.loads(r.stdout.strip().splitlines()[-1])
+    assert result["world_size"] == 2 and result["frames"] == 512 and result["finished"]
+    assert (tmp_path / "rank0.pt").is_file() and (tmp_path / "rank1.pt").is_file()
