@@ -584,11 +584,15 @@ def _segment_clear(nav, ox, oz, res, x, z, ex, ez):
     return True
 
 
+_FALLBACK_CELLS = 6  # 0.3 m at 5 cm: beyond the agent's radius, so any spot it can stand on is covered
+
+
 @njit(cache=True)
 def _field_at(field, nav, ox, oz, res, sptr, sxy, x, z):
     """Distance at a continuous point: min of field[c] + |p - centre(c)| over the cells c of the 4x4
     block around p and of |p - s| over the sources s in the 5x5 cells around p's cell (cells and
-    sources beyond the 2x2 nearest centres only with a clear segment); inf if none."""
+    sources beyond the 2x2 nearest centres only with a clear segment); if none, the nearest
+    reached cell within _FALLBACK_CELLS; inf if none there either (off the grid, unreachable)."""
     nx, nz = field.shape
     u = (x - ox) / res - 0.5
     v = (z - oz) / res - 0.5
@@ -620,6 +624,19 @@ def _field_at(field, nav, ox, oz, res, sptr, sxy, x, z):
                 cand = np.sqrt((sxy[k, 0] - x) ** 2 + (sxy[k, 1] - z) ** 2)
                 if cand < best and _segment_clear(nav, ox, oz, res, x, z, sxy[k, 0], sxy[k, 1]):
                     best = cand
+    if best == np.inf:
+        # The agent's swept-disc physics can leave it where the grid's conservative cells are not
+        # navigable (squeezed between chair legs): it did walk there, so measure from the nearest
+        # reached cell within FALLBACK_CELLS (straight-line to it), not inf.
+        for i in range(max(ci - _FALLBACK_CELLS, 0), min(ci + _FALLBACK_CELLS + 1, nx)):
+            cx = ox + (i + 0.5) * res
+            for j in range(max(cj - _FALLBACK_CELLS, 0), min(cj + _FALLBACK_CELLS + 1, nz)):
+                f = field[i, j]
+                if f < best:
+                    cz = oz + (j + 0.5) * res
+                    cand = f + np.sqrt((cx - x) ** 2 + (cz - z) ** 2)
+                    if cand < best:
+                        best = cand
     return best
 
 
