@@ -413,3 +413,21 @@ def test_unreachable_is_inf_and_bad_sources_raise():
         f.distance(float("nan"), 1.0)
 
 
+
+
+def test_distance_is_finite_where_the_agent_can_stand_but_the_grid_is_not_navigable():
+    """The conservative grid leaves non-navigable cells where the agent's swept disc can still
+    end up (squeezed between furniture). A point three cells from the nearest navigable one (out of
+    reach of the 4x4 interpolation block; here in the band along a wall) gets the distance from the
+    nearest reached cell, not inf; points off the grid or in a closed room stay inf."""
+    g = NavGrid.build(single_room_scene(8, 6))
+    f = g.distance_field(np.array([[4.0, 3.0]]))
+    x, z = 0.1, 3.0
+    i, j = g.world_to_cell(x, z)
+    assert not g.navigable[i - 2:i + 3, j - 2:j + 3].any()  # no navigable cell in the block around it
+    d = f.distance(x, z)
+    assert math.isfinite(d) and 3.9 - 1e-6 <= d <= 3.9 + 0.35
+    assert math.isinf(f.distance(-3.0, 3.0))  # off the grid
+    closed = NavGrid.build(two_closed_rooms_scene())
+    left = closed.cell_to_world(*closed.world_to_cell(2.0, 2.0))
+    assert math.isinf(closed.distance_field([left]).distance(6.0, 2.0))  # the other room: unreachable
