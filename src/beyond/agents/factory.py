@@ -16,6 +16,9 @@ LOCAL_PLANNERS = ("greedy", "learned")
 PERCEIVING_AGENTS = ("frontier",)
 MODIFIERS = ("learned", "planner")
 LEARNED_STOP_MIN_PIXELS = 1000  # at 640x480; chosen on the segmentation val frames (model card)
+# The learned planner's local goal, metres along the A* path (the greedy controller's is
+# ModularAgentConfig.local_goal_distance); chosen on val scenes 0-9 (docs/models/local_planner.md).
+LEARNED_PLANNER_LOCAL_GOAL = 0.75
 
 
 def learned_map_config():
@@ -85,20 +88,23 @@ def build_agent(name: str, seed: int = 0, env: EnvConfig = EnvConfig()) -> Agent
         from beyond.agents.frontier import FrontierAgent
         from beyond.agents.stop_rule import StopRuleConfig
 
-        controller = None
+        from beyond.agents.modular import ModularAgentConfig
+
+        controller, config = None, ModularAgentConfig()
         if "planner" in mods:
             from beyond.policies.local_planner import LearnedPlanner
 
             controller = LearnedPlanner()
+            config = ModularAgentConfig(local_goal_distance=LEARNED_PLANNER_LOCAL_GOAL)
         if perception == "learned":
             # Learned labels make mistakes that ground truth does not: a stop needs a larger
             # confident target (StopRuleConfig.min_pixels), and the other views of the same place
             # must agree with it (the map's label votes).
             return FrontierAgent(perception=build_perception("learned"), sensor=env.sensor, task=env.task,
                                  stop_config=StopRuleConfig(min_pixels=LEARNED_STOP_MIN_PIXELS),
-                                 map_config=learned_map_config(), controller=controller)
+                                 map_config=learned_map_config(), controller=controller, config=config)
         return FrontierAgent(perception=build_perception("gt"), sensor=env.sensor, task=env.task,
-                             controller=controller)
+                             controller=controller, config=config)
     elif name == "ddppo":
         from beyond.agents.ddppo_agent import DDPPOAgent
 

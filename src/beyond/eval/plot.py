@@ -37,7 +37,7 @@ def line_plot(series: dict[str, tuple[list[float], list[float]]], path: str | Pa
     im = Image.new("RGB", size, (255, 255, 255))
     d = ImageDraw.Draw(im)
     font = ImageFont.load_default(size=14)
-    left, right, top, bottom = 70, 20, 40, 50
+    left, right, top, bottom = 70, 50, 40, 50
     xs_all = [x for xs, _ in series.values() for x in xs]
     ys_all = [y for _, ys in series.values() for y in ys if np.isfinite(y)]
     if not xs_all or not ys_all:
@@ -67,7 +67,8 @@ def line_plot(series: dict[str, tuple[list[float], list[float]]], path: str | Pa
             d.line(pts, fill=colour, width=2)
         for p in pts:
             d.ellipse([p[0] - 2, p[1] - 2, p[0] + 2, p[1] + 2], fill=colour)
-        ly = top + 10 + 20 * i
+        ly = h - bottom - 15 - 20 * (len(series) - 1 - i)  # legend in the lower right corner
+        d.rectangle([w - right - 178, ly - 9, w - right - 4, ly + 9], fill=(255, 255, 255))
         d.line([w - right - 170, ly, w - right - 150, ly], fill=colour, width=3)
         d.text((w - right - 145, ly), name, font=font, fill=(0, 0, 0), anchor="lm")
     path = Path(path)
