@@ -18,7 +18,7 @@ MODIFIERS = ("learned", "planner")
 LEARNED_STOP_MIN_PIXELS = 1000  # at 640x480; chosen on the segmentation val frames (model card)
 # The learned planner's local goal, metres along the A* path (the greedy controller's is
 # ModularAgentConfig.local_goal_distance); chosen on val scenes 0-9 (docs/models/local_planner.md).
-LEARNED_PLANNER_LOCAL_GOAL = 0.75
+LEARNED_PLANNER_LOCAL_GOAL = 2.5
 
 
 def learned_map_config():
