@@ -41,12 +41,14 @@ def run(agent, dataset, path, **kw):
 
 # ---- factory ------------------------------------------------------------------------------------
 def test_factory_builds_named_agents():
-    assert AGENT_NAMES == ("random", "oracle", "frontier")
+    assert AGENT_NAMES == ("random", "oracle", "frontier", "ddppo")
     a = build_agent("random", seed=7)
     assert isinstance(a, RandomAgent) and a.seed == 7
     assert isinstance(build_agent("oracle"), OracleAgent)
-    with pytest.raises(ValueError, match="random, oracle, frontier"):
+    with pytest.raises(ValueError, match="random, oracle, frontier, ddppo"):
         build_agent("walker")
+    with pytest.raises(FileNotFoundError, match="ObjectNav DD-PPO weights"):
+        build_agent("ddppo")  # no weights shipped yet: a clear error, not a random network
 
 
 # ---- the loop ---------------------------------------------------------------------------------

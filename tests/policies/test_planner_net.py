@@ -95,3 +95,14 @@ def test_config_validation():
         PlannerNetConfig(input_size=(20, 20))
     with pytest.raises(ValueError):
         PlannerNetConfig(hidden_size=0)
+
+
+def test_bench_planner_reports_the_shipped_network(capsys):
+    import json
+
+    from beyond.cli import main
+
+    assert main(["bench", "planner", "--quick", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["resolution"] == [640, 480] and result["network_input"] == [80, 60]
+    assert result["ms_per_step"] > 0 and result["threads"] == 1 and result["weights"] == "shipped"
