@@ -19,7 +19,7 @@ from beyond.policies.objectnav_net import ObjectNavNet
 from beyond.policies.planner_net import PlannerNetConfig
 from beyond.policies.planner_weights import save_planner
 from beyond.rl.ppo import PPOConfig
-from beyond.rl.trainer import TrainTask, train
+from beyond.rl.trainer import TrainTask, check_run_config, train
 
 
 @dataclass(frozen=True)
@@ -46,19 +46,7 @@ class DDPPOTrainConfig:
     net: PlannerNetConfig = PlannerNetConfig()
 
     def __post_init__(self):
-        for name in ("total_frames", "num_envs", "rollout_steps", "train_scenes", "episodes_per_scene", "val_scenes",
-                     "val_episodes", "eval_every", "checkpoint_every"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"DDPPOTrainConfig.{name} must be >= 1, got {getattr(self, name)}")
-        if not 0 <= self.bc_frames <= self.total_frames:
-            raise ValueError(f"bc_frames must be in [0, total_frames], got {self.bc_frames}")
-        if not 0.0 < self.sync_frac <= 1.0:
-            raise ValueError(f"sync_frac must be in (0, 1], got {self.sync_frac}")
-        if self.ppo.minibatches > self.num_envs:
-            raise ValueError(f"ppo.minibatches ({self.ppo.minibatches}) cannot exceed num_envs ({self.num_envs})")
-        if (self.height, self.width) != tuple(self.net.input_size):
-            raise ValueError(f"training frames {self.width}x{self.height} must be the network's input size "
-                             f"{self.net.input_size[1]}x{self.net.input_size[0]}")
+        check_run_config(self)
 
 
 def to_dict(config: DDPPOTrainConfig) -> dict:

@@ -58,6 +58,24 @@ class TrainTask:
     oracle_actions: Callable[[object], torch.Tensor] | None = None  # DAgger labels (ground truth)
 
 
+def check_run_config(config) -> None:
+    """The checks every run config needs (the fields ``train`` reads, and the episode counts)."""
+    name = type(config).__name__
+    for field in ("total_frames", "num_envs", "rollout_steps", "train_scenes", "episodes_per_scene", "val_scenes",
+                  "val_episodes", "eval_every", "checkpoint_every"):
+        if getattr(config, field) < 1:
+            raise ValueError(f"{name}.{field} must be >= 1, got {getattr(config, field)}")
+    if not 0 <= config.bc_frames <= config.total_frames:
+        raise ValueError(f"bc_frames must be in [0, total_frames], got {config.bc_frames}")
+    if not 0.0 < config.sync_frac <= 1.0:
+        raise ValueError(f"sync_frac must be in (0, 1], got {config.sync_frac}")
+    if config.ppo.minibatches > config.num_envs:
+        raise ValueError(f"ppo.minibatches ({config.ppo.minibatches}) cannot exceed num_envs ({config.num_envs})")
+    if (config.height, config.width) != tuple(config.net.input_size):
+        raise ValueError(f"training frames {config.width}x{config.height} must be the network's input size "
+                         f"{config.net.input_size[1]}x{config.net.input_size[0]}")
+
+
 # ---- the rollout loop -----------------------------------------------------------------------------
 @dataclass
 class RolloutStats:
