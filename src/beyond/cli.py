@@ -516,25 +516,20 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=cmd_eval_seg)
 
-    s = sub.add_parser("train-planner", help="train the local planner (PointNav on RGB-D) with DD-PPO (resumable)")
-    s.add_argument("--config", help="YAML config (default: configs/planner.yaml)")
-    s.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config value (repeatable)")
-    s.add_argument("--nproc", type=int, default=1, help="DD-PPO ranks on this machine (launches torchrun; default 1)")
-    s.add_argument("--device", default="cpu", help="cpu or cuda (NCCL across ranks on CUDA, gloo on CPU)")
-    s.add_argument("--out", default="runs/planner", help="run directory (a rerun resumes it; default runs/planner)")
-    s.add_argument("--stop-after", type=int, dest="stop_after", help="stop after N updates (checkpointed)")
-    s.add_argument("--quiet", action="store_true")
-    s.set_defaults(func=cmd_train_planner)
-
-    s = sub.add_parser("train-ddppo", help="train the end-to-end RGB-D DD-PPO ObjectNav baseline (resumable)")
-    s.add_argument("--config", help="YAML config (default: configs/ddppo_objectnav.yaml)")
-    s.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config value (repeatable)")
-    s.add_argument("--nproc", type=int, default=1, help="DD-PPO ranks on this machine (launches torchrun; default 1)")
-    s.add_argument("--device", default="cpu", help="cpu or cuda")
-    s.add_argument("--out", default="runs/ddppo", help="run directory (a rerun resumes it; default runs/ddppo)")
-    s.add_argument("--stop-after", type=int, dest="stop_after", help="stop after N updates (checkpointed)")
-    s.add_argument("--quiet", action="store_true")
-    s.set_defaults(func=cmd_train_ddppo)
+    for name, what, config, out, func in (
+            ("train-planner", "the local planner (PointNav on RGB-D) with DD-PPO", "planner.yaml", "runs/planner",
+             cmd_train_planner),
+            ("train-ddppo", "the end-to-end RGB-D DD-PPO ObjectNav baseline", "ddppo_objectnav.yaml", "runs/ddppo",
+             cmd_train_ddppo)):
+        s = sub.add_parser(name, help=f"train {what} (resumable)")
+        s.add_argument("--config", help=f"YAML config (default: configs/{config})")
+        s.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config value (repeatable)")
+        s.add_argument("--nproc", type=int, default=1, help="DD-PPO ranks on this machine (launches torchrun; default 1)")
+        s.add_argument("--device", default="cpu", help="cpu or cuda (NCCL across ranks on CUDA, gloo on CPU)")
+        s.add_argument("--out", default=out, help=f"run directory (a rerun resumes it; default {out})")
+        s.add_argument("--stop-after", type=int, dest="stop_after", help="stop after N updates (checkpointed)")
+        s.add_argument("--quiet", action="store_true")
+        s.set_defaults(func=func)
 
     s = sub.add_parser("eval-planner", help="PointNav figures of the local planner (success, SPL) on generated episodes")
     s.add_argument("--weights", help="planner weights (default: the shipped ones)")

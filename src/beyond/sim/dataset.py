@@ -114,20 +114,7 @@ class ObjectNavDataset:
 
     def save(self, path: str | Path) -> Path:
         """Write the dataset as json.gz, atomically (a temporary file renamed into place)."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        data = json.dumps(self.to_dict(), separators=(",", ":")).encode()
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as raw, gzip.GzipFile(fileobj=raw, mode="wb", mtime=0) as gz:
-                gz.write(data)
-            os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; a dataset is an ordinary file
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
-        return path
+        return save_json_gz(self.to_dict(), path)
 
     @staticmethod
     def from_dict(d: dict, source: str = "<data>") -> "ObjectNavDataset":
@@ -161,11 +148,37 @@ class ObjectNavDataset:
 
     @staticmethod
     def load(path: str | Path) -> "ObjectNavDataset":
-        p = Path(path).resolve()
-        if not p.is_file():
-            raise FileNotFoundError(f"episode dataset {p} does not exist")
-        st = p.stat()
-        return _load_cached(str(p), st.st_mtime_ns, st.st_size)
+        return load_json_gz(path, ObjectNavDataset.from_dict)
+
+
+# ---- json.gz files, for every episode dataset -----------------------------------------------------
+def save_json_gz(obj: dict, path: str | Path) -> Path:
+    """``obj`` as compact json.gz at ``path``, atomically (a temporary file renamed into place),
+    with the usual permissions (the umask's, not mkstemp's 0600); NaN is refused."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    data = json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as raw, gzip.GzipFile(fileobj=raw, mode="wb", mtime=0) as gz:
+            gz.write(data)
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def load_json_gz(path: str | Path, parse):
+    """``parse(dict, source)`` of the json.gz file at ``path``, cached by path and file version
+    (treat the result as read-only); errors name the file."""
+    p = Path(path).resolve()
+    if not p.is_file():
+        raise FileNotFoundError(f"episode dataset {p} does not exist")
+    st = p.stat()
+    return _load_cached(str(p), st.st_mtime_ns, st.st_size, parse)
 
 
 def _umask() -> int:
@@ -175,15 +188,14 @@ def _umask() -> int:
 
 
 @lru_cache(maxsize=8)
-def _load_cached(path: str, _mtime_ns: int, _size: int) -> ObjectNavDataset:
-    """Parsed datasets are cached by path and file version; treat them as read-only."""
+def _load_cached(path: str, _mtime_ns: int, _size: int, parse):
     p = Path(path)
     try:
         with gzip.open(p, "rb") as f:
             d = json.loads(f.read())
     except (OSError, EOFError, json.JSONDecodeError, UnicodeDecodeError) as e:
         raise ValueError(f"episode dataset {p} is not a readable json.gz file: {e}") from e
-    return ObjectNavDataset.from_dict(d, str(p))
+    return parse(d, str(p))
 
 
 def _floats(v, n: int, name: str) -> tuple[float, ...]:

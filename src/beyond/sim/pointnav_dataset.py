@@ -17,19 +17,15 @@ one distance field per goal. Positions are cell centres of the 5 cm navigable gr
 
 from __future__ import annotations
 
-import gzip
-import json
 import math
-import os
-import tempfile
 import warnings
 from dataclasses import dataclass, field
-from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
+from beyond.sim.dataset import load_json_gz, save_json_gz
 from beyond.sim.geometry import quaternion_to_yaw, yaw_to_quaternion
 
 LOCAL = (0.5, 5.0)  # geodesic range (m) of the local planner's episodes
@@ -105,20 +101,7 @@ class PointNavDataset:
 
     def save(self, path: str | Path) -> Path:
         """Write the dataset as json.gz, atomically (a temporary file renamed into place)."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        data = json.dumps(self.to_dict(), separators=(",", ":"), allow_nan=False).encode()
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as raw, gzip.GzipFile(fileobj=raw, mode="wb", mtime=0) as gz:
-                gz.write(data)
-            os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; a dataset is an ordinary file
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
-        return path
+        return save_json_gz(self.to_dict(), path)
 
     @staticmethod
     def from_dict(d, source: str = "<data>") -> "PointNavDataset":
@@ -145,29 +128,7 @@ class PointNavDataset:
 
     @staticmethod
     def load(path: str | Path) -> "PointNavDataset":
-        p = Path(path).resolve()
-        if not p.is_file():
-            raise FileNotFoundError(f"episode dataset {p} does not exist")
-        st = p.stat()
-        return _load_cached(str(p), st.st_mtime_ns, st.st_size)
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-@lru_cache(maxsize=8)
-def _load_cached(path: str, _mtime_ns: int, _size: int) -> PointNavDataset:
-    """Parsed datasets are cached by path and file version (they are immutable)."""
-    p = Path(path)
-    try:
-        with gzip.open(p, "rb") as f:
-            d = json.loads(f.read())
-    except (OSError, EOFError, json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise ValueError(f"episode dataset {p} is not a readable json.gz file: {e}") from e
-    return PointNavDataset.from_dict(d, str(p))
+        return load_json_gz(path, PointNavDataset.from_dict)
 
 
 def _number(v, name: str) -> float:
