@@ -28,3 +28,8 @@ env:
     max_geodesic: 30.0
     categories: []
     seed: 0
+# The parts of the agents that map (frontier, beyond): beyond eval --perception / --local-planner
+# or --set agent.local_planner=learned override them.
+agent:
+  perception: gt             # gt: the simulator's labels; learned: the shipped segmentation network
+  local_planner: greedy      # greedy: turn-then-step controller; learned: the shipped DD-PPO planner

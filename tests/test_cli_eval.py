@@ -188,3 +188,21 @@ def test_generate_rejects_zero_instead_of_using_the_default(tmp_path, capsys, fl
     code, _, err = run(capsys, "generate", "--split", "val", flag, "0", "--out", tmp_path, "--quiet")
     assert code == 2 and f"{flag} must be >= 1, got 0" in err
     assert not (tmp_path / "val.json.gz").exists()
+
+
+def test_agent_parts_come_from_the_config_and_the_flags_override_them(tmp_path, capsys):
+    from beyond.cli import _agent_parts, build_parser
+
+    def parts(*argv):
+        return _agent_parts(build_parser().parse_args(["eval", "--agent", "frontier", *argv]))
+
+    assert (parts().perception, parts().local_planner) == ("gt", "greedy")  # configs/objectnav.yaml
+    p = parts("--set", "agent.local_planner=learned", "--set", "sensor.width=64")
+    assert p.local_planner == "learned" and p.perception == "gt"
+    assert parts("--set", "agent.local_planner=learned", "--local-planner", "greedy").local_planner == "greedy"
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("env: {}\nagent:\n  perception: learned\n")
+    assert parts("--config", str(cfg)).perception == "learned"
+    code, _, err = run(capsys, "eval", "--agent", "frontier", "--episodes", "1", "--out", tmp_path,
+                       "--set", "agent.local_planner=fast", "--quiet")
+    assert code == 2 and "agent.local_planner must be one of greedy, learned, got 'fast'" in err

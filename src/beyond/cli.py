@@ -16,8 +16,23 @@ DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "objectnav.ya
 def _env_config(args):
     from beyond.sim.config import EnvConfig
 
-    path = args.config if args.config else (DEFAULT_CONFIG if DEFAULT_CONFIG.is_file() else None)
-    return load_config(EnvConfig, path, args.set or [])
+    return load_config(EnvConfig, _config_path(args), [o for o in args.set or [] if not o.startswith("agent.")])
+
+
+def _config_path(args):
+    return args.config if args.config else (DEFAULT_CONFIG if DEFAULT_CONFIG.is_file() else None)
+
+
+def _agent_parts(args):
+    """The config's ``agent:`` section with its ``--set agent.*`` overrides, then the flags."""
+    from beyond.agents.factory import AgentPartsConfig
+
+    parts = load_config(AgentPartsConfig, _config_path(args), [o for o in args.set or [] if o.startswith("agent.")])
+    if args.perception is not None:
+        parts = replace(parts, perception=args.perception)
+    if args.local_planner is not None:
+        parts = replace(parts, local_planner=args.local_planner)
+    return parts
 
 
 def _add_config_args(p):
@@ -154,7 +169,8 @@ def cmd_eval(args) -> int:
     from beyond.eval.results import render_table, results_json, summarize
     from beyond.eval.runner import eval_dataset, evaluate, parse_shard
 
-    agents = [agent_spec(name, args.perception, args.local_planner) for name in args.agent]
+    parts = _agent_parts(args)
+    agents = [agent_spec(name, parts.perception, parts.local_planner) for name in args.agent]
     if len(set(agents)) != len(agents):
         raise ValueError(f"an agent is named twice in --agent {' --agent '.join(agents)}")
     if args.workers < 1:
@@ -562,12 +578,14 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("eval", help="evaluate agents on episodes (resumable, parallel): success, SPL, SoftSPL, DTG")
     s.add_argument("--agent", action="append", required=True,
                    help="agent to evaluate: random, oracle, frontier or ddppo (repeatable; all on the same episodes)")
-    s.add_argument("--perception", choices=["gt", "learned"], default="gt",
-                   help="segmentation of the agents that map categories: the simulator's ground truth (gt, "
-                        "default) or the shipped network (learned); results go to <agent>+learned.jsonl")
-    s.add_argument("--local-planner", choices=["greedy", "learned"], default="greedy", dest="local_planner",
+    s.add_argument("--perception", choices=["gt", "learned"],
+                   help="segmentation of the agents that map categories: the simulator's ground truth (gt) or the "
+                        "shipped network (learned); results go to <agent>+learned.jsonl (default: the config's "
+                        "agent.perception, gt)")
+    s.add_argument("--local-planner", choices=["greedy", "learned"], dest="local_planner",
                    help="local controller of the agents that plan on a map: the greedy turn-then-step controller "
-                        "(default) or the shipped learned planner; results go to <agent>[+learned]+planner.jsonl")
+                        "or the shipped learned planner; results go to <agent>[+learned]+planner.jsonl (default: "
+                        "the config's agent.local_planner, greedy)")
     s.add_argument("--split", choices=["train", "val", "test"],
                    help="split of the generated episodes (default: the config's); with --dataset, a check")
     s.add_argument("--episodes", type=int, help="only the first N episodes")

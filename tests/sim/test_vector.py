@@ -11,10 +11,10 @@ def test_batched_matches_single_envs(val_dataset, small_config):
     obs, infos = batched.reset(seed=0)
     assert batched.observation_space.contains(obs)
     singles = []
+    assert len(val_dataset.scene_ids()) >= 2
     for i in range(2):
-        from beyond.sim.dataset import ObjectNavDataset
-
-        sub = ObjectNavDataset(val_dataset.episodes[i::2], val_dataset.goals_by_category)
+        sub = val_dataset.shard(i, 2)  # whole scenes: no scene is loaded by both sub-environments
+        assert not set(sub.scene_ids()) & set(val_dataset.shard(1 - i, 2).scene_ids())
         e = ObjectNavEnv(small_config, dataset=sub)
         e.reset(seed=i)
         singles.append(e)
@@ -64,3 +64,22 @@ def test_rejects_bad_num_envs(val_dataset, small_config):
     with pytest.raises(ValueError, match="num_envs"):
         BatchedObjectNavEnv(0, small_config, dataset=val_dataset)
     assert isinstance(BatchedObjectNavEnv(1, small_config, dataset=val_dataset), gym.vector.VectorEnv)
+
+
+def test_grouped_shuffle_keeps_scenes_and_categories_together(val_dataset, small_config):
+    env = ObjectNavEnv(small_config, dataset=val_dataset, shuffle=True)
+    env.reset(seed=3)
+    order = [val_dataset.episodes[k] for k in env._order]
+    assert sorted(env._order.tolist()) == list(range(len(val_dataset.episodes)))
+    scene_runs = [s for k, s in enumerate(e.scene_id for e in order) if k == 0 or order[k - 1].scene_id != s]
+    assert len(scene_runs) == len(set(scene_runs))  # each scene visited once per pass
+    keys = [e.goals_key for e in order]
+    key_runs = [g for k, g in enumerate(keys) if k == 0 or keys[k - 1] != g]
+    assert len(key_runs) == len(set(key_runs))  # each (scene, category) field computed once per pass
+    other = ObjectNavEnv(small_config, dataset=val_dataset, shuffle=True)
+    other.reset(seed=4)
+    assert other._order.tolist() != env._order.tolist()
+    ungrouped = ObjectNavEnv(small_config, dataset=val_dataset, shuffle=True, group_by_scene=False)
+    ungrouped.reset(seed=3)
+    runs = [s for k, s in enumerate(val_dataset.episodes[j].scene_id for j in ungrouped._order)]
+    assert len([k for k in range(1, len(runs)) if runs[k] != runs[k - 1]]) > len(set(runs)) - 1

@@ -5,6 +5,8 @@ An explicit if/elif on purpose: every agent the tools can build is listed here, 
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 from beyond.agents.base import Agent
 from beyond.sim.config import EnvConfig
 
@@ -29,6 +31,23 @@ def learned_map_config():
     # takes some door lintels for pictures or cabinets, and such a point closes the doorway on the
     # occupancy channel A* plans on (label -1 points stop there already, MapConfig.obstacle_max_height).
     return MapConfig(label_votes=True, max_height=MapConfig.obstacle_max_height)
+
+
+@dataclass(frozen=True)
+class AgentPartsConfig:
+    """The parts of the agents that map (the ``agent:`` section of ``configs/objectnav.yaml``;
+    ``beyond eval --perception / --local-planner`` override it)."""
+
+    SECTION = "agent"
+    perception: str = "gt"  # gt: the simulator's labels; learned: the shipped segmentation network
+    local_planner: str = "greedy"  # greedy: turn-then-step controller; learned: the shipped DD-PPO planner
+
+    def __post_init__(self):
+        if self.perception not in PERCEPTIONS:
+            raise ValueError(f"agent.perception must be one of {', '.join(PERCEPTIONS)}, got {self.perception!r}")
+        if self.local_planner not in LOCAL_PLANNERS:
+            raise ValueError(f"agent.local_planner must be one of {', '.join(LOCAL_PLANNERS)}, "
+                             f"got {self.local_planner!r}")
 
 
 def agent_spec(name: str, perception: str = "gt", local_planner: str = "greedy") -> str:

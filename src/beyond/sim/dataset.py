@@ -104,6 +104,11 @@ class ObjectNavDataset:
     def scene_ids(self) -> list[str]:
         return sorted({e.scene_id for e in self.episodes})
 
+    def shard(self, index: int, count: int) -> "ObjectNavDataset":
+        """Part ``index`` of ``count`` disjoint parts of the episodes (``shard_episodes``), with
+        all the goals."""
+        return ObjectNavDataset(list(shard_episodes(self.episodes, index, count)), self.goals_by_category)
+
     def to_dict(self) -> dict:
         return {
             "episodes": [e.to_dict() for e in self.episodes],
@@ -185,6 +190,21 @@ def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
     return mask
+
+
+def shard_episodes(episodes, index: int, count: int) -> tuple:
+    """Part ``index`` of ``count`` disjoint parts: whole scenes (scenes index, index + count, ... in
+    the order they first appear) when there are at least ``count`` scenes, so that each part loads
+    only its own scenes; else episodes index, index + count, ... (all of them when that is empty,
+    i.e. more parts than episodes)."""
+    if not (isinstance(count, int) and count >= 1 and isinstance(index, int) and 0 <= index < count):
+        raise ValueError(f"need integers 0 <= index < count, got index={index!r}, count={count!r}")
+    episodes = tuple(episodes)
+    scenes = list(dict.fromkeys(e.scene_id for e in episodes))
+    if len(scenes) >= count:
+        mine = set(scenes[index::count])
+        return tuple(e for e in episodes if e.scene_id in mine)
+    return episodes[index::count] or episodes
 
 
 @lru_cache(maxsize=8)

@@ -95,15 +95,23 @@ class DatasetEnv(gym.Env):
     ``_init_episodes``; they define ``_reset_task(episode)`` and may add ``_episode_info()``.
 
     Episode order: the dataset's, or with ``shuffle`` a permutation drawn from ``np_random`` at
-    every seeded reset (``_episode_order``). The reward: ``slack_reward`` per step, plus the
+    every seeded reset (``_episode_order``). With ``group_by_scene`` too, the permutation keeps
+    each scene's episodes together (scenes in a random order) and within a scene the episodes of
+    one goal (``_goal_key``) together, as Habitat's episode iterator does: scene assets are then
+    built once per scene visit and each goal's distance field once. The reward: ``slack_reward`` per step, plus the
     decrease of ``info["distance_to_goal"]``, plus ``success_reward`` on success."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
     RESET_OPTIONS = ("episode_index", "episode_id")
     reshuffle_each_pass = False  # with shuffle, a new permutation after every pass over the episodes
 
-    def _init_episodes(self, shuffle: bool, order: np.ndarray | None) -> None:
+    def _init_episodes(self, shuffle: bool, order: np.ndarray | None, group_by_scene: bool = False) -> None:
         self.shuffle = shuffle
+        self.group_by_scene = bool(group_by_scene)
+        groups: dict[str, dict] = {}
+        for k, e in enumerate(self.dataset.episodes):
+            groups.setdefault(e.scene_id, {}).setdefault(self._goal_key(e), []).append(k)
+        self._scene_groups = [[np.array(v, dtype=np.int64) for v in g.values()] for g in groups.values()]
         self.action_space = spaces.Discrete(NUM_ACTIONS)
         self._order = order  # None: drawn at the first reset
         self._cursor = 0
@@ -113,9 +121,22 @@ class DatasetEnv(gym.Env):
     def current_episode(self):
         return self.task.episode
 
+    def _goal_key(self, episode):
+        """Episodes with equal keys share a goal distance field."""
+        raise NotImplementedError
+
     def _episode_order(self) -> np.ndarray:
         n = len(self.dataset.episodes)
-        return self.np_random.permutation(n) if self.shuffle else np.arange(n)
+        if not self.shuffle:
+            return np.arange(n)
+        if not self.group_by_scene:
+            return self.np_random.permutation(n)
+        rng = self.np_random
+        parts = []
+        for s in rng.permutation(len(self._scene_groups)):
+            scene = self._scene_groups[s]
+            parts.extend(rng.permutation(scene[g]) for g in rng.permutation(len(scene)))
+        return np.concatenate(parts)
 
     def _next_index(self, options) -> int:
         if options is not None and not isinstance(options, dict):
@@ -214,7 +235,7 @@ class ObjectNavEnv(DatasetEnv):
     success_reward = SUCCESS_REWARD
 
     def __init__(self, config: EnvConfig | dict | None = None, dataset=None, shuffle: bool = False,
-                 render_mode: str | None = None, scene_dir: str | None = None):
+                 render_mode: str | None = None, scene_dir: str | None = None, group_by_scene: bool = True):
         self.config = make_config(config)
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"unsupported render_mode {render_mode!r}; only 'rgb_array'")
@@ -224,7 +245,10 @@ class ObjectNavEnv(DatasetEnv):
             raise ValueError("the episode dataset is empty")
         self.task = ObjectNavTask(self.config, scene_dir)
         self.observation_space = observation_space(self.config)
-        self._init_episodes(shuffle, np.arange(len(self.dataset.episodes)))
+        self._init_episodes(shuffle, np.arange(len(self.dataset.episodes)), group_by_scene)
+
+    def _goal_key(self, episode):
+        return episode.goals_key
 
     def _reset_task(self, episode) -> dict:
         return self.task.reset(episode, self.dataset.goals_for(episode))

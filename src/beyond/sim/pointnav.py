@@ -204,23 +204,11 @@ class PointNavEnv(DatasetEnv):
         self.task = PointNavTask(self.config, self.pointnav, scene_dir)
         self.slack_reward = self.pointnav.slack_reward
         self.success_reward = self.pointnav.success_reward
-        self.group_by_scene = bool(group_by_scene)
-        groups: dict[str, dict[tuple, list[int]]] = {}
-        for k, e in enumerate(self.dataset.episodes):
-            groups.setdefault(e.scene_id, {}).setdefault(e.goals, []).append(k)
-        self._scene_groups = [[np.array(v, dtype=np.int64) for v in g.values()] for g in groups.values()]
         self.observation_space = pointnav_observation_space(self.config)
-        self._init_episodes(shuffle, None)
+        self._init_episodes(shuffle, None, group_by_scene)
 
-    def _episode_order(self) -> np.ndarray:
-        if not (self.shuffle and self.group_by_scene):
-            return super()._episode_order()
-        rng = self.np_random
-        parts = []
-        for s in rng.permutation(len(self._scene_groups)):
-            scene = self._scene_groups[s]
-            parts.extend(rng.permutation(scene[g]) for g in rng.permutation(len(scene)))
-        return np.concatenate(parts)
+    def _goal_key(self, episode):
+        return episode.goals
 
     def _reset_task(self, episode) -> dict:
         return self.task.reset(episode)

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from beyond.sim.dataset import load_json_gz, save_json_gz
+from beyond.sim.dataset import load_json_gz, save_json_gz, shard_episodes
 from beyond.sim.geometry import quaternion_to_yaw, yaw_to_quaternion
 
 LOCAL = (0.5, 5.0)  # geodesic range (m) of the local planner's episodes
@@ -84,17 +84,8 @@ class PointNavDataset:
         return sorted({e.scene_id for e in self.episodes})
 
     def shard(self, index: int, count: int) -> "PointNavDataset":
-        """Part ``index`` of ``count`` disjoint parts: whole scenes (scenes index, index + count, ...
-        in the order they first appear) when there are at least ``count`` scenes, so that each part
-        loads only its own scenes; else episodes index, index + count, ... (all of them when that is
-        empty, i.e. more parts than episodes)."""
-        if not (isinstance(count, int) and count >= 1 and isinstance(index, int) and 0 <= index < count):
-            raise ValueError(f"need integers 0 <= index < count, got index={index!r}, count={count!r}")
-        scenes = list(dict.fromkeys(e.scene_id for e in self.episodes))
-        if len(scenes) >= count:
-            mine = set(scenes[index::count])
-            return PointNavDataset(tuple(e for e in self.episodes if e.scene_id in mine))
-        return PointNavDataset(self.episodes[index::count] or self.episodes)
+        """Part ``index`` of ``count`` disjoint parts of the episodes (``shard_episodes``)."""
+        return PointNavDataset(shard_episodes(self.episodes, index, count))
 
     def to_dict(self) -> dict:
         return {"episodes": [e.to_dict() for e in self.episodes]}

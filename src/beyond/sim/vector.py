@@ -14,9 +14,9 @@ in its own order. Every ``info`` holds the sub-environments' infos as arrays (wi
 (``success``, ``spl``, ``softspl``, ``distance_to_goal``) of the episodes that ended at this
 step, where ``info["_episode"]`` is True (0 elsewhere).
 
-``BatchedObjectNavEnv(n, ...)``: sub-environment ``i`` walks the dataset's episodes
-``i, i + N, i + 2N, ...``. ``BatchedPointNavEnv(n, ...)``: sub-environment ``i`` gets
-``dataset.shard(i, n)`` (whole scenes when there are at least ``n`` of them).
+``BatchedObjectNavEnv(n, ...)`` and ``BatchedPointNavEnv(n, ...)``: sub-environment ``i`` gets
+``dataset.shard(i, n)`` (whole scenes when there are at least ``n`` of them, else episodes
+``i, i + n, ...``).
 """
 
 from __future__ import annotations
@@ -28,7 +28,6 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from beyond.sim.dataset import ObjectNavDataset
 from beyond.sim.env import ObjectNavEnv, make_config, resolve_dataset
 
 EPISODE_METRICS = ("success", "spl", "softspl", "distance_to_goal")
@@ -177,20 +176,20 @@ class BatchedEnv(VectorEnv):
 
 
 class BatchedObjectNavEnv(BatchedEnv):
-    """N ObjectNavEnvs; sub-environment ``i`` walks the episodes ``i, i + N, ...`` of the dataset
-    (shuffled per sub-environment when ``shuffle``)."""
+    """N ObjectNavEnvs; sub-environment ``i`` gets ``dataset.shard(i, N)`` and, with ``shuffle``,
+    walks it in its own order (with ``group_by_scene``, scene by scene and goal by goal, see
+    ``DatasetEnv``: what makes training resets cheap)."""
 
     def __init__(self, num_envs: int, config=None, dataset=None, shuffle: bool = False, threads: int | None = None,
-                 scene_dir: str | None = None, autoreset: str = "next_step"):
+                 scene_dir: str | None = None, autoreset: str = "next_step", group_by_scene: bool = True):
         if not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         self.config = make_config(config)
         full = resolve_dataset(dataset, self.config)
-        envs = []
-        for i in range(num_envs):
-            part = full.episodes[i::num_envs] or full.episodes  # more envs than episodes: share them
-            sub = ObjectNavDataset(list(part), full.goals_by_category)
-            envs.append(ObjectNavEnv(self.config, dataset=sub, shuffle=shuffle, scene_dir=scene_dir))
+        if not full.episodes:
+            raise ValueError("the episode dataset is empty")
+        envs = [ObjectNavEnv(self.config, dataset=full.shard(i, num_envs), shuffle=shuffle, scene_dir=scene_dir,
+                             group_by_scene=group_by_scene) for i in range(num_envs)]
         super().__init__(envs, threads, autoreset)
 
 
