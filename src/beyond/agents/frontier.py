@@ -123,6 +123,11 @@ class FrontierGoalSelector(GoalSelector):
             rr, cc = np.ogrid[r0:r1, c0:c1]
             self._rejected[r0:r1, c0:c1] |= (rr - goal[0]) ** 2 + (cc - goal[1]) ** 2 <= g * g
 
+    @property
+    def mapped_target(self) -> tuple[int, int] | None:
+        """This step's mapped target cell (set by ``update``), or None: what a hand-over goes to."""
+        return self._target_goal
+
     def select(self, semantic_map: SemanticMap, target: int, obstacles: np.ndarray):
         if self._near is None:
             raise RuntimeError("FrontierGoalSelector.select() before update(): call update() once per step first")

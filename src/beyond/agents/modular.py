@@ -104,6 +104,7 @@ class ModularAgent(Agent):
         self.map.reset()
         self.steps = 0
         self.last_action = None
+        self.last_behaviour = None
         self.last_gps = None
         self.global_goal = None
         self.local_goal = None
@@ -116,11 +117,21 @@ class ModularAgent(Agent):
 
     # ---- one step ------------------------------------------------------------------------------
     def act(self, observations: dict) -> dict:
-        step = self._perceive(observations)
+        return self.act_perceived(self.perceive(observations))
+
+    def perceive(self, observations: dict) -> Step:
+        """Segments the frame, marks a blocked step and updates the map: the first half of ``act``
+        (a training environment reads the map in between, before the global decision)."""
+        return self._perceive(observations)
+
+    def act_perceived(self, step: Step) -> dict:
+        """The second half of ``act``: the first behaviour that has an action gives it
+        (``last_behaviour`` names it)."""
         for behaviour in self.behaviours:
             action = behaviour(step)
             if action is not None:
                 break
+        self.last_behaviour = behaviour.__name__.lstrip("_")
         if action in (LOOK_UP, LOOK_DOWN):
             self.pitch += math.radians(self.task.tilt_angle) * (1 if action == LOOK_UP else -1)
         executed = getattr(self.controller, "executed", None)
@@ -223,10 +234,15 @@ class ModularAgent(Agent):
         return TURN_LEFT if self.steps <= self.config.initial_turns else None
 
     def _navigate(self, step: Step) -> int:
+        self.goal_selector.update(self.map, step.target)
+        return self._plan_and_control(step)
+
+    def _plan_and_control(self, step: Step) -> int:
+        """A* to the selector's goal (on the comfortable, then the tight inflation) and the local
+        controller's action toward the local goal along the path."""
         c, res = self.config, self.map.config.resolution
         start = self.map.agent_cell()
         reach_cells = self.stop_rule.config.reach / res
-        self.goal_selector.update(self.map, step.target)
         choice = None
         for inflation in (c.inflation, c.tight_inflation):
             # The tight inflation is the fallback for an agent hemmed in by furniture (a pocket

@@ -503,17 +503,25 @@ class SemanticMap:
         """(25, crop, crop) uint8 window centred on the agent (agent at index crop // 2 in both axes),
         in map orientation (not rotated), zeros where it runs off the map. ``out``: optional array
         of that shape (any dtype) to fill instead of allocating."""
+        return self.crop_array(self.grid, out)
+
+    def crop_array(self, planes: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """The agent-centred ``crop`` window of any map-aligned array ``planes`` (..., size, size),
+        e.g. ``explored[None]``: shape (..., crop, crop), zeros off the map."""
         k, n = self.config.crop, self.config.size
+        if planes.shape[-2:] != (n, n):
+            raise ValueError(f"planes must end in the map's shape {(n, n)}, got {planes.shape}")
+        shape = planes.shape[:-2] + (k, k)
         if out is None:
-            out = np.zeros((NUM_CHANNELS, k, k), dtype=np.uint8)
+            out = np.zeros(shape, dtype=planes.dtype)
         else:
-            if out.shape != (NUM_CHANNELS, k, k):
-                raise ValueError(f"out must have shape {(NUM_CHANNELS, k, k)}, got {out.shape}")
+            if out.shape != shape:
+                raise ValueError(f"out must have shape {shape}, got {out.shape}")
             out[...] = 0
         row, col = self.agent_cell()
         r0, c0 = row - k // 2, col - k // 2
         sr0, sr1 = max(r0, 0), min(r0 + k, n)
         sc0, sc1 = max(c0, 0), min(c0 + k, n)
         if sr0 < sr1 and sc0 < sc1:
-            out[:, sr0 - r0:sr1 - r0, sc0 - c0:sc1 - c0] = self.grid[:, sr0:sr1, sc0:sc1]
+            out[..., sr0 - r0:sr1 - r0, sc0 - c0:sc1 - c0] = planes[..., sr0:sr1, sc0:sc1]
         return out

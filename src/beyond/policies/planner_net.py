@@ -156,6 +156,15 @@ class PlannerNet(nn.Module):
         action = logits.argmax(dim=1) if deterministic else dist.sample()
         return action, dist.log_prob(action), value, h
 
+    @torch.no_grad()
+    def sample(self, obs: dict, hidden: torch.Tensor, masks: torch.Tensor, generator: torch.Generator | None = None):
+        """For rollouts: an action drawn from ``generator`` (reproducible), its log-probability,
+        the value and the new hidden state."""
+        logits, value, h = self(obs, hidden, masks)
+        action = torch.multinomial(torch.softmax(logits, dim=1), 1, generator=generator)[:, 0]
+        logprob = torch.log_softmax(logits, dim=1).gather(1, action[:, None])[:, 0]
+        return action, logprob, value, h
+
     def evaluate_actions(self, obs: dict, hidden: torch.Tensor, masks: torch.Tensor, actions: torch.Tensor):
         """For PPO: observations of a (T, n) sequence flattened to [T*n, ...], the hidden state
         [n, H] before its first step, masks [T, n], actions [T*n]. Returns (log-probabilities

@@ -43,8 +43,10 @@ from beyond.rl.rollout import RolloutStorage
 class TrainTask:
     """What one kind of training needs besides the loop.
 
-    ``model`` has ``forward(obs, hidden, masks) -> (logits, value, hidden)``, ``initial_hidden``
-    and ``evaluate_actions`` (``beyond.policies.planner_net.PlannerNet``'s interface)."""
+    ``model`` has ``forward(obs, hidden, masks) -> (output, value, hidden)``, ``sample(obs,
+    hidden, masks, generator) -> (action, logprob, value, hidden)``, ``initial_hidden`` and
+    ``evaluate_actions`` (``beyond.policies.planner_net.PlannerNet``'s interface; the global
+    policy's ``GlobalPolicyNet`` has the same with a continuous 2-D action)."""
 
     name: str  # names the checkpoint format and the progress bar
     config_dict: dict  # the run's config as saved in checkpoints (a resume must match it)
@@ -56,6 +58,8 @@ class TrainTask:
     evaluate: Callable[[torch.nn.Module], dict]  # validation metrics with at least success and spl
     save_weights: Callable[[torch.nn.Module, Path, dict], None]
     oracle_actions: Callable[[object], torch.Tensor] | None = None  # DAgger labels (ground truth)
+    action_shape: tuple[int, ...] = ()  # () with torch.long: a discrete action; (2,) float32: the global goal
+    action_dtype: torch.dtype = torch.long
 
 
 def check_run_config(config) -> None:
@@ -84,16 +88,7 @@ class RolloutStats:
     success: float = 0.0  # sums over the episodes that ended
     spl: float = 0.0
     reward: float = 0.0  # summed episode returns
-
-
-@torch.no_grad()
-def act(policy, obs, hidden, masks, generator: torch.Generator):
-    """A sampled action (from ``generator``, so rollouts are reproducible), its log-probability,
-    the value and the new hidden state."""
-    logits, value, h = policy(obs, hidden, masks)
-    action = torch.multinomial(torch.softmax(logits, dim=1), 1, generator=generator)[:, 0]
-    logprob = torch.log_softmax(logits, dim=1).gather(1, action[:, None])[:, 0]
-    return action, logprob, value, h
+    sim_steps: int = 0  # simulator steps, where an env step spans several (the global policy's)
 
 
 def collect_rollout(task: TrainTask, envs, policy, storage: RolloutStorage, counter: StragglerCounter, update: int,
@@ -109,7 +104,8 @@ def collect_rollout(task: TrainTask, envs, policy, storage: RolloutStorage, coun
         if rank.distributed and storage.step >= min_steps and counter.count(update) >= need:
             break
         obs, hidden, masks = storage.last_inputs()
-        action, logprob, value, next_hidden = act(policy, obs, hidden, masks, generator)
+        with torch.no_grad():
+            action, logprob, value, next_hidden = policy.sample(obs, hidden, masks, generator)
         executed = action
         if expert_beta is not None:
             label = task.oracle_actions(envs)
@@ -117,10 +113,12 @@ def collect_rollout(task: TrainTask, envs, policy, storage: RolloutStorage, coun
             action, executed = label, torch.where(take, label, action)
         env_obs, rewards, terms, truncs, info = envs.step(executed.numpy())
         dones = torch.from_numpy(terms | truncs)
-        prev = torch.where(dones, torch.zeros_like(executed), executed + 1)
+        # the previous action input of discrete policies (0 at an episode's start, else id + 1)
+        prev = torch.where(dones, torch.zeros_like(executed), executed + 1) if executed.ndim == 1 else None
         storage.insert(action, logprob, value, torch.from_numpy(rewards).float(), dones,
                        task.policy_obs(env_obs, prev), next_hidden)
         stats.steps += envs.num_envs
+        stats.sim_steps += int(info["sim_steps"].sum()) if "sim_steps" in info else envs.num_envs
         ended = info["_episode"]
         stats.episodes += int(ended.sum())
         stats.success += float(info["episode"]["success"][ended].sum())
@@ -146,7 +144,7 @@ def _rank_state_path(out: Path, rank: int) -> Path:
 
 
 def save_checkpoint(out: Path, task: TrainTask, rank: Rank, update, frames, best, model, optimizer, storage, envs,
-                    generators) -> None:
+                    generators, sim_steps: int | None = None) -> None:
     """Each rank writes its own state (envs, carried-over rollout slot, generators) atomically;
     rank 0 then writes the shared one (parameters, optimiser, counters). The shared file names the
     update, so a set torn by a crash between the writes is detected at resume."""
@@ -158,18 +156,20 @@ def save_checkpoint(out: Path, task: TrainTask, rank: Rank, update, frames, best
         torch.distributed.barrier()
     if rank.is_main:
         atomic_torch_save({"format": f"beyond-{task.name}-train-v1", "config": task.config_dict, "update": update,
-                           "frames": frames, "best": best, "world_size": rank.world_size,
+                           "frames": frames, "sim_steps": frames if sim_steps is None else sim_steps,
+                           "best": best, "world_size": rank.world_size,
                            "model": model.state_dict(), "optimizer": optimizer.state_dict()}, out / "checkpoint.pt")
     if rank.distributed:
         torch.distributed.barrier()
 
 
 def load_checkpoint(out: Path, task: TrainTask, rank: Rank, model, optimizer, storage, envs,
-                    generators) -> tuple[int, int, dict]:
-    """(update, frames, best) of the run in ``out``, with everything restored; (0, 0, {}) if none."""
+                    generators) -> tuple[int, int, dict, int]:
+    """(update, frames, best, sim_steps) of the run in ``out``, with everything restored;
+    (0, 0, {}, 0) if none."""
     path = out / "checkpoint.pt"
     if not path.exists():
-        return 0, 0, {}
+        return 0, 0, {}, 0
     ck = read_torch_file(path, "training checkpoint")
     fmt = f"beyond-{task.name}-train-v1"
     if ck.get("format") != fmt:
@@ -190,7 +190,7 @@ def load_checkpoint(out: Path, task: TrainTask, rank: Rank, model, optimizer, st
     envs.set_state(own["envs"])
     _set_rng_state(own["rng"], generators)
     storage.reset(own["slot0"]["obs"], own["slot0"]["hidden"], own["slot0"]["masks"])
-    return int(ck["update"]), int(ck["frames"]), dict(ck["best"])
+    return int(ck["update"]), int(ck["frames"]), dict(ck["best"]), int(ck.get("sim_steps", ck["frames"]))
 
 
 # ---- the run ------------------------------------------------------------------------------------------
@@ -236,9 +236,10 @@ def train(task: TrainTask, config, out: str | Path, device: str = "cpu", progres
         envs = task.make_envs()
         first, _ = envs.reset(seed=config.seed * 1000 + rank.rank)
         storage = RolloutStorage(config.rollout_steps, config.num_envs, task.obs_spec, (task.hidden_size,),
-                                 device="cpu")
+                                 task.action_shape, task.action_dtype, device="cpu")
         storage.reset(task.policy_obs(first, torch.zeros(config.num_envs, dtype=torch.long)))
-        start, frames, best = load_checkpoint(out, task, rank, model, optimizer, storage, envs, generators)
+        start, frames, best, total_sim_steps = load_checkpoint(out, task, rank, model, optimizer, storage, envs,
+                                                               generators)
         counter = StragglerCounter(rank)
         per_update = config.num_envs * config.rollout_steps * rank.world_size
         num_updates = max(1, math.ceil(config.total_frames / per_update))
@@ -273,12 +274,15 @@ def train(task: TrainTask, config, out: str | Path, device: str = "cpu", progres
                 stats = ppo_update(evaluate, model.parameters(), optimizer, storage, config.ppo, lr,
                                    generators["minibatches"], update)
             storage.after_update()
-            steps, episodes, success, spl, reward = all_sum(
-                [ro.steps, ro.episodes, ro.success, ro.spl, ro.reward], rank, torch.device("cpu"))
+            steps, episodes, success, spl, reward, sim_steps = all_sum(
+                [ro.steps, ro.episodes, ro.success, ro.spl, ro.reward, ro.sim_steps], rank, torch.device("cpu"))
             frames += int(steps)
+            total_sim_steps += int(sim_steps)
             dt = time.perf_counter() - t0
             record = {"update": update + 1, "frames": frames, "fps": steps / dt, "lr": lr,
                       **{f"loss/{k}": v for k, v in stats.items() if k != "lr"}}
+            if sim_steps != steps:
+                record |= {"sim_steps": total_sim_steps, "sim_steps_per_s": sim_steps / dt}
             if episodes:
                 record |= {"train/success": success / episodes, "train/spl": spl / episodes,
                            "train/reward": reward / episodes, "train/episodes": episodes}
@@ -302,7 +306,8 @@ def train(task: TrainTask, config, out: str | Path, device: str = "cpu", progres
             done_here += 1
             stopping = stop_after is not None and done_here >= stop_after
             if (update + 1) % config.checkpoint_every == 0 or last or stopping:
-                save_checkpoint(out, task, rank, update + 1, frames, best, model, optimizer, storage, envs, generators)
+                save_checkpoint(out, task, rank, update + 1, frames, best, model, optimizer, storage, envs, generators,
+                                total_sim_steps)
             if stopping:
                 break
         finished = start + done_here >= num_updates
@@ -312,7 +317,8 @@ def train(task: TrainTask, config, out: str | Path, device: str = "cpu", progres
             writer.close()
             metrics_file.close()
         envs.close()
-        return {"update": start + done_here, "frames": frames, "finished": finished, "best": best,
+        return {"update": start + done_here, "frames": frames, "sim_steps": total_sim_steps,
+                "finished": finished, "best": best,
                 "world_size": rank.world_size}
     finally:
         close_distributed()

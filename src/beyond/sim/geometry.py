@@ -90,3 +90,13 @@ def polar_goal(agent_xz, agent_yaw: float, goal_xz) -> np.ndarray:
     """Pointgoal [rho, phi] (``polar``) from an agent at world ``agent_xz`` facing ``agent_yaw`` to
     the world point ``goal_xz``."""
     return polar(*_in_frame(agent_xz, agent_yaw, goal_xz))
+
+
+def polar_to_episodic(agent_forward_right, agent_compass: float, rho: float, phi: float) -> tuple[float, float]:
+    """The episodic (forward, right) point at pointgoal [rho, phi] (``polar``'s convention, phi
+    positive = to the left) of an agent at ``agent_forward_right`` with ``agent_compass``: the
+    inverse of ``episodic_polar``."""
+    ahead, right = rho * math.cos(phi), -rho * math.sin(phi)
+    th = float(agent_compass)
+    df, dr = body_to_episodic(math.cos(th), math.sin(th), ahead, right)
+    return float(agent_forward_right[0]) + df, float(agent_forward_right[1]) + dr

@@ -119,7 +119,8 @@ class BatchedEnv(VectorEnv):
 
     def step(self, actions):
         actions = np.asarray(actions)
-        if actions.shape != (self.num_envs,):
+        single = self.single_action_space.shape
+        if actions.shape != (self.num_envs, *single):
             raise ValueError(f"expected {self.num_envs} actions, got an array of shape {actions.shape}")
         resetting = self._needs_reset
 
@@ -130,7 +131,7 @@ class BatchedEnv(VectorEnv):
             if resetting[i]:
                 obs, info = env.reset()
                 return obs, 0.0, False, False, info
-            obs, reward, term, trunc, info = env.step(int(actions[i]))
+            obs, reward, term, trunc, info = env.step(int(actions[i]) if not single else actions[i])
             if same_step and (term or trunc):
                 # The episode's last info (its metrics) is reported; the observation is the next
                 # episode's first (the final one is not needed by the trainers).

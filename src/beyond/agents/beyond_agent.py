@@ -1,0 +1,229 @@
+"""The BEyond agent (SPEC.md section 5): perception -> map -> learned global policy -> A* -> local
+planner -> action, with the shared stop rule as the only source of STOP.
+
+The global policy looks at the agent-centred map crop (``beyond.policies.global_policy``), the
+target and the compass, and outputs a point y in [0, 1]^2, decoded (``beyond.policies.
+goal_decoding``) into a global goal:
+
+- Cartesian: a cell of the crop; A* plans to it (or to the reachable cell nearest it) on the
+  occupied channel and the local planner follows the path, as for the frontier agent.
+- Polar: (rho, phi) from the agent, handed to the local planner directly as the paper does
+  (``polar_planning="direct"``), or planned to with A* like a Cartesian goal (``"astar"``).
+
+The goal is kept as an episodic point, so it stays where it was chosen when the map re-centres. A
+new decision comes every ``decision_interval`` steps (the paper: every step), or sooner once the
+goal is reached. With ``target_handover`` (a switch), a mapped target of the episode's category
+takes over from the policy's goal, as in the frontier agent (its false-detection give-up included).
+
+``policy`` may be None: a training environment (``beyond.rl.global_policy_env``) then makes the
+decisions, with ``wants_decision``, ``policy_observation`` and ``set_goal``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from beyond.agents.frontier import FrontierGoalSelector
+from beyond.agents.modular import GoalSelector, ModularAgent, ModularAgentConfig, Step
+from beyond.agents.stop_rule import StopRuleConfig
+from beyond.mapping.semantic_map import MapConfig, SemanticMap
+from beyond.perception.base import Perception
+from beyond.policies.goal_decoding import DECODINGS, decode_cartesian, decode_polar
+from beyond.sim.actions import STOP, TURN_LEFT
+from beyond.sim.config import SensorConfig, TaskConfig
+from beyond.sim.geometry import episodic_polar, polar_to_episodic
+
+POLAR_PLANNING = ("direct", "astar")
+
+
+@dataclass(frozen=True)
+class BeyondAgentConfig:
+    SECTION = "beyond"
+
+    decoding: str = "cartesian"
+    decision_interval: int = 1  # simulator steps between two decisions (the paper: 1)
+    target_handover: bool = True  # a mapped target takes over from the policy's goal
+    max_rho: float = 6.4  # polar: metres for y[0] = 1 (half the 12.8 m crop: the edge of what it sees)
+    polar_planning: str = "direct"  # direct: the polar goal to the local planner (the paper); astar
+    goal_reached: float = 0.5  # metres: a goal this close asks for the next decision early
+    deterministic: bool = True  # the Gaussian's mean (evaluation); False samples
+
+    def __post_init__(self):
+        if self.decoding not in DECODINGS:
+            raise ValueError(f"beyond.decoding must be one of {', '.join(DECODINGS)}, got {self.decoding!r}")
+        if self.polar_planning not in POLAR_PLANNING:
+            raise ValueError(f"beyond.polar_planning must be one of {', '.join(POLAR_PLANNING)}, "
+                             f"got {self.polar_planning!r}")
+        if isinstance(self.decision_interval, bool) or not isinstance(self.decision_interval, int) \
+                or self.decision_interval < 1:
+            raise ValueError(f"beyond.decision_interval must be an integer >= 1, got {self.decision_interval!r}")
+        if not (self.max_rho > 0 and self.goal_reached > 0):
+            raise ValueError("beyond.max_rho and beyond.goal_reached must be > 0")
+
+
+class PolicyGoalSelector(GoalSelector):
+    """The policy's goal (an episodic point set by ``set_goal_point``) as a map cell; with the
+    hand-over, the frontier selector's mapped target instead, when there is one."""
+
+    def __init__(self, target_handover: bool = True):
+        self.target_handover = target_handover
+        self.frontier = FrontierGoalSelector()
+        self.reset()
+
+    def reset(self) -> None:
+        self.frontier.reset()
+        self.goal_point: tuple[float, float] | None = None
+
+    def update(self, semantic_map: SemanticMap, target: int) -> None:
+        self.frontier.update(semantic_map, target)
+
+    @property
+    def handing_over(self) -> bool:
+        return self.target_handover and self.frontier.mapped_target is not None
+
+    def select(self, semantic_map: SemanticMap, target: int, obstacles: np.ndarray):
+        if self.handing_over:
+            return self.frontier.mapped_target
+        if self.goal_point is None:
+            return None
+        n = semantic_map.config.size
+        row, col = semantic_map.episodic_to_cell(*self.goal_point)
+        return min(max(row, 0), n - 1), min(max(col, 0), n - 1)
+
+
+class BeyondAgent(ModularAgent):
+    name = "beyond"
+
+    def __init__(self, policy=None, perception: Perception | None = None, *, sensor: SensorConfig = SensorConfig(),
+                 task: TaskConfig = TaskConfig(), beyond: BeyondAgentConfig = BeyondAgentConfig(),
+                 config: ModularAgentConfig = ModularAgentConfig(), stop_config: StopRuleConfig = StopRuleConfig(),
+                 map_config: MapConfig = MapConfig(), controller=None):
+        from beyond.perception.ground_truth import GroundTruthPerception
+
+        self.beyond = beyond
+        self.policy = policy
+        if policy is not None:
+            pc = policy.config
+            if pc.decoding != beyond.decoding:
+                raise ValueError(f"a {pc.decoding} policy cannot drive a {beyond.decoding} agent")
+            if pc.crop != map_config.crop:
+                raise ValueError(f"the policy was trained on {pc.crop}-cell crops, the map gives {map_config.crop}")
+        super().__init__(perception or GroundTruthPerception(), PolicyGoalSelector(beyond.target_handover),
+                         sensor=sensor, task=task, controller=controller, stop_config=stop_config,
+                         map_config=map_config, config=config)
+
+    def reset(self) -> None:
+        super().reset()
+        self.decided_at: int | None = None
+        self.goal_done = True
+        self.decisions = 0
+        self.goal_output = None  # the policy's last y in [0, 1]^2
+        if self.policy is not None:
+            self.hidden = self.policy.initial_hidden(1)
+            self.mask = torch.zeros(1)
+
+    # ---- decisions ------------------------------------------------------------------------------
+    @property
+    def wants_decision(self) -> bool:
+        """No goal yet, the goal reached, or ``decision_interval`` steps since the last decision."""
+        return (self.decided_at is None or self.goal_done
+                or self.steps - self.decided_at >= self.beyond.decision_interval)
+
+    @property
+    def handing_over(self) -> bool:
+        return self.goal_selector.handing_over
+
+    def in_look_around(self) -> bool:
+        """Whether the next action is still the initial look around (no goal is used yet)."""
+        return self.steps <= self.config.initial_turns
+
+    def policy_observation(self, target: int) -> dict:
+        """The policy's input from the current map: ``map`` uint8 (C, h, w), ``objectgoal`` (1,)
+        int64, ``compass`` (1,) float32 (``beyond.policies.global_policy.policy_input``)."""
+        from beyond.policies.global_policy import policy_input
+
+        pc = self._policy_config()
+        return {"map": policy_input(self.map, target, pc), "objectgoal": np.array([target], dtype=np.int64),
+                "compass": np.array([self.map.pose[2]], dtype=np.float32)}
+
+    def _policy_config(self):
+        from beyond.policies.global_policy import GlobalPolicyConfig
+
+        if self.policy is not None:
+            return self.policy.config
+        return GlobalPolicyConfig(decoding=self.beyond.decoding, crop=self.map.config.crop)
+
+    def set_goal(self, y) -> None:
+        """Decodes the policy's output ``y`` in [0, 1]^2 into the goal (an episodic point)."""
+        gps = self.map.pose[:2]
+        compass = self.map.pose[2]
+        if self.beyond.decoding == "cartesian":
+            cell = decode_cartesian(y, self.map.agent_cell(), self.map.config.crop, self.map.config.size)
+            point = self.map.cell_to_episodic(*cell)
+        else:
+            rho, phi = decode_polar(y, self.beyond.max_rho)
+            point = polar_to_episodic(gps, compass, rho, phi)
+        self.goal_selector.goal_point = (float(point[0]), float(point[1]))
+        self.goal_output = np.asarray(y, dtype=np.float64).reshape(2).copy()
+        self.decided_at = self.steps
+        self.goal_done = False
+        self.decisions += 1
+
+    def _decide(self, step: Step) -> None:
+        obs = self.policy_observation(step.target)
+        tens = {"map": torch.from_numpy(obs["map"])[None], "objectgoal": torch.from_numpy(obs["objectgoal"]),
+                "compass": torch.from_numpy(obs["compass"])}
+        try:
+            with torch.inference_mode():
+                action, _, _, self.hidden = self.policy.sample(tens, self.hidden, self.mask,
+                                                               deterministic=self.beyond.deterministic)
+        except FloatingPointError as e:
+            raise FloatingPointError(f"global policy at step {self.steps} (decision {self.decisions + 1}): {e}") from None
+        self.mask = torch.ones(1)
+        self.set_goal(torch.sigmoid(action[0]).double().numpy())
+
+    # ---- navigation -----------------------------------------------------------------------------
+    def _navigate(self, step: Step) -> int:
+        self.goal_selector.update(self.map, step.target)
+        if self.wants_decision and not self.handing_over:
+            if self.policy is not None:
+                self._decide(step)
+            elif self.goal_selector.goal_point is None:
+                raise RuntimeError("BeyondAgent without a policy needs set_goal() before it navigates")
+        b = self.beyond
+        if b.decoding == "polar" and b.polar_planning == "direct" and not self.handing_over:
+            return self._to_polar_goal(step)
+        action = self._plan_and_control(step)
+        if not self.handing_over:
+            at_path_end = self.path is not None and len(self.path) < 2
+            if at_path_end or self._goal_distance(step) < b.goal_reached:
+                self.goal_done = True
+        return action
+
+    def _goal_distance(self, step: Step) -> float:
+        g = self.goal_selector.goal_point
+        return math.hypot(g[0] - step.gps[0], g[1] - step.gps[1])
+
+    def _to_polar_goal(self, step: Step) -> int:
+        """The polar goal straight to the local planner (no A*); its STOP, or a goal within
+        ``goal_reached``, ends the goal (the agent turns on the spot until the next decision)."""
+        self.global_goal = self.map.episodic_to_cell(*self.goal_selector.goal_point)
+        self.local_goal, self.path = self.global_goal, None
+        pointgoal = episodic_polar(step.gps, step.compass, self.goal_selector.goal_point)
+        if float(pointgoal[0]) < self.beyond.goal_reached:
+            self.goal_done = True
+            return TURN_LEFT
+        action = int(self.controller.act(pointgoal, step.observations))
+        if action == STOP:
+            self.local_planner_stops += 1
+            self.goal_done = True
+            return TURN_LEFT
+        return action
+
+    def debug_state(self) -> dict:
+        return {**super().debug_state(), "decisions": self.decisions, "handing_over": self.handing_over,
+                "goal_output": self.goal_output}

@@ -1,0 +1,260 @@
+"""The paper's global policy: an actor-critic that picks a goal point on the agent-centred map.
+
+SPEC.md section 5: the input is the 25-channel map cropped to ``crop`` x ``crop`` cells around the
+agent (not rotated, zeros off the map), the target category and the agent's orientation; the actor
+is a 2-D Gaussian (mean from the network, a learned state-independent log standard deviation)
+whose sample goes through a sigmoid into [0, 1]^2 (read as a cell or as (rho, phi) by the
+cartesian or polar decoding; the weights of one decoding are never loaded as the other).
+
+Input, ``INPUT_CHANNELS`` = 27 planes of the crop, each max-pooled by ``pool`` (4: 256 -> 64):
+
+- 0..24: the paper's 25 map channels;
+- 25 (derived): the map's ``explored`` plane (cells seen by depth, the floor included), kept by
+  the map beside its 25 channels: without it the policy cannot tell seen free space from unseen space,
+  both being 0 on every paper channel;
+- 26 (derived): the target category's own channel (``category_channel(target)``) again, so the
+  network need not learn 21 ways of finding it from the target embedding alone.
+
+The max-pool is the network's first, fixed operation; it runs in ``policy_input`` (numpy) rather
+than in the network so that rollouts store the pooled uint8 planes (27 x 64 x 64 = 110 KB a step
+instead of 1.6 MB for the raw crop). The pooled value is presence: 1 where any cell of the window
+is nonzero (the map holds 0/1 only, so this is exactly the max).
+
+Network (sized for a CPU): three 3x3 stride-2 convs (64 -> 32 -> 16 -> 8), a linear layer to
+``features``; the target as an embedding and the compass as [cos, sin] (no wrap-around at +-pi);
+a GRU core (or an MLP with the same interface, its hidden state always zeros); a linear actor mean
+(orthogonal init, gain 0.01: goals start near the centre) and a linear critic.
+
+Why PPO may use the Gaussian log-probability of the pre-sigmoid sample u: the action taken is
+y = sigmoid(u), whose density is p(u) / |dy/du| with log |dy/du| = sum log(y (1 - y)). That term
+depends on the action only, not on the parameters, so it cancels in the ratio new / old: the ratio
+is the same in u and in y. The rollout therefore stores u and the update evaluates Gaussian
+log-probabilities. The entropy bonus is the Gaussian's, sum(log_std) + const: the squashed
+distribution's entropy has no closed form.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from beyond.mapping.semantic_map import NUM_CHANNELS, category_channel
+from beyond.sim.categories import NUM_CATEGORIES
+
+DECODINGS = ("cartesian", "polar")
+EXPLORED_CHANNEL = NUM_CHANNELS  # 25
+TARGET_CHANNEL = NUM_CHANNELS + 1  # 26
+INPUT_CHANNELS = NUM_CHANNELS + 2  # 27
+_LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
+
+
+@dataclass(frozen=True)
+class GlobalPolicyConfig:
+    decoding: str = "cartesian"  # "cartesian" or "polar": stored so one is never loaded as the other
+    crop: int = 256  # map crop side in cells; must equal MapConfig.crop of the map it is used with
+    pool: int = 4  # fixed max-pool factor applied by policy_input (crop must be divisible by it)
+    conv_widths: tuple[int, int, int] = (32, 64, 64)
+    features: int = 256
+    target_embedding: int = 32
+    hidden_size: int = 256
+    recurrent: bool = True  # GRU core; False: an MLP core (hidden state kept as zeros)
+    init_log_std: float = 0.0
+
+    def __post_init__(self):
+        if self.decoding not in DECODINGS:
+            raise ValueError(f"GlobalPolicyConfig.decoding must be one of {DECODINGS}, got {self.decoding!r}")
+        for name in ("crop", "pool", "features", "target_embedding", "hidden_size"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1:
+                raise ValueError(f"GlobalPolicyConfig.{name} must be an integer >= 1, got {v!r}")
+        if self.crop % self.pool:
+            raise ValueError(f"GlobalPolicyConfig.crop ({self.crop}) must be divisible by pool ({self.pool})")
+        if len(self.conv_widths) != 3 or min(self.conv_widths) < 1:
+            raise ValueError(f"conv_widths needs 3 positive entries, got {self.conv_widths}")
+        if not isinstance(self.recurrent, bool):
+            raise ValueError(f"GlobalPolicyConfig.recurrent must be a bool, got {self.recurrent!r}")
+        if not math.isfinite(self.init_log_std):
+            raise ValueError(f"GlobalPolicyConfig.init_log_std must be finite, got {self.init_log_std}")
+
+    @property
+    def input_side(self) -> int:
+        """Side of the pooled input planes (crop // pool)."""
+        return self.crop // self.pool
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["conv_widths"] = list(self.conv_widths)
+        return d
+
+    @staticmethod
+    def from_dict(d: dict) -> "GlobalPolicyConfig":
+        d = dict(d)
+        d["conv_widths"] = tuple(d["conv_widths"])
+        return GlobalPolicyConfig(**d)
+
+
+# ------------------------------------------------------------------------------------------
+# input
+# ------------------------------------------------------------------------------------------
+def _pool_presence(planes: np.ndarray, p: int, out: np.ndarray) -> None:
+    """``out`` (C, k/p, k/p) = 1 where any cell of the p x p window of ``planes`` (C, k, k) uint8
+    is nonzero. ORs of p slices, no per-cell loop: numpy's ``max`` over two axes is ~200x slower."""
+    c, k, _ = planes.shape
+    m = k // p
+    rows = planes.reshape(c, m, p, k)
+    acc = rows[:, :, 0].copy()  # (c, m, k), contiguous
+    for i in range(1, p):
+        np.bitwise_or(acc, rows[:, :, i], out=acc)
+    if p in (2, 4, 8):  # p adjacent bytes read as one integer: nonzero iff any byte is
+        wide = acc.view({2: np.uint16, 4: np.uint32, 8: np.uint64}[p])
+        np.not_equal(wide, 0, out=out)
+        return
+    cols = acc.reshape(c, m, m, p)
+    red = cols[..., 0].copy()
+    for j in range(1, p):
+        np.bitwise_or(red, cols[..., j], out=red)
+    np.not_equal(red, 0, out=out)
+
+
+def policy_input(semantic_map, target: int, config: GlobalPolicyConfig) -> np.ndarray:
+    """uint8 (INPUT_CHANNELS, crop // pool, crop // pool): the agent-centred crop of the map's 25
+    channels and its ``explored`` plane, max-pooled by ``pool`` (0/1 presence), plus the pooled
+    channel of ``target`` (a task id). What rollouts store and the network takes as ``map``."""
+    if semantic_map.config.crop != config.crop:
+        raise ValueError(f"the map's crop is {semantic_map.config.crop} cells, the policy's config.crop is "
+                         f"{config.crop}: they must be equal")
+    m = config.input_side
+    out = np.empty((INPUT_CHANNELS, m, m), dtype=np.uint8)
+    _pool_presence(semantic_map.crop(), config.pool, out[:NUM_CHANNELS])
+    explored = semantic_map.crop_array(semantic_map.explored[None])
+    _pool_presence(explored, config.pool, out[EXPLORED_CHANNEL:TARGET_CHANNEL])
+    out[TARGET_CHANNEL] = out[category_channel(target)]
+    return out
+
+
+# ------------------------------------------------------------------------------------------
+# distributions (pure functions)
+# ------------------------------------------------------------------------------------------
+def gaussian_log_prob(u: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
+    """Log-density of a diagonal Gaussian at ``u``, summed over the last dim."""
+    z = (u - mean) * torch.exp(-log_std)
+    return (-0.5 * z * z - log_std - _LOG_SQRT_2PI).sum(-1)
+
+
+def sigmoid_gaussian_log_prob(y: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
+    """Log-density of y = sigmoid(u) in (0, 1)^d, u ~ N(mean, exp(log_std)^2), summed over the
+    last dim: change of variables, log p(logit y) - sum log(y (1 - y))."""
+    return gaussian_log_prob(torch.logit(y), mean, log_std) - (torch.log(y) + torch.log1p(-y)).sum(-1)
+
+
+def gaussian_entropy(log_std: torch.Tensor) -> torch.Tensor:
+    """Entropy of a diagonal Gaussian, summed over the last dim (independent of the mean)."""
+    return (log_std + 0.5 + _LOG_SQRT_2PI).sum(-1)
+
+
+# ------------------------------------------------------------------------------------------
+# network
+# ------------------------------------------------------------------------------------------
+class GlobalPolicyNet(nn.Module):
+    """``sample`` for rollouts and the agent, ``evaluate_actions`` for the PPO update.
+
+    Observations are a dict of tensors: ``map`` uint8 (B, INPUT_CHANNELS, crop // pool,
+    crop // pool) from ``policy_input``, ``objectgoal`` long (B,) task ids, ``compass`` float (B,)
+    radians. ``hidden`` (B, hidden_size); ``masks`` (B,) float, 0 where an episode starts: the GRU
+    state is zeroed there. Actions are the pre-sigmoid Gaussian samples u (B, 2); ``goal(u)`` is
+    the point in [0, 1]^2."""
+
+    def __init__(self, config: GlobalPolicyConfig = GlobalPolicyConfig()):
+        super().__init__()
+        self.config = c = config
+        w1, w2, w3 = c.conv_widths
+        self.cnn = nn.Sequential(
+            nn.Conv2d(INPUT_CHANNELS, w1, 3, stride=2, padding=1), nn.ReLU(inplace=True),
+            nn.Conv2d(w1, w2, 3, stride=2, padding=1), nn.ReLU(inplace=True),
+            nn.Conv2d(w2, w3, 3, stride=2, padding=1), nn.ReLU(inplace=True),
+            nn.Flatten(),
+        )
+        with torch.no_grad():
+            flat = self.cnn(torch.zeros(1, INPUT_CHANNELS, c.input_side, c.input_side)).shape[1]
+        self.visual = nn.Sequential(nn.Linear(flat, c.features), nn.ReLU(inplace=True))
+        self.target = nn.Embedding(NUM_CATEGORIES, c.target_embedding)
+        core_in = c.features + c.target_embedding + 2  # + [cos, sin] of the compass
+        if c.recurrent:
+            self.gru = nn.GRU(core_in, c.hidden_size)
+        else:
+            self.mlp = nn.Sequential(nn.Linear(core_in, c.hidden_size), nn.ReLU(inplace=True))
+        self.actor = nn.Linear(c.hidden_size, 2)
+        self.critic = nn.Linear(c.hidden_size, 1)
+        self.log_std = nn.Parameter(torch.full((2,), float(c.init_log_std)))
+        nn.init.orthogonal_(self.actor.weight, gain=0.01)
+        nn.init.zeros_(self.actor.bias)
+        nn.init.orthogonal_(self.critic.weight)
+        nn.init.zeros_(self.critic.bias)
+
+    def initial_hidden(self, batch: int, device=None) -> torch.Tensor:
+        return torch.zeros(batch, self.config.hidden_size, device=device)
+
+    @staticmethod
+    def goal(action: torch.Tensor) -> torch.Tensor:
+        """The goal point in [0, 1]^2 of pre-sigmoid actions u (..., 2)."""
+        return torch.sigmoid(action)
+
+    def _features(self, obs: dict) -> torch.Tensor:
+        x = obs["map"]
+        side = self.config.input_side
+        if x.dim() != 4 or tuple(x.shape[1:]) != (INPUT_CHANNELS, side, side):
+            raise ValueError(f"obs['map'] must be (B, {INPUT_CHANNELS}, {side}, {side}) for crop {self.config.crop} "
+                             f"/ pool {self.config.pool}, got {tuple(x.shape)}")
+        compass = obs["compass"].reshape(-1).float()
+        return torch.cat([self.visual(self.cnn(x.float())), self.target(obs["objectgoal"].reshape(-1).long()),
+                          torch.cos(compass)[:, None], torch.sin(compass)[:, None]], dim=1)
+
+    def _recur(self, features: torch.Tensor, hidden: torch.Tensor, masks: torch.Tensor):
+        """The core over a (T, n) sequence of features [T*n, F] from hidden [n, H]; the state is
+        zeroed before step t wherever masks[t] is 0. Returns outputs [T*n, H], final hidden [n, H]."""
+        if not self.config.recurrent:
+            return self.mlp(features), torch.zeros_like(hidden)
+        t_len, n = masks.shape
+        x = features.view(t_len, n, -1)
+        outs = []
+        h = hidden
+        for t in range(t_len):  # short rollouts: a step loop keeps the resets exact and simple
+            h = h * masks[t].unsqueeze(1)
+            out, h1 = self.gru(x[t:t + 1], h.unsqueeze(0))
+            h = h1[0]
+            outs.append(out[0])
+        return torch.stack(outs).reshape(t_len * n, -1), h
+
+    def forward(self, obs: dict, hidden: torch.Tensor, masks: torch.Tensor):
+        """One step: (actor mean [B, 2], value [B], new hidden [B, H])."""
+        out, h = self._recur(self._features(obs), hidden, masks.reshape(1, -1))
+        return self.actor(out), self.critic(out).squeeze(1), h
+
+    @torch.no_grad()
+    def sample(self, obs: dict, hidden: torch.Tensor, masks: torch.Tensor,
+               generator: torch.Generator | None = None, deterministic: bool = False):
+        """(action u [B, 2] pre-sigmoid, Gaussian log-probability of u [B], value [B], new hidden
+        [B, H]); deterministic: u = the mean."""
+        mean, value, h = self(obs, hidden, masks)
+        for name, t in (("actor mean", mean), ("value", value), ("log_std", self.log_std)):
+            if not torch.isfinite(t).all():
+                raise FloatingPointError(f"global policy: non-finite {name} (NaN/inf weights or input)")
+        if deterministic:
+            u = mean
+        else:
+            noise = torch.randn(mean.shape, generator=generator, dtype=mean.dtype, device=mean.device)
+            u = mean + torch.exp(self.log_std) * noise
+        return u, gaussian_log_prob(u, mean, self.log_std), value, h
+
+    def evaluate_actions(self, obs: dict, hidden: torch.Tensor, masks: torch.Tensor, actions: torch.Tensor):
+        """For PPO: observations of a (T, n) sequence flattened to [T*n, ...], the hidden state
+        [n, H] before its first step, masks [T, n], pre-sigmoid actions [T*n, 2]. Returns
+        (log-probabilities [T*n], entropies [T*n], values [T*n])."""
+        out, _ = self._recur(self._features(obs), hidden, masks)
+        mean = self.actor(out)
+        logp = gaussian_log_prob(actions.reshape(mean.shape), mean, self.log_std)
+        return logp, gaussian_entropy(self.log_std).expand(mean.shape[0]), self.critic(out).squeeze(1)

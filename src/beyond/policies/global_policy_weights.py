@@ -1,0 +1,58 @@
+"""Weights of the global policy on disk: ``{"format", "model_config", "state_dict" (float16),
+"card"}``, loaded strictly: another format (e.g. a planner's weights), another architecture, the
+other decoding, another crop or any mismatched tensor is an error naming it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from beyond.checkpoint import atomic_torch_save, half_state, load_state_strict, read_torch_file
+from beyond.policies.global_policy import DECODINGS, GlobalPolicyConfig, GlobalPolicyNet
+
+GLOBAL_POLICY_FORMAT = "beyond-global-policy-weights-v1"
+_WEIGHTS = Path(__file__).resolve().parent / "weights"
+SHIPPED_POLICY = {"cartesian": _WEIGHTS / "beyond_policy_cartesian.pt", "polar": _WEIGHTS / "beyond_policy_polar.pt"}
+
+
+def save_global_policy(model: GlobalPolicyNet, path: str | Path, card: dict | None = None) -> None:
+    atomic_torch_save({"format": GLOBAL_POLICY_FORMAT, "model_config": model.config.to_dict(),
+                       "state_dict": half_state(model), "card": card or {}}, path)
+
+
+def load_global_policy(path: str | Path | None, decoding: str | None = None,
+                       crop: int | None = None) -> tuple[GlobalPolicyNet, dict]:
+    """The policy in a weights file, in eval mode, and its card. ``path`` None: the shipped file
+    of ``decoding``. ``decoding`` / ``crop``, when given, must be the checkpoint's."""
+    if decoding is not None and decoding not in DECODINGS:
+        raise ValueError(f"decoding must be one of {DECODINGS}, got {decoding!r}")
+    if path is None:
+        if decoding is None:
+            raise ValueError("load_global_policy(None) loads the shipped weights: name their decoding")
+        path = SHIPPED_POLICY[decoding]
+    path = Path(path)
+    for d, shipped in SHIPPED_POLICY.items():
+        if path.resolve() == shipped and not path.is_file():
+            raise FileNotFoundError(f"the shipped {d} global policy {path} does not exist: train it with "
+                                    f"`beyond train-policy --decoding {d}`")
+    obj = read_torch_file(path, "global-policy weights")
+    if obj.get("format") != GLOBAL_POLICY_FORMAT:
+        raise ValueError(f"{path}: format {obj.get('format')!r}, expected {GLOBAL_POLICY_FORMAT!r} "
+                         "(not a global policy's weights)")
+    config_dict = obj.get("model_config")
+    expected = set(GlobalPolicyConfig().to_dict())
+    if not isinstance(config_dict, dict) or set(config_dict) != expected:
+        got = sorted(config_dict) if isinstance(config_dict, dict) else type(config_dict).__name__
+        raise ValueError(f"{path}: global policy config has keys {got}, expected {sorted(expected)} "
+                         "(a checkpoint of another architecture)")
+    try:
+        config = GlobalPolicyConfig.from_dict(config_dict)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{path}: invalid global policy config: {e}") from None
+    if decoding is not None and config.decoding != decoding:
+        raise ValueError(f"{path}: a checkpoint of the {config.decoding!r} decoding, expected the {decoding!r} "
+                         "decoding (their goals mean different things)")
+    if crop is not None and config.crop != crop:
+        raise ValueError(f"{path}: trained on a {config.crop}-cell crop, expected crop {crop} (MapConfig.crop)")
+    model = GlobalPolicyNet(config)
+    load_state_strict(model, obj.get("state_dict"), str(path))
+    return model.eval(), dict(obj.get("card") or {})

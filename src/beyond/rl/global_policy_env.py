@@ -1,0 +1,181 @@
+"""The global policy's training environment: one RL step is one global decision.
+
+``GlobalPolicyEnv`` runs a BEyond agent without a policy (``BeyondAgent(policy=None)``) in an
+``ObjectNavEnv``. ``step(action)`` takes the policy's pre-sigmoid Gaussian sample u (2,), hands
+y = sigmoid(u) to the agent as its goal, and steps the simulator with the agent's actions (stop
+rule, recoveries, A*, local planner) until the agent wants its next decision (``decision_interval``
+steps, or the goal reached) or the episode ends. While a mapped target has taken over
+(``target_handover``) no decision is asked for: those steps belong to the decision that led there.
+The initial look around (no goal in use) runs inside ``reset``.
+
+The reward of an RL step is the sum over its simulator steps of the paper's reward
+(``paper_reward``): -1e-4 per step; +1e-3 on each step on which the local planner's action is the
+greedy oracle's; + the decrease of the geodesic distance to the nearest goal view point; +2.5 on
+success. The oracle's action and the geodesic distance are ground truth: they feed only the
+reward, never the observation (the map crop, the target, the compass).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from beyond.sim.categories import NUM_CATEGORIES
+
+
+@dataclass(frozen=True)
+class PaperReward:
+    """The paper's reward per simulator step (SPEC.md section 5)."""
+
+    slack: float = -1e-4
+    agreement: float = 1e-3  # the local planner's action equals the greedy oracle's
+    success: float = 2.5
+
+
+def paper_reward(prev_distance: float, distance: float, success: bool, planner_agrees: bool,
+                 config: PaperReward = PaperReward()) -> float:
+    """One simulator step's reward: slack + agreement * [planner agrees with the oracle]
+    + (prev_distance - distance) + success * [success]."""
+    return (config.slack + config.agreement * float(bool(planner_agrees)) + (float(prev_distance) - float(distance))
+            + config.success * float(bool(success)))
+
+
+def sigmoid(u) -> np.ndarray:
+    u = np.asarray(u, dtype=np.float64).reshape(-1)
+    return 1.0 / (1.0 + np.exp(-u))
+
+
+class GlobalPolicyEnv(gym.Env):
+    """``agent_factory()`` builds the ``BeyondAgent`` (policy None) once; ``env_config`` is the
+    simulator's (the ground-truth ``semantic_category`` sensor is switched on when the agent's
+    perception needs it). ``info`` of a step adds ``sim_steps``, ``planner_agreements`` and the
+    reward's terms (``reward_slack``, ``reward_agreement``, ``reward_progress``, ``reward_success``)."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, env_config, dataset, agent_factory, shuffle: bool = True,
+                 reward: PaperReward = PaperReward()):
+        from beyond.sim.env import ObjectNavEnv
+
+        self.agent = agent_factory()
+        if self.agent.policy is not None:
+            raise ValueError("the training environment makes the decisions: build the agent with policy=None")
+        needs = set(self.agent.required_sensors)
+        sensor = replace(env_config.sensor, **{k: True for k in needs if hasattr(env_config.sensor, k)})
+        self.env = ObjectNavEnv(replace(env_config, sensor=sensor), dataset=dataset, shuffle=shuffle)
+        self.reward_config = reward
+        pc = self.agent._policy_config()
+        k = pc.crop // pc.pool
+        from beyond.policies.global_policy import INPUT_CHANNELS
+
+        self.observation_space = spaces.Dict({
+            "map": spaces.Box(0, 1, (INPUT_CHANNELS, k, k), np.uint8),
+            "objectgoal": spaces.Box(0, NUM_CATEGORIES - 1, (1,), np.int64),
+            "compass": spaces.Box(-np.pi, np.pi, (1,), np.float32),
+        })
+        self.action_space = spaces.Box(-np.inf, np.inf, (2,), np.float32)
+        self._step = None
+        self._episode_return = 0.0
+
+    @property
+    def task(self):
+        return self.env.task
+
+    def _observation(self) -> dict:
+        return self.agent.policy_observation(self._step.target)
+
+    def _begin_episode(self, seed, options) -> tuple[dict, dict] | None:
+        """Resets the simulator and the agent and runs the look around; None if the episode ended
+        in it (the stop rule fired at the start)."""
+        obs, info = self.env.reset(seed=seed, options=options)
+        return self._look_around(obs, info)
+
+    def _look_around(self, obs, info):
+        self._start_state = self.env.get_state()
+        self._actions: list[list[float]] = []
+        self.agent.reset()
+        self._step = self.agent.perceive(obs)
+        while self.agent.in_look_around():
+            action = self.agent.act_perceived(self._step)["action"]
+            obs, _, term, trunc, info = self.env.step(action)
+            if term or trunc:
+                return None
+            self._step = self.agent.perceive(obs)
+        return self._observation(), info
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        while True:
+            began = self._begin_episode(seed, options)
+            if began is not None:
+                self._episode_return = 0.0
+                return began
+            if options:
+                raise ValueError(f"episode {options}: it ended during the initial look around")
+            seed = None  # the next episode of the order
+
+    def step(self, action):
+        from beyond.sim.oracle_rollout import oracle_for
+
+        if self._step is None:
+            raise RuntimeError("call reset() before step()")
+        u = np.asarray(action, dtype=np.float64).reshape(-1)
+        if u.shape != (2,) or not np.all(np.isfinite(u)):
+            raise ValueError(f"the action must be 2 finite numbers (the pre-sigmoid Gaussian sample), got {action!r}")
+        self._actions.append(u.tolist())
+        self.agent.set_goal(sigmoid(u))
+        task, cfg = self.env.task, self.reward_config
+        oracle = oracle_for(task)
+        terms = {"reward_slack": 0.0, "reward_agreement": 0.0, "reward_progress": 0.0, "reward_success": 0.0}
+        reward, sim_steps, agreements = 0.0, 0, 0
+        prev_d = task.distance_to_goal()
+        while True:
+            s = task.agent_state
+            oracle_action = oracle.act(s.position[0], s.position[2], s.yaw)
+            act = self.agent.act_perceived(self._step)["action"]
+            agrees = self.agent.last_behaviour == "navigate" and act == oracle_action
+            obs, _, term, trunc, info = self.env.step(act)
+            d = float(info["distance_to_goal"])
+            success = bool(info["success"])
+            reward += paper_reward(prev_d, d, success, agrees, cfg)
+            terms["reward_slack"] += cfg.slack
+            terms["reward_agreement"] += cfg.agreement * agrees
+            terms["reward_progress"] += prev_d - d
+            terms["reward_success"] += cfg.success * success
+            prev_d = d
+            sim_steps += 1
+            agreements += int(agrees)
+            if term or trunc:
+                break
+            self._step = self.agent.perceive(obs)
+            if self.agent.wants_decision and not self.agent.handing_over:
+                break
+        self._episode_return += reward
+        info = dict(info, sim_steps=sim_steps, planner_agreements=agreements, decisions=self.agent.decisions, **terms)
+        return self._observation(), float(reward), bool(term), bool(trunc), info
+
+    # ---- exact resume -----------------------------------------------------------------------------
+    def get_state(self) -> dict:
+        """The simulator's state at the start of the current episode and the decisions taken in it
+        since: ``set_state`` replays them (the simulator and the agent are deterministic), which
+        restores the agent's map and memory exactly without serialising them."""
+        if self._step is None:
+            raise RuntimeError("get_state() before the first reset()")
+        return {"start": self._start_state, "actions": [list(a) for a in self._actions],
+                "episode_return": self._episode_return}
+
+    def set_state(self, state: dict) -> dict:
+        """Restores ``get_state``'s state; returns the policy's observation."""
+        obs = self.env.set_state(state["start"])
+        if self._look_around(obs, {}) is None:
+            raise ValueError("the saved episode ends during its initial look around: not a state get_state() gives")
+        for a in state["actions"]:
+            _, _, term, trunc, _ = self.step(np.asarray(a, dtype=np.float64))
+            if term or trunc:
+                raise ValueError("replaying the saved decisions ended the episode early: the state does not "
+                                 "belong to this dataset or config")
+        self._episode_return = float(state["episode_return"])
+        return self._observation()

@@ -1,0 +1,227 @@
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+from torch.distributions import Normal, SigmoidTransform, TransformedDistribution
+
+from beyond.mapping.semantic_map import OCCUPIED, MapConfig, SemanticMap, category_channel
+from beyond.policies.global_policy import (
+    EXPLORED_CHANNEL, INPUT_CHANNELS, TARGET_CHANNEL, GlobalPolicyConfig, GlobalPolicyNet, gaussian_entropy,
+    gaussian_log_prob, policy_input, sigmoid_gaussian_log_prob,
+)
+from beyond.policies.global_policy_weights import (
+    GLOBAL_POLICY_FORMAT, SHIPPED_POLICY, load_global_policy, save_global_policy,
+)
+from beyond.policies.planner_net import PlannerNet, PlannerNetConfig
+from beyond.policies.planner_weights import save_planner
+
+SMALL = GlobalPolicyConfig(crop=32, pool=4, conv_widths=(8, 8, 8), features=16, target_embedding=4, hidden_size=16)
+SMALL_MAP = MapConfig(size=64, crop=32, edge_margin=16)
+
+
+def _obs(b, config=SMALL, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    side = config.input_side
+    return {"map": (torch.rand(b, INPUT_CHANNELS, side, side, generator=g) < 0.3).to(torch.uint8),
+            "objectgoal": torch.randint(0, 21, (b,), generator=g),
+            "compass": (torch.rand(b, generator=g) * 2 - 1) * math.pi}
+
+
+# ---- distributions -------------------------------------------------------------------------
+def test_gaussian_log_prob_and_entropy_by_hand():
+    lp = gaussian_log_prob(torch.tensor([1.0, 0.0]), torch.zeros(2), torch.tensor([0.0, math.log(2.0)]))
+    assert lp.item() == pytest.approx(-0.5 - math.log(2.0) - math.log(2 * math.pi), abs=1e-6)
+    log_std = torch.tensor([-0.3, 0.7])
+    ref = Normal(torch.zeros(2), log_std.exp()).entropy().sum()
+    assert gaussian_entropy(log_std).item() == pytest.approx(ref.item(), abs=1e-6)
+
+
+def test_sigmoid_gaussian_density_integrates_to_one_and_matches_torch():
+    mean, log_std = torch.tensor([0.3, -0.5], dtype=torch.float64), torch.tensor([-0.2, 0.1], dtype=torch.float64)
+    n = 400
+    c = (torch.arange(n, dtype=torch.float64) + 0.5) / n  # midpoint rule on [0, 1]^2
+    y = torch.stack(torch.meshgrid(c, c, indexing="ij"), dim=-1).reshape(-1, 2)
+    density = sigmoid_gaussian_log_prob(y, mean, log_std).exp()
+    assert density.sum().item() / n**2 == pytest.approx(1.0, abs=2e-3)
+    ref = TransformedDistribution(Normal(mean, log_std.exp()), [SigmoidTransform()]).log_prob(y).sum(-1)
+    torch.testing.assert_close(sigmoid_gaussian_log_prob(y, mean, log_std), ref, atol=1e-8, rtol=1e-8)
+
+
+def test_ppo_ratio_is_the_same_in_u_and_in_y():
+    g = torch.Generator().manual_seed(3)
+    u = torch.randn(50, 2, generator=g) * 2
+    y = torch.sigmoid(u).double()
+    old = (torch.randn(50, 2, generator=g), torch.tensor([0.2, -0.4]))
+    new = (old[0] + 0.3 * torch.randn(50, 2, generator=g), torch.tensor([0.1, -0.2]))
+    ratio_u = gaussian_log_prob(u, *new) - gaussian_log_prob(u, *old)
+    new64, old64 = [t.double() for t in new], [t.double() for t in old]
+    ratio_y = sigmoid_gaussian_log_prob(y, *new64) - sigmoid_gaussian_log_prob(y, *old64)
+    assert ratio_u.abs().max() > 0.1  # the parameters really changed
+    torch.testing.assert_close(ratio_u.double(), ratio_y, atol=1e-4, rtol=1e-4)
+
+
+# ---- network ---------------------------------------------------------------------------------
+def test_evaluate_actions_replays_the_step_by_step_rollout_and_trains_everything():
+    torch.manual_seed(0)
+    net = GlobalPolicyNet(SMALL)
+    T, n = 3, 2
+    obs = [_obs(n, seed=t) for t in range(T)]
+    masks = torch.ones(T, n)
+    masks[1, 0] = 0.0  # env 0 starts a new episode at step 1
+    h0 = torch.randn(n, SMALL.hidden_size)
+    h, logps, values, actions = h0, [], [], []
+    g = torch.Generator().manual_seed(5)
+    for t in range(T):
+        mean, v, _ = net(obs[t], h, masks[t])
+        a, lp, v2, h = net.sample(obs[t], h, masks[t], generator=g)
+        torch.testing.assert_close(v, v2)
+        assert torch.allclose(lp, gaussian_log_prob(a, mean, net.log_std))
+        logps.append(lp)
+        values.append(v)
+        actions.append(a)
+    flat = {k: torch.cat([o[k] for o in obs]) for k in obs[0]}
+    lp, ent, val = net.evaluate_actions(flat, h0, masks, torch.cat(actions))
+    assert lp.shape == ent.shape == val.shape == (T * n,)
+    torch.testing.assert_close(lp, torch.cat(logps).detach(), atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(val, torch.cat(values).detach(), atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(ent, gaussian_entropy(net.log_std).expand(T * n))
+    # without the mask the replay differs: the reset is really applied
+    _, _, val2 = net.evaluate_actions(flat, h0, torch.ones(T, n), torch.cat(actions))
+    assert not torch.allclose(val2[n:n + 1], val[n:n + 1], atol=1e-6)
+    (-lp.mean() - 0.01 * ent.mean() + val.pow(2).mean()).backward()
+    for name in ("log_std", "cnn.0.weight", "target.weight", "gru.weight_hh_l0", "actor.weight", "critic.weight"):
+        grad = dict(net.named_parameters())[name].grad
+        assert grad is not None and grad.abs().sum() > 0, name
+
+
+def test_mlp_core_keeps_the_interface_with_a_zero_hidden_state():
+    torch.manual_seed(0)
+    net = GlobalPolicyNet(replace(SMALL, recurrent=False))
+    obs, h = _obs(2), net.initial_hidden(2)
+    mean, value, h1 = net(obs, h, torch.ones(2))
+    assert mean.shape == (2, 2) and value.shape == (2,) and h1.shape == h.shape and not h1.any()
+    flat = {k: torch.cat([v, v]) for k, v in obs.items()}
+    _, _, val = net.evaluate_actions(flat, h, torch.ones(2, 2), torch.zeros(4, 2))
+    torch.testing.assert_close(val, torch.cat([value, value]).detach())
+
+
+def test_sampling_is_seeded_and_deterministic_sampling_gives_the_mean():
+    torch.manual_seed(0)
+    net = GlobalPolicyNet(SMALL).eval()
+    obs, h, m = _obs(4), net.initial_hidden(4), torch.ones(4)
+    a1 = net.sample(obs, h, m, generator=torch.Generator().manual_seed(7))[0]
+    a2 = net.sample(obs, h, m, generator=torch.Generator().manual_seed(7))[0]
+    a3 = net.sample(obs, h, m, generator=torch.Generator().manual_seed(8))[0]
+    assert torch.equal(a1, a2) and not torch.equal(a1, a3)
+    mean = net(obs, h, m)[0]
+    a, lp, _, _ = net.sample(obs, h, m, deterministic=True)
+    assert torch.equal(a, mean)
+    torch.testing.assert_close(lp, torch.full((4,), -math.log(2 * math.pi)))  # log_std 0 at the mean
+    goal = net.goal(a)
+    assert ((goal > 0) & (goal < 1)).all() and goal.shape == (4, 2)
+    with torch.no_grad():
+        net.actor.weight[0, 0] = float("nan")
+    with pytest.raises(FloatingPointError, match="non-finite"):
+        net.sample(obs, h, m)
+
+
+def test_config_validation_and_input_shape_check():
+    with pytest.raises(ValueError, match="decoding"):
+        GlobalPolicyConfig(decoding="spherical")
+    with pytest.raises(ValueError, match="divisible"):
+        GlobalPolicyConfig(crop=30, pool=4)
+    assert GlobalPolicyConfig.from_dict(SMALL.to_dict()) == SMALL
+    net = GlobalPolicyNet(SMALL)
+    bad = dict(_obs(1), map=torch.zeros(1, INPUT_CHANNELS, 16, 16, dtype=torch.uint8))
+    with pytest.raises(ValueError, match="obs\\['map'\\]"):
+        net(bad, net.initial_hidden(1), torch.ones(1))
+
+
+# ---- input -----------------------------------------------------------------------------------
+def test_policy_input_pools_the_crop_adds_explored_and_the_target_plane():
+    smap = SemanticMap(SMALL_MAP)  # agent at cell (32, 32): the crop is rows / cols 16..47
+    smap.grid[OCCUPIED, 16, 16] = 1  # crop (0, 0) -> pooled (0, 0)
+    smap.grid[OCCUPIED, 19, 23] = 1  # crop (3, 7) -> pooled (0, 1)
+    smap.grid[OCCUPIED, 15, 16] = 1  # outside the crop
+    smap.grid[category_channel(5), 40, 33] = 1  # crop (24, 17) -> pooled (6, 4)
+    smap.explored[44:48, 20:24] = 1  # crop rows 28..31, cols 4..7 -> pooled (7, 1)
+    x = policy_input(smap, 5, SMALL)
+    assert x.dtype == np.uint8 and x.shape == (INPUT_CHANNELS, 8, 8)
+    assert set(zip(*np.nonzero(x[OCCUPIED]))) == {(0, 0), (0, 1)}
+    assert set(zip(*np.nonzero(x[EXPLORED_CHANNEL]))) == {(7, 1)}
+    assert set(zip(*np.nonzero(x[TARGET_CHANNEL]))) == {(6, 4)}
+    np.testing.assert_array_equal(x[TARGET_CHANNEL], x[category_channel(5)])
+    assert x.sum() == 2 + 1 + 2 and x.max() == 1  # nothing else, values 0/1
+    assert not policy_input(smap, 6, SMALL)[TARGET_CHANNEL].any()  # another target: its own (empty) channel
+    # a window of several marked cells (nonzero values) still pools to 1
+    smap.grid[0, 16:20, 16:20] = 3
+    assert policy_input(smap, 5, SMALL)[0, 0, 0] == 1
+    with pytest.raises(ValueError, match="crop"):
+        policy_input(smap, 5, GlobalPolicyConfig(crop=64))
+
+
+def test_policy_input_zero_pads_off_the_map_and_matches_a_reference_pool():
+    smap = SemanticMap(SMALL_MAP)
+    smap.grid[...] = 1
+    smap.explored[...] = 1
+    smap.pose = (28 * SMALL_MAP.resolution, 0.0, 0.0)  # agent at row 4: crop rows 0..11 are off the map
+    assert smap.agent_cell() == (4, 32)
+    x = policy_input(smap, 0, SMALL)
+    assert not x[:, :3].any() and x[:, 3:].all()
+    rng = np.random.default_rng(1)
+    smap.grid[...] = rng.random(smap.grid.shape) < 0.05
+    for pool in (2, 4, 8, 16, 1):  # the packed-integer path (2, 4, 8) and the generic one
+        cfg = GlobalPolicyConfig(crop=32, pool=pool)
+        crop = smap.crop()
+        ref = crop.reshape(25, 32 // pool, pool, 32 // pool, pool).max(axis=(2, 4))
+        np.testing.assert_array_equal(policy_input(smap, 0, cfg)[:25], ref)
+
+
+# ---- weights ---------------------------------------------------------------------------------
+def test_weights_round_trip_and_strict_loading(tmp_path):
+    torch.manual_seed(1)
+    net = GlobalPolicyNet(SMALL).eval()
+    with torch.no_grad():
+        net.log_std.fill_(-0.5)
+    save_global_policy(net, tmp_path / "g.pt", card={"spl": 0.1})
+    loaded, card = load_global_policy(tmp_path / "g.pt", decoding="cartesian", crop=32)
+    assert card == {"spl": 0.1} and loaded.config == SMALL and not loaded.training
+    o, h, m = _obs(2), net.initial_hidden(2), torch.ones(2)
+    for a, b in zip(net(o, h, m), loaded(o, h, m)):
+        torch.testing.assert_close(a, b, atol=2e-2, rtol=0)  # float16 weights
+    torch.testing.assert_close(loaded.log_std, net.log_std)
+    obj = torch.load(tmp_path / "g.pt", weights_only=True)
+    assert obj["format"] == GLOBAL_POLICY_FORMAT
+
+    with pytest.raises(ValueError, match="'cartesian' decoding.*'polar'"):
+        load_global_policy(tmp_path / "g.pt", decoding="polar")
+    with pytest.raises(ValueError, match="32-cell crop, expected crop 256"):
+        load_global_policy(tmp_path / "g.pt", crop=256)
+    save_planner(PlannerNet(PlannerNetConfig(conv_widths=(4, 4, 4), visual_features=4, goal_features=4,
+                                             action_embedding=4, hidden_size=4)), tmp_path / "planner.pt")
+    with pytest.raises(ValueError, match="format 'beyond-planner-weights-v1'"):
+        load_global_policy(tmp_path / "planner.pt")
+
+    def broken(name, **changes):
+        torch.save(dict(obj, **changes), tmp_path / name)
+        return tmp_path / name
+
+    with pytest.raises(ValueError, match="config has keys.*another architecture"):
+        load_global_policy(broken("keys.pt", model_config={**obj["model_config"], "dropout": 0.1}))
+    sd = dict(obj["state_dict"])
+    sd["actor.w"] = sd.pop("actor.weight")
+    with pytest.raises(ValueError, match="missing \\['actor.weight'\\], unexpected \\['actor.w'\\]"):
+        load_global_policy(broken("renamed.pt", state_dict=sd))
+    with pytest.raises(ValueError, match="critic.weight has shape"):
+        load_global_policy(broken("shape.pt", state_dict={**obj["state_dict"], "critic.weight": torch.zeros(1, 3)}))
+
+
+def test_missing_shipped_weights_say_how_to_train_them():
+    path = SHIPPED_POLICY["polar"]
+    if path.is_file():
+        pytest.skip("the shipped polar policy exists")
+    with pytest.raises(FileNotFoundError, match="beyond train-policy --decoding polar") as e:
+        load_global_policy(None, decoding="polar")
+    assert str(path) in str(e.value)
