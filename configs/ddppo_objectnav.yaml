@@ -1,14 +1,14 @@
 # beyond train-ddppo: the end-to-end RGB-D DD-PPO ObjectNav baseline (no map, no planner).
 # Every key can be overridden on the command line: --set train.total_frames=500000
 train:
-  total_frames: 2000000      # summed over the ranks
+  total_frames: 3500000      # summed over the ranks (about 2 hours on 2 cores)
   num_envs: 8                # per rank
   rollout_steps: 64
   sync_frac: 0.6             # DD-PPO straggler pre-emption
   width: 80                  # training frames (the network's input size; the agent's 640x480 are pooled to it)
   height: 60
-  train_scenes: 200
-  episodes_per_scene: 20
+  train_scenes: 56           # as many as the challenge's MP3D train split; they stay cached
+  episodes_per_scene: 80
   val_first_scene: 0         # checkpoint selection on val scenes 0-9; headline figures on val 20+
   val_scenes: 10
   val_episodes: 30

@@ -32,4 +32,4 @@ env:
 # or --set agent.local_planner=learned override them.
 agent:
   perception: gt             # gt: the simulator's labels; learned: the shipped segmentation network
-  local_planner: greedy      # greedy: turn-then-step controller; learned: the shipped DD-PPO planner
+  local_planner: default     # default: each agent's own (frontier greedy, beyond learned); greedy; learned

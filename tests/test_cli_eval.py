@@ -109,7 +109,7 @@ def test_eval_shards_and_video(dataset_file, tmp_path, capsys):
 
 
 @pytest.mark.parametrize("extra,message", [
-    (["--agent", "walker"], "unknown agent 'walker'; expected one of random, oracle, frontier, ddppo"),
+    (["--agent", "walker"], "unknown agent 'walker'; expected one of random, oracle, frontier, ddppo, beyond, beyond-polar"),
     (["--agent", "oracle", "--shard", "2/2"], "shard"),
     (["--agent", "oracle", "--agent", "oracle"], "twice"),
     (["--agent", "oracle", "--workers", "0"], "workers"),
@@ -196,7 +196,7 @@ def test_agent_parts_come_from_the_config_and_the_flags_override_them(tmp_path, 
     def parts(*argv):
         return _agent_parts(build_parser().parse_args(["eval", "--agent", "frontier", *argv]))
 
-    assert (parts().perception, parts().local_planner) == ("gt", "greedy")  # configs/objectnav.yaml
+    assert (parts().perception, parts().local_planner) == ("gt", "default")  # configs/objectnav.yaml
     p = parts("--set", "agent.local_planner=learned", "--set", "sensor.width=64")
     assert p.local_planner == "learned" and p.perception == "gt"
     assert parts("--set", "agent.local_planner=learned", "--local-planner", "greedy").local_planner == "greedy"
@@ -205,4 +205,4 @@ def test_agent_parts_come_from_the_config_and_the_flags_override_them(tmp_path, 
     assert parts("--config", str(cfg)).perception == "learned"
     code, _, err = run(capsys, "eval", "--agent", "frontier", "--episodes", "1", "--out", tmp_path,
                        "--set", "agent.local_planner=fast", "--quiet")
-    assert code == 2 and "agent.local_planner must be one of greedy, learned, got 'fast'" in err
+    assert code == 2 and "agent.local_planner must be one of default, greedy, learned, got 'fast'" in err

@@ -337,6 +337,7 @@ DEFAULT_PLANNER_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "plan
 
 
 DEFAULT_DDPPO_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "ddppo_objectnav.yaml"
+DEFAULT_POLICY_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "policy.yaml"
 
 
 def _launch_ranks(args, what: str) -> int:
@@ -383,6 +384,17 @@ def cmd_train_ddppo(args) -> int:
     from beyond.rl.train_ddppo import DDPPOTrainConfig, train_ddppo
 
     return _train_navigator(args, "train-ddppo", DDPPOTrainConfig, DEFAULT_DDPPO_CONFIG, train_ddppo)
+
+
+def cmd_train_policy(args) -> int:
+    from beyond.rl.train_policy import PolicyTrainConfig, train_policy
+
+    if args.decoding is not None:
+        args.set = [*(args.set or []), f"train.decoding={args.decoding}"]
+    if args.out is None:
+        path = args.config if args.config else (DEFAULT_POLICY_CONFIG if DEFAULT_POLICY_CONFIG.is_file() else None)
+        args.out = f"runs/policy_{load_config(PolicyTrainConfig, path, args.set).decoding}"
+    return _train_navigator(args, "train-policy", PolicyTrainConfig, DEFAULT_POLICY_CONFIG, train_policy)
 
 
 def cmd_eval_planner(args) -> int:
@@ -540,13 +552,19 @@ def build_parser() -> argparse.ArgumentParser:
             ("train-planner", "the local planner (PointNav on RGB-D) with DD-PPO", "planner.yaml", "runs/planner",
              cmd_train_planner),
             ("train-ddppo", "the end-to-end RGB-D DD-PPO ObjectNav baseline", "ddppo_objectnav.yaml", "runs/ddppo",
-             cmd_train_ddppo)):
+             cmd_train_ddppo),
+            ("train-policy", "the BEyond global policy with PPO on the paper's reward", "policy.yaml",
+             None, cmd_train_policy)):
         s = sub.add_parser(name, help=f"train {what} (resumable)")
         s.add_argument("--config", help=f"YAML config (default: configs/{config})")
         s.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config value (repeatable)")
         s.add_argument("--nproc", type=int, default=1, help="DD-PPO ranks on this machine (launches torchrun; default 1)")
         s.add_argument("--device", default="cpu", help="cpu or cuda (NCCL across ranks on CUDA, gloo on CPU)")
-        s.add_argument("--out", default=out, help=f"run directory (a rerun resumes it; default {out})")
+        s.add_argument("--out", default=out, help=f"run directory (a rerun resumes it; default "
+                                                  f"{out or 'runs/policy_<decoding>'})")
+        if name == "train-policy":
+            s.add_argument("--decoding", choices=["cartesian", "polar"],
+                           help="the policy's output: a cell of the crop, or (rho, phi) (default: the config's)")
         s.add_argument("--stop-after", type=int, dest="stop_after", help="stop after N updates (checkpointed)")
         s.add_argument("--quiet", action="store_true")
         s.set_defaults(func=func)
@@ -583,15 +601,17 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("eval", help="evaluate agents on episodes (resumable, parallel): success, SPL, SoftSPL, DTG")
     s.add_argument("--agent", action="append", required=True,
-                   help="agent to evaluate: random, oracle, frontier or ddppo (repeatable; all on the same episodes)")
+                   help="agent to evaluate: random, oracle, frontier, ddppo, beyond or beyond-polar (repeatable; "
+                        "all on the same episodes)")
     s.add_argument("--perception", choices=["gt", "learned"],
                    help="segmentation of the agents that map categories: the simulator's ground truth (gt) or the "
                         "shipped network (learned); results go to <agent>+learned.jsonl (default: the config's "
                         "agent.perception, gt)")
     s.add_argument("--local-planner", choices=["greedy", "learned"], dest="local_planner",
                    help="local controller of the agents that plan on a map: the greedy turn-then-step controller "
-                        "or the shipped learned planner; results go to <agent>[+learned]+planner.jsonl (default: "
-                        "the config's agent.local_planner, greedy)")
+                        "or the shipped learned planner (default: the config's agent.local_planner, 'default': "
+                        "greedy for frontier, learned for beyond); a non-default one is named in the results, "
+                        "frontier+planner.jsonl, beyond+greedy.jsonl")
     s.add_argument("--split", choices=["train", "val", "test"],
                    help="split of the generated episodes (default: the config's); with --dataset, a check")
     s.add_argument("--episodes", type=int, help="only the first N episodes")

@@ -112,6 +112,7 @@ class BeyondAgent(ModularAgent):
                 raise ValueError(f"a {pc.decoding} policy cannot drive a {beyond.decoding} agent")
             if pc.crop != map_config.crop:
                 raise ValueError(f"the policy was trained on {pc.crop}-cell crops, the map gives {map_config.crop}")
+        self.name = "beyond" if beyond.decoding == "cartesian" else "beyond-polar"
         super().__init__(perception or GroundTruthPerception(), PolicyGoalSelector(beyond.target_handover),
                          sensor=sensor, task=task, controller=controller, stop_config=stop_config,
                          map_config=map_config, config=config)

@@ -6,17 +6,21 @@ An explicit if/elif on purpose: every agent the tools can build is listed here, 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 from beyond.agents.base import Agent
 from beyond.sim.config import EnvConfig
 
-AGENT_NAMES = ("random", "oracle", "frontier", "ddppo")
+AGENT_NAMES = ("random", "oracle", "frontier", "ddppo", "beyond", "beyond-polar")
 PERCEPTIONS = ("gt", "learned")
 LOCAL_PLANNERS = ("greedy", "learned")
-# Agents built of the modular parts: "<name>+learned" has learned segmentation, "<name>+planner"
-# the learned local planner (both: "<name>+learned+planner").
-PERCEIVING_AGENTS = ("frontier",)
-MODIFIERS = ("learned", "planner")
+# Agents built of the modular parts, and the local planner each has unless told otherwise: the
+# frontier agent the greedy controller, the BEyond agents the learned planner (the paper's).
+PERCEIVING_AGENTS = {"frontier": "greedy", "beyond": "learned", "beyond-polar": "learned"}
+# Spec modifiers, in this order: "+learned" learned segmentation; "+planner" the learned local
+# planner for an agent whose default is greedy, "+greedy" the greedy controller for one whose
+# default is the learned planner (e.g. "frontier+learned+planner", "beyond+greedy").
+MODIFIERS = ("learned", "planner", "greedy")
 LEARNED_STOP_MIN_PIXELS = 1000  # at 640x480; chosen on the segmentation val frames (model card)
 # The learned planner's local goal, metres along the A* path (the greedy controller's is
 # ModularAgentConfig.local_goal_distance); chosen on val scenes 0-9 (docs/models/local_planner.md).
@@ -40,26 +44,53 @@ class AgentPartsConfig:
 
     SECTION = "agent"
     perception: str = "gt"  # gt: the simulator's labels; learned: the shipped segmentation network
-    local_planner: str = "greedy"  # greedy: turn-then-step controller; learned: the shipped DD-PPO planner
+    # default: each agent's own (frontier greedy, beyond learned); greedy: turn-then-step
+    # controller; learned: the shipped DD-PPO planner
+    local_planner: str = "default"
 
     def __post_init__(self):
         if self.perception not in PERCEPTIONS:
             raise ValueError(f"agent.perception must be one of {', '.join(PERCEPTIONS)}, got {self.perception!r}")
-        if self.local_planner not in LOCAL_PLANNERS:
-            raise ValueError(f"agent.local_planner must be one of {', '.join(LOCAL_PLANNERS)}, "
+        if self.local_planner not in ("default", *LOCAL_PLANNERS):
+            raise ValueError(f"agent.local_planner must be one of default, {', '.join(LOCAL_PLANNERS)}, "
                              f"got {self.local_planner!r}")
 
 
-def agent_spec(name: str, perception: str = "gt", local_planner: str = "greedy") -> str:
+def agent_spec(name: str, perception: str = "gt", local_planner: str = "default") -> str:
     """The agent spec of ``name`` with ``perception`` ("gt" or "learned") and ``local_planner``
-    ("greedy" or "learned"); agents without those parts (random, the oracle) are returned as they are."""
+    ("default": the agent's own, "greedy" or "learned"); agents without those parts (random, the
+    oracle, ddppo) are returned as they are."""
     if perception not in PERCEPTIONS:
         raise ValueError(f"unknown perception {perception!r}; expected one of {', '.join(PERCEPTIONS)}")
-    if local_planner not in LOCAL_PLANNERS:
-        raise ValueError(f"unknown local planner {local_planner!r}; expected one of {', '.join(LOCAL_PLANNERS)}")
+    if local_planner not in ("default", *LOCAL_PLANNERS):
+        raise ValueError(f"unknown local planner {local_planner!r}; expected one of default, "
+                         f"{', '.join(LOCAL_PLANNERS)}")
     if name not in PERCEIVING_AGENTS:
         return name
-    return name + ("+learned" if perception == "learned" else "") + ("+planner" if local_planner == "learned" else "")
+    spec = name + ("+learned" if perception == "learned" else "")
+    if local_planner != "default" and local_planner != PERCEIVING_AGENTS[name]:
+        spec += "+planner" if local_planner == "learned" else "+greedy"
+    return spec
+
+
+def parse_spec(spec: str) -> tuple[str, str, str]:
+    """(name, perception, local planner) of an agent spec (``agent_spec``'s inverse)."""
+    name, *mods = spec.split("+")
+    if mods:
+        swap = "planner" if PERCEIVING_AGENTS.get(name) == "greedy" else "greedy"
+        allowed = ("learned", swap)
+        if (name not in PERCEIVING_AGENTS or any(m not in allowed for m in mods) or len(set(mods)) < len(mods)
+                or mods != sorted(mods, key=MODIFIERS.index)):
+            raise ValueError(f"unknown agent {spec!r}; '+learned' (learned segmentation) and then '+planner' "
+                             f"(the learned local planner, for frontier) or '+greedy' (the greedy controller, for "
+                             f"beyond and beyond-polar) apply to {', '.join(PERCEIVING_AGENTS)}")
+    perception = "learned" if "learned" in mods else "gt"
+    planner = PERCEIVING_AGENTS.get(name, "greedy")
+    if "planner" in mods:
+        planner = "learned"
+    if "greedy" in mods:
+        planner = "greedy"
+    return name, perception, planner
 
 
 def with_perception(name: str, perception: str) -> str:
@@ -79,20 +110,59 @@ def build_perception(perception: str):
     raise ValueError(f"unknown perception {perception!r}; expected one of {', '.join(PERCEPTIONS)}")
 
 
+@lru_cache(maxsize=2)
+def cached_global_policy(decoding: str):
+    """The shipped global policy of ``decoding``, loaded once per process (agents are built per
+    episode; inference only, so they share it)."""
+    from beyond.policies.global_policy_weights import load_global_policy
+
+    return load_global_policy(None, decoding=decoding)
+
+
+def build_beyond_agent(env: EnvConfig, beyond=None, perception: str = "gt", local_planner: str = "learned",
+                       policy=None):
+    """The BEyond agent (``beyond.agents.beyond_agent``) with ``perception`` ("gt" or "learned") and
+    ``local_planner`` ("learned": the shipped planner with its 2.5 m local goal, or "greedy"), driven
+    by ``policy`` (a ``GlobalPolicyNet``), or by a training environment when None. The evaluation
+    and the training environment both build it here, so they run the same agent."""
+    from beyond.agents.beyond_agent import BeyondAgent, BeyondAgentConfig
+
+    return BeyondAgent(policy, sensor=env.sensor, task=env.task, beyond=beyond or BeyondAgentConfig(),
+                       **modular_parts(perception, local_planner))
+
+
+def modular_parts(perception: str, local_planner: str) -> dict:
+    """The constructor arguments of a modular agent (frontier, BEyond) for ``perception`` and
+    ``local_planner``: learned labels make mistakes that ground truth does not, so a stop needs a
+    larger confident target (``StopRuleConfig.min_pixels``) and the other views of the same place
+    must agree with it (the map's label votes); the learned planner follows a local goal further
+    along the path than the greedy controller."""
+    from beyond.agents.modular import ModularAgentConfig
+    from beyond.agents.stop_rule import StopRuleConfig
+
+    if local_planner not in LOCAL_PLANNERS:
+        raise ValueError(f"unknown local planner {local_planner!r}; expected one of {', '.join(LOCAL_PLANNERS)}")
+    parts = {"perception": build_perception(perception), "controller": None, "config": ModularAgentConfig()}
+    if local_planner == "learned":
+        from beyond.policies.local_planner import LearnedPlanner
+
+        parts["controller"] = LearnedPlanner()
+        parts["config"] = ModularAgentConfig(local_goal_distance=LEARNED_PLANNER_LOCAL_GOAL)
+    if perception == "learned":
+        parts["stop_config"] = StopRuleConfig(min_pixels=LEARNED_STOP_MIN_PIXELS)
+        parts["map_config"] = learned_map_config()
+    return parts
+
+
 def build_agent(name: str, seed: int = 0, env: EnvConfig = EnvConfig()) -> Agent:
     """A fresh agent called ``name``: one of ``AGENT_NAMES``, or for an agent of
-    ``PERCEIVING_AGENTS`` ``"<agent>+learned"`` (learned segmentation instead of ground-truth
-    labels), ``"<agent>+planner"`` (the learned local planner instead of the greedy controller) or
-    ``"<agent>+learned+planner"``.
+    ``PERCEIVING_AGENTS`` a spec with modifiers (``agent_spec``): ``"<agent>+learned"`` (learned
+    segmentation instead of ground-truth labels), ``"frontier+planner"`` (the learned local planner
+    instead of the greedy controller), ``"beyond+greedy"`` (the other way round), or both, as
+    ``"frontier+learned+planner"``.
     ``seed`` seeds agents that draw random numbers (the others ignore it); ``env`` is the
     environment's config: the agents' camera geometry and step sizes are its sensor's and task's."""
-    spec = name
-    name, *mods = name.split("+")
-    if mods and (name not in PERCEIVING_AGENTS or any(m not in MODIFIERS for m in mods) or len(set(mods)) < len(mods)
-                 or mods != sorted(mods, key=MODIFIERS.index)):
-        raise ValueError(f"unknown agent {spec!r}; '+learned' (learned segmentation) and then '+planner' (learned "
-                         f"local planner) apply to {', '.join(PERCEIVING_AGENTS)}")
-    perception = "learned" if "learned" in mods else "gt"
+    name, perception, local_planner = parse_spec(name)
     if not isinstance(env, EnvConfig):
         raise TypeError(f"env must be an EnvConfig, got {type(env).__name__}")
     if name == "random":
@@ -105,25 +175,14 @@ def build_agent(name: str, seed: int = 0, env: EnvConfig = EnvConfig()) -> Agent
         return OracleAgent()
     elif name == "frontier":
         from beyond.agents.frontier import FrontierAgent
-        from beyond.agents.stop_rule import StopRuleConfig
 
-        from beyond.agents.modular import ModularAgentConfig
+        return FrontierAgent(sensor=env.sensor, task=env.task, **modular_parts(perception, local_planner))
+    elif name in ("beyond", "beyond-polar"):
+        from beyond.agents.beyond_agent import BeyondAgentConfig
 
-        controller, config = None, ModularAgentConfig()
-        if "planner" in mods:
-            from beyond.policies.local_planner import LearnedPlanner
-
-            controller = LearnedPlanner()
-            config = ModularAgentConfig(local_goal_distance=LEARNED_PLANNER_LOCAL_GOAL)
-        if perception == "learned":
-            # Learned labels make mistakes that ground truth does not: a stop needs a larger
-            # confident target (StopRuleConfig.min_pixels), and the other views of the same place
-            # must agree with it (the map's label votes).
-            return FrontierAgent(perception=build_perception("learned"), sensor=env.sensor, task=env.task,
-                                 stop_config=StopRuleConfig(min_pixels=LEARNED_STOP_MIN_PIXELS),
-                                 map_config=learned_map_config(), controller=controller, config=config)
-        return FrontierAgent(perception=build_perception("gt"), sensor=env.sensor, task=env.task,
-                             controller=controller, config=config)
+        decoding = "cartesian" if name == "beyond" else "polar"
+        policy, _ = cached_global_policy(decoding)
+        return build_beyond_agent(env, BeyondAgentConfig(decoding=decoding), perception, local_planner, policy)
     elif name == "ddppo":
         from beyond.agents.ddppo_agent import DDPPOAgent
 

@@ -43,9 +43,8 @@ import torch
 from torch import nn
 
 from beyond.mapping.semantic_map import NUM_CHANNELS, category_channel
+from beyond.policies.goal_decoding import DECODINGS
 from beyond.sim.categories import NUM_CATEGORIES
-
-DECODINGS = ("cartesian", "polar")
 EXPLORED_CHANNEL = NUM_CHANNELS  # 25
 TARGET_CHANNEL = NUM_CHANNELS + 1  # 26
 INPUT_CHANNELS = NUM_CHANNELS + 2  # 27

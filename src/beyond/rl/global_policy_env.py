@@ -57,7 +57,7 @@ class GlobalPolicyEnv(gym.Env):
     metadata = {"render_modes": []}
 
     def __init__(self, env_config, dataset, agent_factory, shuffle: bool = True,
-                 reward: PaperReward = PaperReward()):
+                 reward: PaperReward = PaperReward(), scene_dir: str | None = None):
         from beyond.sim.env import ObjectNavEnv
 
         self.agent = agent_factory()
@@ -65,7 +65,8 @@ class GlobalPolicyEnv(gym.Env):
             raise ValueError("the training environment makes the decisions: build the agent with policy=None")
         needs = set(self.agent.required_sensors)
         sensor = replace(env_config.sensor, **{k: True for k in needs if hasattr(env_config.sensor, k)})
-        self.env = ObjectNavEnv(replace(env_config, sensor=sensor), dataset=dataset, shuffle=shuffle)
+        self.env = ObjectNavEnv(replace(env_config, sensor=sensor), dataset=dataset, shuffle=shuffle,
+                                scene_dir=scene_dir)
         self.reward_config = reward
         pc = self.agent._policy_config()
         k = pc.crop // pc.pool

@@ -75,7 +75,7 @@ def check_run_config(config) -> None:
         raise ValueError(f"sync_frac must be in (0, 1], got {config.sync_frac}")
     if config.ppo.minibatches > config.num_envs:
         raise ValueError(f"ppo.minibatches ({config.ppo.minibatches}) cannot exceed num_envs ({config.num_envs})")
-    if (config.height, config.width) != tuple(config.net.input_size):
+    if hasattr(config.net, "input_size") and (config.height, config.width) != tuple(config.net.input_size):
         raise ValueError(f"training frames {config.width}x{config.height} must be the network's input size "
                          f"{config.net.input_size[1]}x{config.net.input_size[0]}")
 

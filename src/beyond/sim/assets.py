@@ -34,7 +34,7 @@ def build_assets(scene: Scene, agent_radius: float = 0.18, agent_height: float =
                        obstacle_rects(compiled, agent_height=agent_height))
 
 
-@lru_cache(maxsize=16)
+@lru_cache(maxsize=64)  # ~4 MB a scene; a training process walks a few dozen scenes over and over
 def load_assets(scene_id: str, scene_dir: str | None = None, agent_radius: float = 0.18,
                 agent_height: float = 0.88) -> SceneAssets:
     """Assets of ``scene_id``: from ``scene_dir/<basename>.scene.json`` if that file exists,

@@ -155,6 +155,10 @@ class EmbodiedTask:
 
 
 class ObjectNavTask(EmbodiedTask):
+    # Goal distance fields kept (least recently used dropped first): a training env walks its
+    # scenes' (scene, category) pairs again and again; ~1 MB each.
+    FIELD_CACHE = 128
+
     def __init__(self, config: EnvConfig = EnvConfig(), scene_dir: str | None = None):
         super().__init__(config, scene_dir)
         self._field_cache: dict[tuple, object] = {}
@@ -169,9 +173,10 @@ class ObjectNavTask(EmbodiedTask):
         start = self._check_start(episode)
         key = (episode.scene_id, episode.object_category, id(goals))
         if key not in self._field_cache:
-            if len(self._field_cache) > 64:
-                self._field_cache.clear()
+            while len(self._field_cache) >= self.FIELD_CACHE:
+                self._field_cache.pop(next(iter(self._field_cache)))  # the least recently used
             self._field_cache[key] = (goals, self.assets.navgrid.distance_field(view_point_array(goals)))
+        self._field_cache[key] = self._field_cache.pop(key)  # now the most recently used
         self.goals, self.goal_field = self._field_cache[key]
         self._begin(episode, start)
         self.start_distance = self.distance_to_goal()

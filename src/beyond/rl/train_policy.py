@@ -1,0 +1,170 @@
+"""``beyond train-policy``: the BEyond global policy trained with PPO on the paper's reward.
+
+One RL step is one global decision (``beyond.rl.global_policy_env``): the policy sees the pooled
+map crop, the target and the compass, outputs a 2-D Gaussian sample squashed into [0, 1]^2, and
+the agent (ground-truth segmentation in training, the shipped local planner) walks toward the
+decoded goal for up to ``decision_interval`` simulator steps. The loop is ``beyond.rl.trainer``'s
+(the one PPO and GAE of the project); ``total_frames`` counts decisions, and the simulator steps
+they span are logged beside them (``sim_steps``). The kept weights are the best by validation
+success, then SPL, on val scenes 0-9 (SPEC.md 6.9).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, replace
+
+import torch
+
+from beyond.policies.global_policy import INPUT_CHANNELS, GlobalPolicyConfig, GlobalPolicyNet
+from beyond.policies.global_policy_weights import save_global_policy
+from beyond.rl.ppo import PPOConfig
+from beyond.rl.trainer import TrainTask, check_run_config, train
+
+
+@dataclass(frozen=True)
+class PolicyTrainConfig:
+    """Everything a run depends on (saved in its checkpoints; a resume must match it)."""
+
+    SECTION = "train"
+
+    decoding: str = "cartesian"
+    total_frames: int = 40_000  # global decisions, summed over the ranks
+    num_envs: int = 4  # per rank
+    rollout_steps: int = 32
+    sync_frac: float = 0.6
+    width: int = 160  # training frames (the map and the planner's input; the agent's 640 x 480 in evaluation)
+    height: int = 120
+    train_scenes: int = 100
+    episodes_per_scene: int = 10
+    val_first_scene: int = 0  # selection on val scenes 0..val_scenes-1; headline figures on val 20+
+    val_scenes: int = 10
+    val_episodes: int = 20
+    eval_every: int = 25  # updates
+    checkpoint_every: int = 5
+    seed: int = 0
+    bc_frames: int = 0  # no behaviour cloning: PPO from the start, as the paper
+    bc_lr: float = 1e-3
+    decision_interval: int = 10  # simulator steps per decision in training
+    target_handover: bool = True
+    local_planner: str = "learned"
+    agreement_reward: float = 1e-3  # the paper's; 0 for the ablation without it
+    ppo: PPOConfig = field(default_factory=lambda: PPOConfig(lr=2.5e-4, epochs=4, minibatches=2, entropy_coef=1e-3))
+    net: GlobalPolicyConfig = GlobalPolicyConfig()
+
+    def __post_init__(self):
+        if self.net.decoding != self.decoding:
+            object.__setattr__(self, "net", replace(self.net, decoding=self.decoding))
+        if self.local_planner not in ("learned", "greedy"):
+            raise ValueError(f"local_planner must be 'learned' or 'greedy', got {self.local_planner!r}")
+        if self.decision_interval < 1:
+            raise ValueError(f"decision_interval must be >= 1, got {self.decision_interval}")
+        if not (self.agreement_reward >= 0 and math.isfinite(self.agreement_reward)):
+            raise ValueError(f"agreement_reward must be a finite number >= 0, got {self.agreement_reward}")
+        check_run_config(self)
+
+
+def to_dict(config: PolicyTrainConfig) -> dict:
+    d = asdict(config)
+    d["net"] = config.net.to_dict()
+    return d
+
+
+def obs_spec(config: PolicyTrainConfig) -> dict:
+    k = config.net.input_side
+    return {"map": ((INPUT_CHANNELS, k, k), torch.uint8), "objectgoal": ((), torch.long),
+            "compass": ((), torch.float32)}
+
+
+def policy_obs(env_obs: dict, prev_action=None) -> dict:
+    """The network's input from a batched observation of ``GlobalPolicyEnv``s."""
+    return {"map": torch.from_numpy(env_obs["map"]), "objectgoal": torch.from_numpy(env_obs["objectgoal"]).reshape(-1),
+            "compass": torch.from_numpy(env_obs["compass"]).reshape(-1)}
+
+
+def env_config_for(config: PolicyTrainConfig):
+    from beyond.sim.config import EnvConfig, SensorConfig
+
+    return EnvConfig(sensor=SensorConfig(width=config.width, height=config.height))
+
+
+def beyond_config_for(config: PolicyTrainConfig, decision_interval: int | None = None):
+    from beyond.agents.beyond_agent import BeyondAgentConfig
+
+    return BeyondAgentConfig(decoding=config.decoding, target_handover=config.target_handover,
+                             decision_interval=decision_interval or config.decision_interval)
+
+
+def datasets_for(config: PolicyTrainConfig):
+    from beyond.sim.config import EpisodeConfig
+    from beyond.sim.episodes import generate_dataset
+
+    train_ds = generate_dataset(EpisodeConfig(split="train", num_scenes=config.train_scenes,
+                                              episodes_per_scene=config.episodes_per_scene, seed=config.seed),
+                                progress=False)
+    per_scene = math.ceil(config.val_episodes / config.val_scenes)
+    val = generate_dataset(EpisodeConfig(split="val", num_scenes=config.val_scenes, first_scene=config.val_first_scene,
+                                         episodes_per_scene=per_scene, seed=config.seed), progress=False)
+    return train_ds, val
+
+
+def make_env(config: PolicyTrainConfig, dataset, shuffle: bool = True):
+    """One ``GlobalPolicyEnv`` of the run (ground-truth segmentation, the configured planner)."""
+    from beyond.agents.factory import build_beyond_agent
+    from beyond.rl.global_policy_env import GlobalPolicyEnv, PaperReward
+
+    env_cfg = env_config_for(config)
+    return GlobalPolicyEnv(env_cfg, dataset,
+                           lambda: build_beyond_agent(env_cfg, beyond_config_for(config), "gt", config.local_planner),
+                           shuffle=shuffle, reward=PaperReward(agreement=config.agreement_reward))
+
+
+@torch.no_grad()
+def evaluate_policy(model: GlobalPolicyNet, dataset, config: PolicyTrainConfig, episodes: int | None = None,
+                    decision_interval: int | None = None) -> dict:
+    """Success, SPL, SoftSPL and distance to goal of the BEyond agent driven by ``model`` (its
+    Gaussian's mean) on the first ``episodes`` of ``dataset``, at the training resolution."""
+    from beyond.agents.factory import build_beyond_agent
+    from beyond.sim.env import ObjectNavEnv
+
+    env_cfg = env_config_for(config)
+    agent = build_beyond_agent(env_cfg, beyond_config_for(config, decision_interval), "gt", config.local_planner,
+                               policy=model.eval())
+    sensor = replace(env_cfg.sensor, semantic_category=True)
+    env = ObjectNavEnv(replace(env_cfg, sensor=sensor), dataset=dataset)
+    n = len(env.dataset.episodes) if episodes is None else min(episodes, len(env.dataset.episodes))
+    keys = ("success", "spl", "softspl", "distance_to_goal")
+    totals = dict.fromkeys(keys, 0.0)
+    for k in range(n):
+        agent.reset()
+        obs, info = env.reset(options={"episode_index": k})
+        done = False
+        while not done:
+            obs, _, term, trunc, info = env.step(agent.act(obs)["action"])
+            done = term or trunc
+        for key in keys:
+            totals[key] += float(info[key])
+    model.train()
+    return {key: v / max(n, 1) for key, v in totals.items()} | {"episodes": n}
+
+
+def policy_task(config: PolicyTrainConfig, datasets=None) -> TrainTask:
+    from beyond.sim.vector import BatchedEnv
+
+    train_ds, val = datasets if datasets is not None else datasets_for(config)
+
+    def make_envs():
+        shards = [train_ds.shard(i, config.num_envs) for i in range(config.num_envs)]
+        return BatchedEnv([lambda s=s: make_env(config, s) for s in shards], autoreset="same_step")
+
+    return TrainTask(
+        name=f"policy-{config.decoding}", config_dict=to_dict(config), make_model=lambda: GlobalPolicyNet(config.net),
+        make_envs=make_envs, policy_obs=policy_obs, obs_spec=obs_spec(config), hidden_size=config.net.hidden_size,
+        evaluate=lambda model: evaluate_policy(model, val, config, config.val_episodes),
+        save_weights=save_global_policy, action_shape=(2,), action_dtype=torch.float32)
+
+
+def train_policy(config: PolicyTrainConfig, out, device: str = "cpu", progress: bool = True,
+                 stop_after: int | None = None, datasets=None) -> dict:
+    """``beyond.rl.trainer.train`` of the global policy's task."""
+    return train(policy_task(config, datasets), config, out, device, progress, stop_after)

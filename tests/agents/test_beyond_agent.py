@@ -1,0 +1,143 @@
+"""The BEyond agent: the policy's goal drives A* (or the planner directly, polar), decisions come
+every decision_interval steps, only the stop rule sends STOP, and bad policies are named errors."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from beyond.agents.beyond_agent import BeyondAgent, BeyondAgentConfig
+from beyond.agents.factory import agent_spec, build_agent, build_beyond_agent, parse_spec
+from beyond.policies.global_policy import GlobalPolicyConfig, GlobalPolicyNet
+from beyond.sim.actions import STOP
+from beyond.sim.config import EnvConfig, SensorConfig
+from beyond.sim.env import ObjectNavEnv
+
+CFG = EnvConfig(sensor=SensorConfig(width=64, height=48, semantic_category=True))
+
+
+def run(agent, open_room, steps=60, start=(10.0, 10.0), yaw=0.0):
+    env = ObjectNavEnv(CFG, dataset=open_room(start_xz=start, yaw=yaw), scene_dir=open_room.scene_dir)
+    agent.reset()
+    obs, info = env.reset()
+    actions = []
+    for _ in range(steps):
+        a = agent.act(obs)["action"]
+        actions.append(a)
+        obs, _, term, trunc, info = env.step(a)
+        if term or trunc:
+            break
+    return actions, info
+
+
+def policy(decoding="cartesian", seed=0, goal=None):
+    """An untrained policy; with ``goal`` (pre-sigmoid), one that always outputs it."""
+    torch.manual_seed(seed)
+    net = GlobalPolicyNet(GlobalPolicyConfig(decoding=decoding)).eval()
+    if goal is not None:
+        with torch.no_grad():
+            net.actor.weight.zero_()
+            net.actor.bias.copy_(torch.tensor(goal))
+    return net
+
+
+@pytest.mark.parametrize("interval", [1, 8])
+def test_decisions_come_every_interval_and_only_the_stop_rule_stops(open_room, interval):
+    # a goal 5 m ahead-left of wherever the agent is: never reached within 8 steps
+    agent = build_beyond_agent(CFG, BeyondAgentConfig(decision_interval=interval, target_handover=False), "gt",
+                               "greedy", policy(goal=[-2.0, -2.0]))
+    actions, info = run(agent, open_room, steps=50)
+    navigating = 50 - (agent.config.initial_turns + 1)
+    assert len(actions) == 50 and STOP not in actions  # the bed is out of reach for 50 steps
+    if interval == 1:
+        assert agent.decisions >= navigating - 2  # every planning step (recoveries aside)
+    else:
+        assert 2 <= agent.decisions <= math.ceil(navigating / interval) + 3  # sooner only when a goal is reached
+    assert agent.global_goal is not None and agent.path is not None
+
+
+def test_the_cartesian_goal_is_the_decoded_cell_and_survives_a_map_shift(open_room):
+    agent = build_beyond_agent(CFG, BeyondAgentConfig(target_handover=False), "gt", "greedy", None)
+    env = ObjectNavEnv(CFG, dataset=open_room(), scene_dir=open_room.scene_dir)
+    agent.reset()
+    obs, _ = env.reset()
+    agent.perceive(obs)
+    agent.set_goal([0.25, 0.75])
+    r, c = agent.map.agent_cell()
+    expected = agent.map.cell_to_episodic(r - 128 + round(0.25 * 255), c - 128 + round(0.75 * 255))
+    assert agent.goal_selector.goal_point == pytest.approx(expected)
+    before = agent.map.episodic_to_cell(*agent.goal_selector.goal_point)
+    agent.map._shift(7, -5)
+    after = agent.map.episodic_to_cell(*agent.goal_selector.goal_point)
+    assert after == (before[0] + 7, before[1] - 5)  # an episodic point moves with the map's contents
+
+
+def test_polar_goal_goes_to_the_planner_relative_to_the_heading_at_the_decision(open_room):
+    seen = []
+
+    class Recorder:
+        def reset(self):
+            pass
+
+        def act(self, pointgoal, observations=None):
+            seen.append(np.array(pointgoal))
+            return 1  # forward
+
+    agent = BeyondAgent(None, sensor=CFG.sensor, task=CFG.task, controller=Recorder(),
+                        beyond=BeyondAgentConfig(decoding="polar", target_handover=False, decision_interval=100))
+    env = ObjectNavEnv(CFG, dataset=open_room(), scene_dir=open_room.scene_dir)
+    agent.reset()
+    obs, _ = env.reset()
+    for _ in range(agent.config.initial_turns):  # the look around: 12 turns of 30 degrees, back to the start heading
+        obs, *_ = env.step(agent.act(obs)["action"])
+    step = agent.perceive(obs)
+    agent.set_goal([0.5, 0.75])  # 3.2 m, 90 degrees to the left
+    agent.act_perceived(step)
+    assert seen[-1][0] == pytest.approx(3.2, abs=1e-4) and seen[-1][1] == pytest.approx(math.pi / 2, abs=1e-4)
+    assert agent.path is None  # no A*: the paper hands the polar goal to the planner
+
+
+def test_nan_in_the_policy_is_an_error_naming_the_step(open_room):
+    net = policy()
+    with torch.no_grad():
+        for p in net.parameters():
+            p.fill_(float("nan"))
+    agent = build_beyond_agent(CFG, BeyondAgentConfig(target_handover=False), "gt", "greedy", net)
+    with pytest.raises(FloatingPointError, match=r"global policy at step 13 \(decision 1\): .*non-finite"):
+        run(agent, open_room, steps=20)
+
+
+def test_a_policy_of_the_other_decoding_or_crop_is_refused():
+    with pytest.raises(ValueError, match="a polar policy cannot drive a cartesian agent"):
+        build_beyond_agent(CFG, BeyondAgentConfig(decoding="cartesian"), "gt", "greedy", policy("polar"))
+    with pytest.raises(ValueError, match="128-cell crops"):
+        build_beyond_agent(CFG, BeyondAgentConfig(), "gt", "greedy", GlobalPolicyNet(GlobalPolicyConfig(crop=128)))
+
+
+def test_handover_goes_to_the_mapped_target_and_stops_there(open_room):
+    agent = build_beyond_agent(CFG, BeyondAgentConfig(target_handover=True), "gt", "greedy", policy())
+    actions, info = run(agent, open_room, steps=200, start=(4.0, 4.0))
+    assert info["success"] == 1.0 and actions[-1] == STOP
+
+
+def test_specs_name_the_parts_of_both_agent_families():
+    assert agent_spec("beyond") == "beyond" and agent_spec("beyond", "gt", "learned") == "beyond"
+    assert agent_spec("beyond-polar", "learned", "greedy") == "beyond-polar+learned+greedy"
+    assert agent_spec("frontier", "gt", "default") == "frontier"
+    assert parse_spec("beyond+learned") == ("beyond", "learned", "learned")
+    assert parse_spec("frontier+planner") == ("frontier", "gt", "learned")
+    for bad in ("beyond+planner", "frontier+greedy", "beyond+greedy+learned", "ddppo+greedy"):
+        with pytest.raises(ValueError, match="unknown agent"):
+            parse_spec(bad)
+
+
+def test_beyond_without_shipped_weights_says_how_to_train_them(monkeypatch, tmp_path):
+    from beyond.agents import factory
+    from beyond.policies import global_policy_weights as w
+
+    monkeypatch.setitem(w.SHIPPED_POLICY, "polar", tmp_path / "missing.pt")
+    factory.cached_global_policy.cache_clear()
+    with pytest.raises(FileNotFoundError, match="beyond train-policy --decoding polar"):
+        build_agent("beyond-polar", env=CFG)
+    factory.cached_global_policy.cache_clear()

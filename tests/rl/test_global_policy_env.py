@@ -1,0 +1,105 @@
+"""The global policy's training environment: the paper's reward term by term, K-step aggregation,
+the observation (no privileged input) and the replay that resumes it exactly."""
+
+import numpy as np
+import pytest
+
+from beyond.agents.beyond_agent import BeyondAgentConfig
+from beyond.agents.factory import build_beyond_agent
+from beyond.rl.global_policy_env import GlobalPolicyEnv, PaperReward, paper_reward
+from beyond.sim.config import EnvConfig, SensorConfig
+
+CFG = EnvConfig(sensor=SensorConfig(width=64, height=48))
+
+
+def test_each_reward_term_on_a_scripted_step():
+    r = PaperReward()
+    assert paper_reward(3.0, 3.0, False, False) == pytest.approx(-1e-4)  # slack only
+    assert paper_reward(3.0, 3.0, False, True) == pytest.approx(-1e-4 + 1e-3)  # the planner agrees with the oracle
+    assert paper_reward(3.0, 2.75, False, False) == pytest.approx(-1e-4 + 0.25)  # progress
+    assert paper_reward(3.0, 3.25, False, False) == pytest.approx(-1e-4 - 0.25)  # moving away costs as much
+    assert paper_reward(0.1, 0.05, True, True) == pytest.approx(-1e-4 + 1e-3 + 0.05 + 2.5)  # success
+    assert paper_reward(3.0, 3.0, False, True, PaperReward(agreement=0.0)) == pytest.approx(r.slack)  # the ablation
+
+
+def make_env(open_room, start=(10.0, 10.0), yaw=0.0, interval=5, handover=False, reward=PaperReward()):
+    cfg = BeyondAgentConfig(decision_interval=interval, target_handover=handover)
+    return GlobalPolicyEnv(CFG, open_room(start_xz=start, yaw=yaw),
+                           lambda: build_beyond_agent(CFG, cfg, "gt", "greedy"), shuffle=False, reward=reward,
+                           scene_dir=open_room.scene_dir)
+
+
+def test_one_step_is_one_decision_over_k_simulator_steps(open_room):
+    env = make_env(open_room, interval=5)
+    obs, _ = env.reset()
+    assert set(obs) == {"map", "objectgoal", "compass"}  # no geodesic distance, no oracle action
+    assert env.observation_space.contains(obs)
+    assert env.agent.steps == env.agent.config.initial_turns + 1  # the look around ran inside reset
+    start_steps = env.task.num_steps
+    total = 0.0
+    for _ in range(3):
+        obs, reward, term, trunc, info = env.step(np.array([0.0, 0.0]))  # the goal at the crop's centre-ish
+        assert 1 <= info["sim_steps"] <= 5
+        terms = info["reward_slack"] + info["reward_agreement"] + info["reward_progress"] + info["reward_success"]
+        assert reward == pytest.approx(terms)
+        assert info["reward_slack"] == pytest.approx(-1e-4 * info["sim_steps"])
+        total += info["sim_steps"]
+        if term or trunc:
+            break
+    assert env.task.num_steps - start_steps == total
+
+
+def test_progress_and_agreement_reward_a_goal_toward_the_target(open_room):
+    # The agent starts at (10, 10) facing -z; the bed is in the far corner near (1, 1), which is
+    # forward-left: the crop's top-left (y -> 0). A goal 1.5 m behind-right of the start, at
+    # world (11.5, 11.5), is crop cell (128 + 30, 128 + 30): y = 158 / 255, u = logit(y).
+    u_away = np.log(158 / 97)
+    runs = {}
+    for name, u in (("toward", [-2.0, -2.0]), ("away", [u_away, u_away])):
+        env = make_env(open_room, interval=20)
+        env.reset()
+        _, _, _, _, info = env.step(np.array(u))
+        runs[name] = info
+    assert runs["toward"]["reward_progress"] > 2.0  # 20 steps of 0.25 m, most of them forward
+    assert runs["away"]["reward_progress"] < -1.0
+    assert runs["toward"]["planner_agreements"] > 10 > runs["away"]["planner_agreements"]
+    for info in runs.values():
+        assert info["reward_agreement"] == pytest.approx(1e-3 * info["planner_agreements"])
+
+
+def test_handover_steps_belong_to_the_last_decision(open_room):
+    env = make_env(open_room, start=(4.0, 4.0), yaw=0.0, interval=1, handover=True)
+    env.reset()
+    _, reward, term, trunc, info = env.step(np.array([0.0, 0.0]))
+    # with the bed mapped after the look around, one decision walks all the way to it
+    assert env.agent.handing_over or term
+    assert info["sim_steps"] > 1 and term and info["success"] == 1.0
+    assert info["reward_success"] == pytest.approx(2.5)
+
+
+def test_replay_restores_the_agent_and_the_simulator_exactly(open_room):
+    a = make_env(open_room, interval=4)
+    a.reset()
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        a.step(rng.normal(size=2))
+    state = a.get_state()
+    b = make_env(open_room, interval=4)
+    b.reset()
+    obs_b = b.set_state(state)
+    assert np.array_equal(obs_b["map"], a.agent.policy_observation(a._step.target)["map"])
+    assert np.array_equal(b.agent.map.grid, a.agent.map.grid) and b.task.num_steps == a.task.num_steps
+    u = rng.normal(size=2)
+    ra, rb = a.step(u), b.step(u)
+    assert ra[1] == rb[1] and np.array_equal(ra[0]["map"], rb[0]["map"])
+
+
+def test_bad_actions_are_refused(open_room):
+    env = make_env(open_room)
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(np.zeros(2))
+    env.reset()
+    with pytest.raises(ValueError, match="2 finite numbers"):
+        env.step(np.array([np.nan, 0.0]))
+    with pytest.raises(ValueError, match="2 finite numbers"):
+        env.step(np.zeros(3))
