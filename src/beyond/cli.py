@@ -454,6 +454,10 @@ def cmd_bench(args) -> int:
         from beyond.policies.bench import bench_planner
 
         result = bench_planner(repeats=20 if args.quick else 200)
+    elif args.target == "agent":
+        from beyond.agents.bench import bench_agent
+
+        result = bench_agent(steps=40 if args.quick else 300, decoding=args.decoding or "cartesian")
     elif args.target == "policy":
         from beyond.policies.bench import bench_policy
 
@@ -591,12 +595,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_plot_training)
 
     s = sub.add_parser("bench", help="benchmarks, printed as JSON")
-    s.add_argument("target", choices=["sim", "map", "plan", "seg", "planner", "policy"])
+    s.add_argument("target", choices=["sim", "map", "plan", "seg", "planner", "policy", "agent"])
     s.add_argument("--json", action="store_true", help="one JSON object on one line")
     s.add_argument("--frames", type=int, default=300, help="frames per measurement (sim)")
     s.add_argument("--quick", action="store_true", help="fewer repeats (for tests)")
     s.add_argument("--decoding", choices=["cartesian", "polar"], default="cartesian",
-                   help="the global policy's decoding (policy; default cartesian)")
+                   help="the global policy's decoding (policy, agent; default cartesian)")
     s.set_defaults(func=cmd_bench)
 
     s = sub.add_parser("eval", help="evaluate agents on episodes (resumable, parallel): success, SPL, SoftSPL, DTG")

@@ -141,3 +141,14 @@ def test_beyond_without_shipped_weights_says_how_to_train_them(monkeypatch, tmp_
     with pytest.raises(FileNotFoundError, match="beyond train-policy --decoding polar"):
         build_agent("beyond-polar", env=CFG)
     factory.cached_global_policy.cache_clear()
+
+
+def test_bench_agent_accounts_for_its_stages():
+    from beyond.agents.bench import STAGES, bench_agent
+
+    r = bench_agent(steps=30, perception="gt", local_planner="greedy")  # past the 12-step look around
+    stages = r["stages_ms_per_step"]
+    assert set(stages) == set(STAGES) and r["steps"] == 30
+    assert stages["map"] > 0 and stages["policy"] > 0 and stages["astar"] > 0 and stages["planner"] > 0
+    assert sum(stages.values()) <= r["ms_per_step"] and r["other_ms_per_step"] >= 0
+    assert r["steps_per_s"] == pytest.approx(1e3 / r["ms_per_step"])

@@ -22,6 +22,7 @@ decisions, with ``wants_decision``, ``policy_observation`` and ``set_goal``.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -175,6 +176,7 @@ class BeyondAgent(ModularAgent):
         self.decisions += 1
 
     def _decide(self, step: Step) -> None:
+        t0 = time.perf_counter()
         obs = self.policy_observation(step.target)
         tens = {"map": torch.from_numpy(obs["map"])[None], "objectgoal": torch.from_numpy(obs["objectgoal"]),
                 "compass": torch.from_numpy(obs["compass"])}
@@ -186,10 +188,13 @@ class BeyondAgent(ModularAgent):
             raise FloatingPointError(f"global policy at step {self.steps} (decision {self.decisions + 1}): {e}") from None
         self.mask = torch.ones(1)
         self.set_goal(torch.sigmoid(action[0]).double().numpy())
+        self.stage_seconds["policy"] += time.perf_counter() - t0
 
     # ---- navigation -----------------------------------------------------------------------------
     def _navigate(self, step: Step) -> int:
+        t0 = time.perf_counter()
         self.goal_selector.update(self.map, step.target)
+        self.stage_seconds["goal_selection"] += time.perf_counter() - t0
         if self.wants_decision and not self.handing_over:
             if self.policy is not None:
                 self._decide(step)
@@ -218,7 +223,9 @@ class BeyondAgent(ModularAgent):
         if float(pointgoal[0]) < self.beyond.goal_reached:
             self.goal_done = True
             return TURN_LEFT
+        t0 = time.perf_counter()
         action = int(self.controller.act(pointgoal, step.observations))
+        self.stage_seconds["planner"] += time.perf_counter() - t0
         if action == STOP:
             self.local_planner_stops += 1
             self.goal_done = True

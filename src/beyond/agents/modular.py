@@ -5,7 +5,9 @@ and the learned local planner of later issues drop in without touching the rest.
 from __future__ import annotations
 
 import math
+import time
 from abc import ABC, abstractmethod
+from collections import defaultdict
 from dataclasses import dataclass
 
 import numpy as np
@@ -93,6 +95,8 @@ class ModularAgent(Agent):
         self.map = SemanticMap(map_config, sensor)
         self.config = config
         self.required_sensors = frozenset(perception.required_sensors)
+        # Seconds spent per stage since construction (``beyond bench agent``); not reset per episode.
+        self.stage_seconds: defaultdict[str, float] = defaultdict(float)
         self.behaviours = (self._stop_at_target, self._continue_recovery, self._recover_if_stuck, self._level_camera,
                            self._look_up_at_target_within_reach, self._look_around, self._navigate)
         self.reset()
@@ -147,7 +151,9 @@ class ModularAgent(Agent):
         depth = self.sensor.depth_as_normalised(observations["depth"])
         if depth is not observations["depth"]:
             observations = {**observations, "depth": depth}
+        t0 = time.perf_counter()
         labels, stop_labels = self.perception.segment(observations)
+        t1 = time.perf_counter()
         if (self.last_action == MOVE_FORWARD and self.last_gps is not None
                 and np.hypot(*(gps - self.last_gps)) < 0.5 * self.task.forward_step):
             self._mark_collision(self.last_gps, gps, compass)
@@ -155,6 +161,9 @@ class ModularAgent(Agent):
         elif self.last_action == MOVE_FORWARD:
             self.collisions_in_a_row = 0
         self.map.update(depth, labels, gps, compass, self.pitch)
+        t2 = time.perf_counter()
+        self.stage_seconds["segmentation"] += t1 - t0
+        self.stage_seconds["map"] += t2 - t1
         self.last_gps = gps
         self.steps += 1
         return Step(observations, depth, stop_labels, target, gps, compass)
@@ -176,12 +185,16 @@ class ModularAgent(Agent):
     def _stop_at_target(self, step: Step) -> int | None:
         # The votes only take pixels away, so they are consulted only when the frame alone says STOP.
         rule = self.stop_rule
-        if not rule.should_stop(step.depth, step.stop_labels, step.target, self.pitch):
-            return None
-        if self.map.config.label_votes and not rule.should_stop(step.depth, self._confirmed_by_votes(step),
-                                                                step.target, self.pitch):
-            return None
-        return STOP
+        t0 = time.perf_counter()
+        try:
+            if not rule.should_stop(step.depth, step.stop_labels, step.target, self.pitch):
+                return None
+            if self.map.config.label_votes and not rule.should_stop(step.depth, self._confirmed_by_votes(step),
+                                                                    step.target, self.pitch):
+                return None
+            return STOP
+        finally:
+            self.stage_seconds["stop_rule"] += time.perf_counter() - t0
 
     def _confirmed_by_votes(self, step: Step) -> np.ndarray:
         """The stop labels with the target's pixels kept only where the map's votes (this frame's
@@ -234,7 +247,9 @@ class ModularAgent(Agent):
         return TURN_LEFT if self.steps <= self.config.initial_turns else None
 
     def _navigate(self, step: Step) -> int:
+        t0 = time.perf_counter()
         self.goal_selector.update(self.map, step.target)
+        self.stage_seconds["goal_selection"] += time.perf_counter() - t0
         return self._plan_and_control(step)
 
     def _plan_and_control(self, step: Step) -> int:
@@ -243,6 +258,7 @@ class ModularAgent(Agent):
         c, res = self.config, self.map.config.resolution
         start = self.map.agent_cell()
         reach_cells = self.stop_rule.config.reach / res
+        t0 = time.perf_counter()
         choice = None
         for inflation in (c.inflation, c.tight_inflation):
             # The tight inflation is the fallback for an agent hemmed in by furniture (a pocket
@@ -268,7 +284,10 @@ class ModularAgent(Agent):
             local = local_goal_cell(result.path, c.local_goal_distance / res, free=~obstacles)
         self.local_goal = local
         pointgoal = episodic_polar(step.gps, step.compass, self.map.cell_to_episodic(*local))
+        t1 = time.perf_counter()
+        self.stage_seconds["astar"] += t1 - t0
         action = int(self.controller.act(pointgoal, step.observations))
+        self.stage_seconds["planner"] += time.perf_counter() - t1
         if action == STOP:
             # A learned planner's STOP means "local goal reached", never the end of the episode
             # (only the stop rule ends it, SPEC.md 6.1): re-plan to the path's end and take the
