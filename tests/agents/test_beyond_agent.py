@@ -125,9 +125,12 @@ def test_specs_name_the_parts_of_both_agent_families():
     assert agent_spec("beyond") == "beyond" and agent_spec("beyond", "gt", "learned") == "beyond"
     assert agent_spec("beyond-polar", "learned", "greedy") == "beyond-polar+learned+greedy"
     assert agent_spec("frontier", "gt", "default") == "frontier"
-    assert parse_spec("beyond+learned") == ("beyond", "learned", "learned")
-    assert parse_spec("frontier+planner") == ("frontier", "gt", "learned")
-    for bad in ("beyond+planner", "frontier+greedy", "beyond+greedy+learned", "ddppo+greedy"):
+    assert parse_spec("beyond+learned") == ("beyond", "learned", "learned", None, True)
+    assert parse_spec("frontier+planner") == ("frontier", "gt", "learned", None, True)
+    assert parse_spec("beyond-polar+greedy+k10+nohandover") == ("beyond-polar", "gt", "greedy", 10, False)
+    assert parse_spec("beyond+nohandover").target_handover is False
+    for bad in ("beyond+planner", "frontier+greedy", "beyond+greedy+learned", "ddppo+greedy", "beyond+k0",
+                "beyond+k3+k4", "frontier+k10", "beyond+k10+learned"):
         with pytest.raises(ValueError, match="unknown agent"):
             parse_spec(bad)
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import NamedTuple
 
 from beyond.agents.base import Agent
 from beyond.sim.config import EnvConfig
@@ -73,9 +74,29 @@ def agent_spec(name: str, perception: str = "gt", local_planner: str = "default"
     return spec
 
 
-def parse_spec(spec: str) -> tuple[str, str, str]:
-    """(name, perception, local planner) of an agent spec (``agent_spec``'s inverse)."""
+class AgentSpec(NamedTuple):
+    name: str
+    perception: str
+    local_planner: str
+    decision_interval: int | None = None  # BEyond ablations: "+k<N>" a decision every N steps
+    target_handover: bool = True  # "+nohandover": the policy's goal even with the target mapped
+
+
+def parse_spec(spec: str) -> AgentSpec:
+    """The parts of an agent spec (``agent_spec``'s inverse, plus the BEyond ablations:
+    ``+k<N>`` a decision every N steps instead of every step, ``+nohandover`` no hand-over to a
+    mapped target; they come last, e.g. ``beyond+learned+k10+nohandover``)."""
     name, *mods = spec.split("+")
+    interval, handover = None, True
+    if name in ("beyond", "beyond-polar"):
+        while mods and (mods[-1] == "nohandover" or (mods[-1][:1] == "k" and mods[-1][1:].isdigit())):
+            last = mods.pop()
+            if last == "nohandover" and handover:
+                handover = False
+            elif last != "nohandover" and interval is None and int(last[1:]) >= 1:
+                interval = int(last[1:])
+            else:
+                raise ValueError(f"unknown agent {spec!r}: {last!r} given twice or out of range")
     if mods:
         swap = "planner" if PERCEIVING_AGENTS.get(name) == "greedy" else "greedy"
         allowed = ("learned", swap)
@@ -83,14 +104,15 @@ def parse_spec(spec: str) -> tuple[str, str, str]:
                 or mods != sorted(mods, key=MODIFIERS.index)):
             raise ValueError(f"unknown agent {spec!r}; '+learned' (learned segmentation) and then '+planner' "
                              f"(the learned local planner, for frontier) or '+greedy' (the greedy controller, for "
-                             f"beyond and beyond-polar) apply to {', '.join(PERCEIVING_AGENTS)}")
+                             f"beyond and beyond-polar) apply to {', '.join(PERCEIVING_AGENTS)}; beyond and "
+                             f"beyond-polar take '+k<N>' (a decision every N steps) and '+nohandover' last")
     perception = "learned" if "learned" in mods else "gt"
     planner = PERCEIVING_AGENTS.get(name, "greedy")
     if "planner" in mods:
         planner = "learned"
     if "greedy" in mods:
         planner = "greedy"
-    return name, perception, planner
+    return AgentSpec(name, perception, planner, interval, handover)
 
 
 def with_perception(name: str, perception: str) -> str:
@@ -162,7 +184,7 @@ def build_agent(name: str, seed: int = 0, env: EnvConfig = EnvConfig()) -> Agent
     ``"frontier+learned+planner"``.
     ``seed`` seeds agents that draw random numbers (the others ignore it); ``env`` is the
     environment's config: the agents' camera geometry and step sizes are its sensor's and task's."""
-    name, perception, local_planner = parse_spec(name)
+    name, perception, local_planner, decision_interval, handover = parse_spec(name)
     if not isinstance(env, EnvConfig):
         raise TypeError(f"env must be an EnvConfig, got {type(env).__name__}")
     if name == "random":
@@ -182,7 +204,9 @@ def build_agent(name: str, seed: int = 0, env: EnvConfig = EnvConfig()) -> Agent
 
         decoding = "cartesian" if name == "beyond" else "polar"
         policy, _ = cached_global_policy(decoding)
-        return build_beyond_agent(env, BeyondAgentConfig(decoding=decoding), perception, local_planner, policy)
+        beyond = BeyondAgentConfig(decoding=decoding, target_handover=handover,
+                                   decision_interval=decision_interval or BeyondAgentConfig.decision_interval)
+        return build_beyond_agent(env, beyond, perception, local_planner, policy)
     elif name == "ddppo":
         from beyond.agents.ddppo_agent import DDPPOAgent
 
