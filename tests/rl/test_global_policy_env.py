@@ -103,3 +103,21 @@ def test_bad_actions_are_refused(open_room):
         env.step(np.array([np.nan, 0.0]))
     with pytest.raises(ValueError, match="2 finite numbers"):
         env.step(np.zeros(3))
+
+
+def test_the_frontier_teacher_points_at_the_mapped_target(open_room):
+    # From (4, 4) the bed (corner near (1, 1)) is mapped during the look around: the teacher's goal
+    # is a bed cell, forward-left of the start (the crop's top-left quarter).
+    env = make_env(open_room, start=(4.0, 4.0), handover=False)
+    env.reset()
+    u = env.teacher_action()
+    y = 1.0 / (1.0 + np.exp(-u))
+    assert u.shape == (2,) and np.all(y < 0.5)
+    m = env.agent.map
+    r, c = m.agent_cell()
+    cell = (r - 128 + round(y[0] * 255), c - 128 + round(y[1] * 255))
+    from beyond.mapping.semantic_map import category_channel
+
+    bed = m.grid[category_channel(env._step.target)]
+    near = bed[cell[0] - 2:cell[0] + 3, cell[1] - 2:cell[1] + 3]
+    assert near.any()

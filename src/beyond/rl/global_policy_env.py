@@ -97,6 +97,7 @@ class GlobalPolicyEnv(gym.Env):
     def _look_around(self, obs, info):
         self._start_state = self.env.get_state()
         self._actions: list[list[float]] = []
+        self._teacher = None
         self.agent.reset()
         self._step = self.agent.perceive(obs)
         while self.agent.in_look_around():
@@ -157,6 +158,39 @@ class GlobalPolicyEnv(gym.Env):
         self._episode_return += reward
         info = dict(info, sim_steps=sim_steps, planner_agreements=agreements, decisions=self.agent.decisions, **terms)
         return self._observation(), float(reward), bool(term), bool(trunc), info
+
+    # ---- a teacher for behaviour cloning ---------------------------------------------------------
+    def teacher_action(self) -> np.ndarray:
+        """The pre-sigmoid output that puts the goal on the frontier agent's choice: the nearest
+        mapped target cell if any, else the nearest frontier (``FrontierGoalSelector``; the agent's
+        own map only, no ground truth), as a crop cell; the crop's centre when there is none. A
+        warm start for PPO (``train.bc_frames``), as DAgger from the greedy oracle is the planner's."""
+        from beyond.mapping.semantic_map import OCCUPIED
+        from beyond.planning.astar import inflate
+
+        from beyond.agents.frontier import FrontierGoalSelector
+
+        agent, m = self.agent, self.agent.map
+        if self._teacher is None:
+            self._teacher = FrontierGoalSelector()  # its own: the agent's selector is updated once a step
+        frontier = self._teacher
+        frontier.update(m, self._step.target)
+        obstacles = inflate(m.grid[OCCUPIED] > 0, agent.config.inflation / m.config.resolution)
+        goal = frontier.select(m, self._step.target, obstacles)
+        k = m.config.crop
+        if goal is None:
+            y = np.full(2, 0.5)
+        else:
+            r, c = m.agent_cell()
+            y = (np.array(goal, dtype=np.float64) - (r, c) + k // 2) / (k - 1)
+        if self.agent.beyond.decoding == "polar":
+            f, rt = m.cell_to_episodic(*(goal if goal is not None else m.agent_cell()))
+            from beyond.sim.geometry import episodic_polar
+
+            rho, phi = episodic_polar(m.pose[:2], m.pose[2], (f, rt))
+            y = np.array([min(rho / agent.beyond.max_rho, 1.0), (phi / np.pi + 1.0) / 2.0])
+        y = np.clip(y, 0.5 / k, 1.0 - 0.5 / k)
+        return np.log(y / (1.0 - y))
 
     # ---- exact resume -----------------------------------------------------------------------------
     def get_state(self) -> dict:

@@ -43,7 +43,7 @@ class PolicyTrainConfig:
     eval_every: int = 25  # updates
     checkpoint_every: int = 5
     seed: int = 0
-    bc_frames: int = 0  # no behaviour cloning: PPO from the start, as the paper
+    bc_frames: int = 0  # 0: PPO from the start, as the paper; > 0: DAgger from the frontier teacher first
     bc_lr: float = 1e-3
     decision_interval: int = 10  # simulator steps per decision in training
     target_handover: bool = True
@@ -161,7 +161,15 @@ def policy_task(config: PolicyTrainConfig, datasets=None) -> TrainTask:
         name=f"policy-{config.decoding}", config_dict=to_dict(config), make_model=lambda: GlobalPolicyNet(config.net),
         make_envs=make_envs, policy_obs=policy_obs, obs_spec=obs_spec(config), hidden_size=config.net.hidden_size,
         evaluate=lambda model: evaluate_policy(model, val, config, config.val_episodes),
-        save_weights=save_global_policy, action_shape=(2,), action_dtype=torch.float32)
+        save_weights=save_global_policy, action_shape=(2,), action_dtype=torch.float32,
+        oracle_actions=teacher_actions)
+
+
+def teacher_actions(envs) -> torch.Tensor:
+    """The frontier teacher's pre-sigmoid goal in every sub-environment (behaviour-cloning labels)."""
+    import numpy as np
+
+    return torch.from_numpy(np.stack([e.teacher_action() for e in envs.envs]).astype(np.float32))
 
 
 def train_policy(config: PolicyTrainConfig, out, device: str = "cpu", progress: bool = True,

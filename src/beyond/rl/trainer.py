@@ -110,6 +110,7 @@ def collect_rollout(task: TrainTask, envs, policy, storage: RolloutStorage, coun
         if expert_beta is not None:
             label = task.oracle_actions(envs)
             take = torch.rand(envs.num_envs, generator=generator) < expert_beta
+            take = take.view(-1, *([1] * (action.ndim - 1)))  # per env, for discrete and vector actions
             action, executed = label, torch.where(take, label, action)
         env_obs, rewards, terms, truncs, info = envs.step(executed.numpy())
         dones = torch.from_numpy(terms | truncs)
