@@ -86,3 +86,50 @@ def test_agent_specs_name_the_parts():
             assert "unknown agent" in str(e)
         else:
             raise AssertionError(bad)
+
+
+class TurnForever:
+    """A local planner that never moves the agent (it turns on the spot)."""
+
+    def __init__(self):
+        self.calls = 0
+
+    def reset(self):
+        pass
+
+    def act(self, pointgoal, observations):
+        self.calls += 1
+        return 2  # TURN_LEFT
+
+
+def test_a_planner_that_makes_no_progress_hands_over_to_the_greedy_controller(open_room):
+    from beyond.agents.modular import ModularAgentConfig
+
+    cfg = EnvConfig(sensor=SensorConfig(width=64, height=48, semantic_category=True))
+    env = ObjectNavEnv(cfg, dataset=open_room(start_xz=(10.0, 10.0), yaw=0.0), scene_dir=open_room.scene_dir)
+    planner = TurnForever()
+    config = ModularAgentConfig(planner_patience=8, planner_min_progress=0.5, greedy_takeover=5)
+    agent = FrontierAgent(controller=planner, sensor=cfg.sensor, task=cfg.task, config=config)
+    agent.reset()
+    obs, info = env.reset()
+    start = np.array(obs["gps"])
+    # the look around (12 turns), 7 planner steps, and on the 8th without progress 5 greedy steps
+    for _ in range(12 + 7 + 5):
+        obs, _, term, trunc, info = env.step(agent.act(obs)["action"])
+    assert agent.greedy_takeovers == 1 and planner.calls == 7  # the planner was not asked during the takeover
+    assert np.hypot(*(np.array(obs["gps"]) - start)) >= 0.5  # the greedy steps moved the agent
+    for _ in range(3):
+        agent.act(obs)
+    assert planner.calls == 10  # and it is back in charge afterwards
+
+
+def test_no_goal_left_brings_back_the_targets_set_aside():
+    from beyond.agents.frontier import FrontierGoalSelector
+    from beyond.mapping.semantic_map import SemanticMap
+
+    sel = FrontierGoalSelector()
+    m = SemanticMap()
+    sel.update(m, 3)
+    sel._rejected[10:20, 10:20] = True
+    sel.no_goal()
+    assert not sel._rejected.any()

@@ -123,6 +123,12 @@ class FrontierGoalSelector(GoalSelector):
             rr, cc = np.ogrid[r0:r1, c0:c1]
             self._rejected[r0:r1, c0:c1] |= (rr - goal[0]) ** 2 + (cc - goal[1]) ** 2 <= g * g
 
+    def no_goal(self) -> None:
+        """Nothing left to explore and every mapped target set aside: the give-ups were premature
+        (a target approached from a side the stop rule could not confirm); try them again."""
+        if self._rejected is not None and self._rejected.any():
+            self._rejected[:] = False
+
     @property
     def mapped_target(self) -> tuple[int, int] | None:
         """This step's mapped target cell (set by ``update``), or None: what a hand-over goes to."""

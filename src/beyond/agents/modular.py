@@ -35,12 +35,20 @@ class ModularAgentConfig:
     initial_turns: int = 12  # look around (360 deg) before moving
     look_cooldown: int = 20  # steps between two looks up at a target within reach
     stuck_collisions: int = 3  # consecutive blocked steps that trigger a recovery manoeuvre
+    # A learned local planner that has not moved the agent planner_min_progress metres in
+    # planner_patience navigation steps (turning on the spot, pacing) hands over to the greedy
+    # controller for greedy_takeover steps.
+    planner_patience: int = 20
+    planner_min_progress: float = 0.5
+    greedy_takeover: int = 10
 
     def __post_init__(self):
         if self.inflation < 0 or self.tight_inflation < 0 or self.local_goal_distance <= 0:
             raise ValueError("inflation and tight_inflation must be >= 0 and local_goal_distance > 0")
         if self.initial_turns < 0 or self.look_cooldown < 0 or self.stuck_collisions < 1:
             raise ValueError("initial_turns and look_cooldown must be >= 0 and stuck_collisions >= 1")
+        if self.planner_patience < 1 or self.planner_min_progress < 0 or self.greedy_takeover < 0:
+            raise ValueError("planner_patience must be >= 1, planner_min_progress and greedy_takeover >= 0")
 
 
 class GoalSelector(ABC):
@@ -59,6 +67,9 @@ class GoalSelector(ABC):
     @abstractmethod
     def select(self, semantic_map: SemanticMap, target: int, obstacles: np.ndarray) -> tuple[int, int] | None:
         """The goal cell for the (inflated) ``obstacles``, or None if there is none; no side effects."""
+
+    def no_goal(self) -> None:
+        """Called (once) on a planning step on which ``select`` found no goal at any inflation."""
 
 
 @dataclass(frozen=True)
@@ -116,6 +127,9 @@ class ModularAgent(Agent):
         self.pitch = 0.0  # the camera tilt this agent's LOOK_UP / LOOK_DOWN actions have set
         self.collisions_in_a_row = 0
         self.local_planner_stops = 0
+        self.greedy_takeovers = 0
+        self._greedy_steps_left = 0
+        self._nav_positions: list[np.ndarray] = []  # gps at the last planner_patience navigation steps
         self.recovery: list[int] = []
         self._last_look = -10**9
 
@@ -272,12 +286,14 @@ class ModularAgent(Agent):
             if result.reached_goal or math.hypot(result.target[0] - goal[0], result.target[1] - goal[1]) <= reach_cells:
                 break
         if choice is None:
+            self.goal_selector.no_goal()
             self.global_goal = None
             return TURN_LEFT
         goal, result, obstacles = choice
         self.global_goal = goal
         self.path = result.path
-        if len(result.path) < 2:
+        at_nearest = len(result.path) < 2
+        if at_nearest:
             # At the reachable cell nearest the goal: face the goal itself.
             local = goal
         else:
@@ -286,7 +302,15 @@ class ModularAgent(Agent):
         pointgoal = episodic_polar(step.gps, step.compass, self.map.cell_to_episodic(*local))
         t1 = time.perf_counter()
         self.stage_seconds["astar"] += t1 - t0
-        action = int(self.controller.act(pointgoal, step.observations))
+        learned = not isinstance(self.controller, GreedyController)
+        if learned and (at_nearest or self._greedy_takes_over(step)):
+            # The greedy controller walks into what blocks the goal, and the collision marks
+            # the map (a learned planner that never collides would wait there for ever).
+            action = int(self.fallback.act(pointgoal))
+            self.controller_action = None
+        else:
+            action = int(self.controller.act(pointgoal, step.observations))
+            self.controller_action = action
         self.stage_seconds["planner"] += time.perf_counter() - t1
         if action == STOP:
             # A learned planner's STOP means "local goal reached", never the end of the episode
@@ -297,6 +321,25 @@ class ModularAgent(Agent):
             self.local_goal = end
             action = self.fallback.act(episodic_polar(step.gps, step.compass, self.map.cell_to_episodic(*end)))
         return action
+
+    def _greedy_takes_over(self, step: Step) -> bool:
+        """Whether the greedy controller acts instead of the learned planner this step (see
+        ``ModularAgentConfig.planner_patience``)."""
+        c = self.config
+        self._nav_positions.append(step.gps)
+        if len(self._nav_positions) > c.planner_patience:
+            self._nav_positions.pop(0)
+        if self._greedy_steps_left > 0:
+            self._greedy_steps_left -= 1
+            return True
+        if len(self._nav_positions) == c.planner_patience:
+            moved = max(float(np.hypot(*(p - self._nav_positions[0]))) for p in self._nav_positions)
+            if moved < c.planner_min_progress and c.greedy_takeover > 0:
+                self.greedy_takeovers += 1
+                self._greedy_steps_left = c.greedy_takeover - 1
+                self._nav_positions.clear()
+                return True
+        return False
 
     def debug_state(self) -> dict:
         return {"map": self.map.grid, "agent_cell": self.map.agent_cell(), "global_goal": self.global_goal,
