@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from beyond.agents.beyond_agent import BeyondAgent, BeyondAgentConfig
-from beyond.agents.factory import agent_spec, build_agent, build_beyond_agent, parse_spec
+from beyond.agents.factory import agent_spec, build_agent, build_beyond_agent, format_spec, parse_spec
 from beyond.policies.global_policy import GlobalPolicyConfig, GlobalPolicyNet
 from beyond.sim.actions import STOP
 from beyond.sim.config import EnvConfig, SensorConfig
@@ -125,6 +125,11 @@ def test_specs_name_the_parts_of_both_agent_families():
     assert agent_spec("beyond") == "beyond" and agent_spec("beyond", "gt", "learned") == "beyond"
     assert agent_spec("beyond-polar", "learned", "greedy") == "beyond-polar+learned+greedy"
     assert agent_spec("frontier", "gt", "default") == "frontier"
+    assert agent_spec("frontier+planner", "learned") == "frontier+learned+planner"  # the flags add to a spec
+    assert agent_spec("frontier+planner", "gt", "greedy") == "frontier"
+    assert agent_spec("beyond+k10", "learned", "greedy") == "beyond+learned+greedy+k10"
+    for spec in ("beyond-polar+learned+greedy+k4+nohandover", "frontier+learned+planner", "beyond+nohandover"):
+        assert format_spec(parse_spec(spec)) == spec
     assert parse_spec("beyond+learned") == ("beyond", "learned", "learned", None, True)
     assert parse_spec("frontier+planner") == ("frontier", "gt", "learned", None, True)
     assert parse_spec("beyond-polar+greedy+k10+nohandover") == ("beyond-polar", "gt", "greedy", 10, False)

@@ -58,20 +58,33 @@ class AgentPartsConfig:
 
 
 def agent_spec(name: str, perception: str = "gt", local_planner: str = "default") -> str:
-    """The agent spec of ``name`` with ``perception`` ("gt" or "learned") and ``local_planner``
-    ("default": the agent's own, "greedy" or "learned"); agents without those parts (random, the
-    oracle, ddppo) are returned as they are."""
+    """The agent spec of ``name`` (a bare name or a spec with modifiers) with learned segmentation
+    if ``perception`` is "learned" and the local planner ``local_planner`` ("default": the spec's
+    own, "greedy" or "learned"); agents without those parts (random, the oracle, ddppo) are
+    returned as they are."""
     if perception not in PERCEPTIONS:
         raise ValueError(f"unknown perception {perception!r}; expected one of {', '.join(PERCEPTIONS)}")
     if local_planner not in ("default", *LOCAL_PLANNERS):
         raise ValueError(f"unknown local planner {local_planner!r}; expected one of default, "
                          f"{', '.join(LOCAL_PLANNERS)}")
-    if name not in PERCEIVING_AGENTS:
+    spec = parse_spec(name)
+    if spec.name not in PERCEIVING_AGENTS:
         return name
-    spec = name + ("+learned" if perception == "learned" else "")
-    if local_planner != "default" and local_planner != PERCEIVING_AGENTS[name]:
-        spec += "+planner" if local_planner == "learned" else "+greedy"
-    return spec
+    if perception == "learned":
+        spec = spec._replace(perception="learned")
+    if local_planner != "default":
+        spec = spec._replace(local_planner=local_planner)
+    return format_spec(spec)
+
+
+def format_spec(spec: "AgentSpec") -> str:
+    """The spec string of ``spec`` (``parse_spec``'s inverse)."""
+    out = spec.name + ("+learned" if spec.perception == "learned" else "")
+    if spec.local_planner != PERCEIVING_AGENTS.get(spec.name, spec.local_planner):
+        out += "+planner" if spec.local_planner == "learned" else "+greedy"
+    if spec.decision_interval is not None:
+        out += f"+k{spec.decision_interval}"
+    return out + ("" if spec.target_handover else "+nohandover")
 
 
 class AgentSpec(NamedTuple):
