@@ -225,3 +225,32 @@ def test_missing_shipped_weights_say_how_to_train_them():
     with pytest.raises(FileNotFoundError, match="beyond train-policy --decoding polar") as e:
         load_global_policy(None, decoding="polar")
     assert str(path) in str(e.value)
+
+
+def test_spatial_head_points_at_the_cell_its_logits_favour():
+    torch.manual_seed(0)
+    net = GlobalPolicyNet(GlobalPolicyConfig(head="spatial")).eval()
+    side = net.config.input_side
+    obs = {"map": torch.zeros(1, INPUT_CHANNELS, side, side, dtype=torch.uint8),
+           "objectgoal": torch.tensor([2]), "compass": torch.zeros(1)}
+    mean, _, _ = net(obs, net.initial_hidden(1), torch.zeros(1))
+    assert torch.allclose(torch.sigmoid(mean), torch.full((1, 2), 0.5), atol=1e-6)  # uniform at the start
+    with torch.no_grad():  # logits = 100 x feature channel 0: the softmax is one-hot on its hot cell
+        net.spatial_film.weight.zero_()
+        net.spatial_film.bias.zero_()
+        net.spatial_logits.weight.zero_()
+        net.spatial_logits.weight[0, 0] = 100.0
+        mid = torch.zeros(1, net.config.conv_widths[1], side // 4, side // 4)
+        mid[0, 0, 3, 12] = 1.0
+        y = torch.sigmoid(net._mean(torch.zeros(1, net.config.hidden_size), mid))[0]
+    assert torch.allclose(y, torch.tensor([3.5 / 16, 12.5 / 16]), atol=1e-4)  # (row, col) of the hot cell
+    # PPO reaches every part of it
+    net = GlobalPolicyNet(GlobalPolicyConfig(head="spatial"))
+    with torch.no_grad():
+        net.spatial_logits.weight.normal_()
+    gen = torch.Generator().manual_seed(1)
+    seq = {"map": (torch.rand(2, INPUT_CHANNELS, side, side, generator=gen) < 0.2).to(torch.uint8),
+           "objectgoal": torch.tensor([2, 2]), "compass": torch.zeros(2)}
+    logp, ent, val = net.evaluate_actions(seq, net.initial_hidden(1), torch.ones(2, 1), torch.zeros(2, 2))
+    (logp.sum() + val.sum()).backward()
+    assert net.spatial_film.weight.grad is not None and net.cnn[0].weight.grad.abs().sum() > 0

@@ -47,6 +47,8 @@ from beyond.policies.goal_decoding import DECODINGS
 from beyond.sim.categories import NUM_CATEGORIES
 EXPLORED_CHANNEL = NUM_CHANNELS  # 25
 TARGET_CHANNEL = NUM_CHANNELS + 1  # 26
+HEADS = ("linear", "spatial")
+SPATIAL_EPS = 1e-3  # the spatial head's expected point is kept this far inside (0, 1) for its logit
 INPUT_CHANNELS = NUM_CHANNELS + 2  # 27
 _LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 
@@ -62,6 +64,9 @@ class GlobalPolicyConfig:
     hidden_size: int = 256
     recurrent: bool = True  # GRU core; False: an MLP core (hidden state kept as zeros)
     init_log_std: float = 0.0
+    # "linear": the mean from the core's output; "spatial": the expected cell of a softmax over the
+    # 16 x 16 feature map of the second conv, modulated by the core's output (a goal is a place)
+    head: str = "linear"
 
     def __post_init__(self):
         if self.decoding not in DECODINGS:
@@ -78,6 +83,8 @@ class GlobalPolicyConfig:
             raise ValueError(f"GlobalPolicyConfig.recurrent must be a bool, got {self.recurrent!r}")
         if not math.isfinite(self.init_log_std):
             raise ValueError(f"GlobalPolicyConfig.init_log_std must be finite, got {self.init_log_std}")
+        if self.head not in HEADS:
+            raise ValueError(f"GlobalPolicyConfig.head must be one of {HEADS}, got {self.head!r}")
 
     @property
     def input_side(self) -> int:
@@ -186,11 +193,17 @@ class GlobalPolicyNet(nn.Module):
             self.gru = nn.GRU(core_in, c.hidden_size)
         else:
             self.mlp = nn.Sequential(nn.Linear(core_in, c.hidden_size), nn.ReLU(inplace=True))
-        self.actor = nn.Linear(c.hidden_size, 2)
+        if c.head == "linear":
+            self.actor = nn.Linear(c.hidden_size, 2)
+            nn.init.orthogonal_(self.actor.weight, gain=0.01)
+            nn.init.zeros_(self.actor.bias)
+        else:
+            self.spatial_film = nn.Linear(c.hidden_size, w2)
+            self.spatial_logits = nn.Conv2d(w2, 1, 1)
+            nn.init.zeros_(self.spatial_logits.weight)  # a uniform softmax: goals start at the centre
+            nn.init.zeros_(self.spatial_logits.bias)
         self.critic = nn.Linear(c.hidden_size, 1)
         self.log_std = nn.Parameter(torch.full((2,), float(c.init_log_std)))
-        nn.init.orthogonal_(self.actor.weight, gain=0.01)
-        nn.init.zeros_(self.actor.bias)
         nn.init.orthogonal_(self.critic.weight)
         nn.init.zeros_(self.critic.bias)
 
@@ -202,15 +215,31 @@ class GlobalPolicyNet(nn.Module):
         """The goal point in [0, 1]^2 of pre-sigmoid actions u (..., 2)."""
         return torch.sigmoid(action)
 
-    def _features(self, obs: dict) -> torch.Tensor:
+    def _features(self, obs: dict) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """(the core's input [B, F], the 16 x 16 feature map of the spatial head or None)."""
         x = obs["map"]
         side = self.config.input_side
         if x.dim() != 4 or tuple(x.shape[1:]) != (INPUT_CHANNELS, side, side):
             raise ValueError(f"obs['map'] must be (B, {INPUT_CHANNELS}, {side}, {side}) for crop {self.config.crop} "
                              f"/ pool {self.config.pool}, got {tuple(x.shape)}")
         compass = obs["compass"].reshape(-1).float()
-        return torch.cat([self.visual(self.cnn(x.float())), self.target(obs["objectgoal"].reshape(-1).long()),
-                          torch.cos(compass)[:, None], torch.sin(compass)[:, None]], dim=1)
+        mid = self.cnn[:4](x.float())  # after the second conv: (B, w2, side / 4, side / 4)
+        feats = torch.cat([self.visual(self.cnn[4:](mid)), self.target(obs["objectgoal"].reshape(-1).long()),
+                           torch.cos(compass)[:, None], torch.sin(compass)[:, None]], dim=1)
+        return feats, (mid if self.config.head == "spatial" else None)
+
+    def _mean(self, out: torch.Tensor, mid: torch.Tensor | None) -> torch.Tensor:
+        """The actor's mean (pre-sigmoid) from the core's output (and the spatial feature map)."""
+        if mid is None:
+            return self.actor(out)
+        logits = self.spatial_logits(torch.relu(mid + self.spatial_film(out)[:, :, None, None]))  # (B, 1, h, w)
+        b, _, h, w = logits.shape
+        prob = torch.softmax(logits.reshape(b, h * w), dim=1).view(b, h, w)
+        rows = (torch.arange(h, dtype=prob.dtype, device=prob.device) + 0.5) / h
+        cols = (torch.arange(w, dtype=prob.dtype, device=prob.device) + 0.5) / w
+        point = torch.stack([(prob.sum(2) * rows).sum(1), (prob.sum(1) * cols).sum(1)], dim=1)
+        point = point.clamp(SPATIAL_EPS, 1.0 - SPATIAL_EPS)
+        return torch.log(point) - torch.log1p(-point)
 
     def _recur(self, features: torch.Tensor, hidden: torch.Tensor, masks: torch.Tensor):
         """The core over a (T, n) sequence of features [T*n, F] from hidden [n, H]; the state is
@@ -230,8 +259,9 @@ class GlobalPolicyNet(nn.Module):
 
     def forward(self, obs: dict, hidden: torch.Tensor, masks: torch.Tensor):
         """One step: (actor mean [B, 2], value [B], new hidden [B, H])."""
-        out, h = self._recur(self._features(obs), hidden, masks.reshape(1, -1))
-        return self.actor(out), self.critic(out).squeeze(1), h
+        feats, mid = self._features(obs)
+        out, h = self._recur(feats, hidden, masks.reshape(1, -1))
+        return self._mean(out, mid), self.critic(out).squeeze(1), h
 
     @torch.no_grad()
     def sample(self, obs: dict, hidden: torch.Tensor, masks: torch.Tensor,
@@ -253,7 +283,8 @@ class GlobalPolicyNet(nn.Module):
         """For PPO: observations of a (T, n) sequence flattened to [T*n, ...], the hidden state
         [n, H] before its first step, masks [T, n], pre-sigmoid actions [T*n, 2]. Returns
         (log-probabilities [T*n], entropies [T*n], values [T*n])."""
-        out, _ = self._recur(self._features(obs), hidden, masks)
-        mean = self.actor(out)
+        feats, mid = self._features(obs)
+        out, _ = self._recur(feats, hidden, masks)
+        mean = self._mean(out, mid)
         logp = gaussian_log_prob(actions.reshape(mean.shape), mean, self.log_std)
         return logp, gaussian_entropy(self.log_std).expand(mean.shape[0]), self.critic(out).squeeze(1)
