@@ -128,6 +128,8 @@ class ModularAgent(Agent):
         self.collisions_in_a_row = 0
         self.local_planner_stops = 0
         self.greedy_takeovers = 0
+        self.collision_clears = 0
+        self._collision_points: list[tuple[float, float]] = []  # episodic points marked by collisions
         self._greedy_steps_left = 0
         self._nav_positions: list[np.ndarray] = []  # gps at the last planner_patience navigation steps
         self.recovery: list[int] = []
@@ -194,6 +196,24 @@ class ModularAgent(Agent):
                 if self.map.in_map(row, col):
                     self.map.grid[OBSTACLE, row, col] = 1
                     self.map.grid[OCCUPIED, row, col] = 1
+                    self._collision_points.append((float(last_gps[0] + df), float(last_gps[1] + dr)))
+
+    def _clear_collision_marks(self) -> bool:
+        """Removes the cells that only collisions marked (the depth camera marks real obstacles
+        again as soon as it sees them): marks left by bumps into furniture legs or door frames can
+        close a doorway on the map for good. True if there were any."""
+        if not self._collision_points:
+            return False
+        rows, cols = self.map.episodic_to_cell(*np.array(self._collision_points).T)
+        n = self.map.config.size
+        inside = (rows >= 0) & (rows < n) & (cols >= 0) & (cols < n)
+        rows, cols = rows[inside], cols[inside]
+        labelled = self.map.grid[1:OCCUPIED, rows, cols].any(axis=0)  # a category there: depth saw it
+        self.map.grid[OBSTACLE, rows[~labelled], cols[~labelled]] = 0
+        self.map.grid[OCCUPIED, rows[~labelled], cols[~labelled]] = 0
+        self._collision_points.clear()
+        self.collision_clears += 1
+        return True
 
     # ---- the behaviours, in the order they are tried (None: not mine to decide) ---------------------
     def _stop_at_target(self, step: Step) -> int | None:
@@ -286,6 +306,9 @@ class ModularAgent(Agent):
             if result.reached_goal or math.hypot(result.target[0] - goal[0], result.target[1] - goal[1]) <= reach_cells:
                 break
         if choice is None:
+            # Nothing to go to: the map may have closed a way out (collision marks), or set aside
+            # every target; open both up again for the next step.
+            self._clear_collision_marks()
             self.goal_selector.no_goal()
             self.global_goal = None
             return TURN_LEFT
