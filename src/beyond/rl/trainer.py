@@ -291,10 +291,13 @@ def train(task: TrainTask, config, out: str | Path, device: str = "cpu", progres
             if rank.is_main and ((update + 1) % config.eval_every == 0 or last):
                 ev = task.evaluate(model)
                 record |= {f"val/{k}": v for k, v in ev.items()}
-                if (ev["success"], ev["spl"]) > (best.get("success", -1.0), best.get("spl", -1.0)):
-                    best = {"success": ev["success"], "spl": ev["spl"], "update": update + 1, "frames": frames}
-                    task.save_weights(model, out / "best.pt", {"selection": "val success, then SPL", **best,
-                                                               "config": task.config_dict})
+                # success, then SPL (SPEC.md 6.9), then SoftSPL: the tie-break while no episode succeeds
+                key = (ev["success"], ev["spl"], ev.get("softspl", 0.0))
+                if key > (best.get("success", -1.0), best.get("spl", -1.0), best.get("softspl", -1.0)):
+                    best = {"success": ev["success"], "spl": ev["spl"], "softspl": ev.get("softspl", 0.0),
+                            "update": update + 1, "frames": frames}
+                    task.save_weights(model, out / "best.pt", {"selection": "val success, then SPL, then SoftSPL",
+                                                               **best, "config": task.config_dict})
             if rank.is_main:
                 for k, v in record.items():
                     if k not in ("update", "frames"):
