@@ -54,6 +54,21 @@ def test_ppo_loss_hand_computed():
     assert stats["loss"] == pytest.approx(-0.28 + 2.0 * 0.309 - 0.1 * 3)
 
 
+def test_a_vanishing_old_probability_gives_a_finite_loss():
+    # old log-probability -100 (an action drawn at probability ~e^-100), new -5: ratio e^95 = inf
+    # unbounded, and inf * 0 (a zero advantage) is NaN
+    new = torch.tensor([-5.0, -5.0, -1.0], requires_grad=True)
+    old = torch.tensor([-100.0, -100.0, -1.0])
+    adv = torch.tensor([0.0, -1.0, 1.0])
+    v = torch.zeros(3)
+    loss, stats = ppo_loss(new, old, adv, v, v, v, torch.ones(3), PPOConfig())
+    assert math.isfinite(stats["loss"]) and math.isfinite(stats["approx_kl"])
+    loss.backward()
+    assert torch.isfinite(new.grad).all()
+    # the negative-advantage sample is still penalised by its (bounded) ratio: e^20 / 3
+    assert stats["policy_loss"] == pytest.approx(-(0.0 - math.exp(20.0) + 1.0) / 3, rel=1e-5)
+
+
 def test_clipped_samples_get_no_policy_gradient():
     new_logprob = (OLD_LOGPROB + RATIO.log()).requires_grad_()
     loss, _ = _loss(PPOConfig(value_coef=0.0, entropy_coef=0.0), new_logprob)

@@ -38,6 +38,7 @@ __all__ = ["PPOConfig", "ppo_loss", "scheduled_lr", "set_lr", "ppo_update", "Eva
 Evaluate = Callable[[dict], tuple[torch.Tensor, torch.Tensor, torch.Tensor]]
 
 ADV_EPS = 1e-8  # keeps the normalisation finite when every advantage is equal
+LOG_RATIO_LIMIT = 20.0  # |log(new / old)| is bounded by this before the exp (see ppo_loss)
 LR_DECAYS = ("linear", "none")
 
 
@@ -107,7 +108,11 @@ def ppo_loss(
         if x.shape != shape:  # a [B, 1] against a [B] would silently broadcast to [B, B]
             raise ValueError(f"{name} has shape {tuple(x.shape)}, old_logprob {tuple(shape)}: they must match")
 
-    log_ratio = new_logprob - old_logprob
+    # An action the rollout drew at a vanishing probability (old log-probability near -100) that
+    # the updated policy now likes has a ratio of e^90 = inf, and inf times an advantage of exactly
+    # 0 is NaN: the ObjectNav baseline stopped on one at update 1735. Beyond e^20, far outside the
+    # clip range, such a sample adds a bounded loss and no gradient.
+    log_ratio = (new_logprob - old_logprob).clamp(-LOG_RATIO_LIMIT, LOG_RATIO_LIMIT)
     ratio = log_ratio.exp()
     surrogate = torch.min(ratio * advantages, ratio.clamp(1.0 - config.clip, 1.0 + config.clip) * advantages)
     policy_loss = -surrogate.mean()
