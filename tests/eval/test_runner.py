@@ -41,14 +41,16 @@ def run(agent, dataset, path, **kw):
 
 # ---- factory ------------------------------------------------------------------------------------
 def test_factory_builds_named_agents():
-    assert AGENT_NAMES == ("random", "oracle", "frontier", "ddppo")
+    assert AGENT_NAMES == ("random", "oracle", "frontier", "ddppo", "beyond", "beyond-polar")
     a = build_agent("random", seed=7)
     assert isinstance(a, RandomAgent) and a.seed == 7
     assert isinstance(build_agent("oracle"), OracleAgent)
-    with pytest.raises(ValueError, match="random, oracle, frontier, ddppo"):
+    with pytest.raises(ValueError, match="random, oracle, frontier, ddppo, beyond, beyond-polar"):
         build_agent("walker")
-    with pytest.raises(FileNotFoundError, match="ObjectNav DD-PPO weights"):
-        build_agent("ddppo")  # no weights shipped yet: a clear error, not a random network
+    from beyond.agents.ddppo_agent import DDPPOAgent
+
+    agent = build_agent("ddppo")  # the shipped baseline, loaded strictly
+    assert isinstance(agent, DDPPOAgent) and agent.model.config.hidden_size == 256
 
 
 # ---- the loop ---------------------------------------------------------------------------------
