@@ -13,10 +13,11 @@ from beyond.sim.config import EnvConfig, SensorConfig
 from beyond.sim.env import ObjectNavEnv
 
 
-class AlwaysStop:
-    """A local planner that says 'reached' on every step."""
+class ConstantPlanner:
+    """A local planner that gives the same action on every step, counting its calls."""
 
-    def __init__(self):
+    def __init__(self, action: int):
+        self.action = action
         self.calls = 0
 
     def reset(self):
@@ -24,14 +25,14 @@ class AlwaysStop:
 
     def act(self, pointgoal, observations):
         self.calls += 1
-        return STOP
+        return self.action
 
 
 def test_the_planners_stop_never_ends_an_objectnav_episode(open_room):
     cfg = EnvConfig(sensor=SensorConfig(width=64, height=48, semantic_category=True))
     # Start far from the bed, facing away: the stop rule cannot fire for a while.
     env = ObjectNavEnv(cfg, dataset=open_room(start_xz=(10.0, 10.0), yaw=0.0), scene_dir=open_room.scene_dir)
-    planner = AlwaysStop()
+    planner = ConstantPlanner(STOP)  # 'reached' on every step
     agent = FrontierAgent(controller=planner, sensor=cfg.sensor, task=cfg.task)
     agent.reset()
     obs, info = env.reset()
@@ -88,26 +89,12 @@ def test_agent_specs_name_the_parts():
             raise AssertionError(bad)
 
 
-class TurnForever:
-    """A local planner that never moves the agent (it turns on the spot)."""
-
-    def __init__(self):
-        self.calls = 0
-
-    def reset(self):
-        pass
-
-    def act(self, pointgoal, observations):
-        self.calls += 1
-        return 2  # TURN_LEFT
-
-
 def test_a_planner_that_makes_no_progress_hands_over_to_the_greedy_controller(open_room):
     from beyond.agents.modular import ModularAgentConfig
 
     cfg = EnvConfig(sensor=SensorConfig(width=64, height=48, semantic_category=True))
     env = ObjectNavEnv(cfg, dataset=open_room(start_xz=(10.0, 10.0), yaw=0.0), scene_dir=open_room.scene_dir)
-    planner = TurnForever()
+    planner = ConstantPlanner(2)  # TURN_LEFT for ever: it never moves the agent
     config = ModularAgentConfig(planner_patience=8, planner_min_progress=0.5, greedy_takeover=5)
     agent = FrontierAgent(controller=planner, sensor=cfg.sensor, task=cfg.task, config=config)
     agent.reset()

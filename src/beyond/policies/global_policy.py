@@ -44,6 +44,7 @@ from torch import nn
 
 from beyond.mapping.semantic_map import NUM_CHANNELS, category_channel
 from beyond.policies.goal_decoding import DECODINGS
+from beyond.policies.planner_net import gru_sequence
 from beyond.sim.categories import NUM_CATEGORIES
 EXPLORED_CHANNEL = NUM_CHANNELS  # 25
 TARGET_CHANNEL = NUM_CHANNELS + 1  # 26
@@ -246,16 +247,7 @@ class GlobalPolicyNet(nn.Module):
         zeroed before step t wherever masks[t] is 0. Returns outputs [T*n, H], final hidden [n, H]."""
         if not self.config.recurrent:
             return self.mlp(features), torch.zeros_like(hidden)
-        t_len, n = masks.shape
-        x = features.view(t_len, n, -1)
-        outs = []
-        h = hidden
-        for t in range(t_len):  # short rollouts: a step loop keeps the resets exact and simple
-            h = h * masks[t].unsqueeze(1)
-            out, h1 = self.gru(x[t:t + 1], h.unsqueeze(0))
-            h = h1[0]
-            outs.append(out[0])
-        return torch.stack(outs).reshape(t_len * n, -1), h
+        return gru_sequence(self.gru, features, hidden, masks)
 
     def forward(self, obs: dict, hidden: torch.Tensor, masks: torch.Tensor):
         """One step: (actor mean [B, 2], value [B], new hidden [B, H])."""

@@ -84,6 +84,21 @@ def frames_to_input(rgb: torch.Tensor, depth: torch.Tensor, size: tuple[int, int
     return x.permute(0, 3, 1, 2)
 
 
+def gru_sequence(gru: nn.GRU, features: torch.Tensor, hidden: torch.Tensor, masks: torch.Tensor):
+    """A one-layer ``gru`` over a (T, n) sequence of features [T*n, F] from hidden [n, H]; the state
+    is zeroed before step t wherever masks[t] is 0. Returns outputs [T*n, H], final hidden [n, H]."""
+    t_len, n = masks.shape
+    x = features.view(t_len, n, -1)
+    outs = []
+    h = hidden
+    for t in range(t_len):  # short rollouts: a step loop keeps the resets exact and simple
+        h = h * masks[t].unsqueeze(1)
+        out, h1 = gru(x[t:t + 1], h.unsqueeze(0))
+        h = h1[0]
+        outs.append(out[0])
+    return torch.stack(outs).reshape(t_len * n, -1), h
+
+
 class PlannerNet(nn.Module):
     """``act`` for rollouts and the agent, ``evaluate_actions`` for the PPO update.
 
@@ -127,18 +142,7 @@ class PlannerNet(nn.Module):
         return torch.cat([self.visual(self.cnn(x)), self._goal(obs), self.prev_action(obs["prev_action"].long())], dim=1)
 
     def _recur(self, features: torch.Tensor, hidden: torch.Tensor, masks: torch.Tensor):
-        """GRU over a (T, n) sequence of features [T*n, F] from hidden [n, H]; the state is
-        zeroed before step t wherever masks[t] is 0. Returns outputs [T*n, H], final hidden [n, H]."""
-        t_len, n = masks.shape
-        x = features.view(t_len, n, -1)
-        outs = []
-        h = hidden
-        for t in range(t_len):  # short rollouts: a step loop keeps the resets exact and simple
-            h = h * masks[t].unsqueeze(1)
-            out, h1 = self.gru(x[t:t + 1], h.unsqueeze(0))
-            h = h1[0]
-            outs.append(out[0])
-        return torch.stack(outs).reshape(t_len * n, -1), h
+        return gru_sequence(self.gru, features, hidden, masks)
 
     def forward(self, obs: dict, hidden: torch.Tensor, masks: torch.Tensor):
         """One step: (logits [B, 4], value [B], new hidden [B, H])."""

@@ -19,7 +19,7 @@ from beyond.policies.objectnav_net import ObjectNavNet
 from beyond.policies.planner_net import PlannerNetConfig
 from beyond.policies.planner_weights import save_planner
 from beyond.rl.ppo import PPOConfig
-from beyond.rl.trainer import TrainTask, check_run_config, train
+from beyond.rl.trainer import TrainTask, check_run_config, mean_episode_metrics, train
 
 
 @dataclass(frozen=True)
@@ -94,22 +94,9 @@ def evaluate_objectnav_net(model: ObjectNavNet, dataset, env_config, episodes: i
     from beyond.agents.ddppo_agent import DDPPOAgent
     from beyond.sim.env import ObjectNavEnv
 
-    env = ObjectNavEnv(env_config, dataset=dataset)
-    n = len(env.dataset.episodes) if episodes is None else min(episodes, len(env.dataset.episodes))
-    agent = DDPPOAgent(model=model)
-    keys = ("success", "spl", "softspl", "distance_to_goal")
-    totals = dict.fromkeys(keys, 0.0)
-    for k in range(n):
-        agent.reset()
-        obs, info = env.reset(options={"episode_index": k})
-        done = False
-        while not done:
-            obs, _, term, trunc, info = env.step(agent.act(obs)["action"])
-            done = term or trunc
-        for key in keys:
-            totals[key] += float(info[key])
+    result = mean_episode_metrics(DDPPOAgent(model=model), ObjectNavEnv(env_config, dataset=dataset), episodes)
     model.train()
-    return {key: v / max(n, 1) for key, v in totals.items()} | {"episodes": n}
+    return result
 
 
 def ddppo_task(config: DDPPOTrainConfig, datasets=None) -> TrainTask:

@@ -19,7 +19,7 @@ import torch
 from beyond.policies.global_policy import INPUT_CHANNELS, GlobalPolicyConfig, GlobalPolicyNet
 from beyond.policies.global_policy_weights import save_global_policy
 from beyond.rl.ppo import PPOConfig
-from beyond.rl.trainer import TrainTask, check_run_config, train
+from beyond.rl.trainer import TrainTask, check_run_config, mean_episode_metrics, train
 
 
 @dataclass(frozen=True)
@@ -132,20 +132,9 @@ def evaluate_policy(model: GlobalPolicyNet, dataset, config: PolicyTrainConfig, 
                                policy=model.eval())
     sensor = replace(env_cfg.sensor, semantic_category=True)
     env = ObjectNavEnv(replace(env_cfg, sensor=sensor), dataset=dataset)
-    n = len(env.dataset.episodes) if episodes is None else min(episodes, len(env.dataset.episodes))
-    keys = ("success", "spl", "softspl", "distance_to_goal")
-    totals = dict.fromkeys(keys, 0.0)
-    for k in range(n):
-        agent.reset()
-        obs, info = env.reset(options={"episode_index": k})
-        done = False
-        while not done:
-            obs, _, term, trunc, info = env.step(agent.act(obs)["action"])
-            done = term or trunc
-        for key in keys:
-            totals[key] += float(info[key])
+    result = mean_episode_metrics(agent, env, episodes)
     model.train()
-    return {key: v / max(n, 1) for key, v in totals.items()} | {"episodes": n}
+    return result
 
 
 def policy_task(config: PolicyTrainConfig, datasets=None) -> TrainTask:

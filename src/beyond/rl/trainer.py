@@ -80,6 +80,24 @@ def check_run_config(config) -> None:
                          f"{config.net.input_size[1]}x{config.net.input_size[0]}")
 
 
+def mean_episode_metrics(agent, env, episodes: int | None = None) -> dict:
+    """Success, SPL, SoftSPL and distance to goal of ``agent`` over the first ``episodes`` (all if
+    None) of an ObjectNav ``env``'s dataset, in order: the validation of the ObjectNav trainers."""
+    n = len(env.dataset.episodes) if episodes is None else min(episodes, len(env.dataset.episodes))
+    keys = ("success", "spl", "softspl", "distance_to_goal")
+    totals = dict.fromkeys(keys, 0.0)
+    for k in range(n):
+        agent.reset()
+        obs, info = env.reset(options={"episode_index": k})
+        done = False
+        while not done:
+            obs, _, term, trunc, info = env.step(agent.act(obs)["action"])
+            done = term or trunc
+        for key in keys:
+            totals[key] += float(info[key])
+    return {key: v / max(n, 1) for key, v in totals.items()} | {"episodes": n}
+
+
 # ---- the rollout loop -----------------------------------------------------------------------------
 @dataclass
 class RolloutStats:

@@ -1,0 +1,43 @@
+"""The global policy's PPO trainer at a tiny size: exact resume (the envs replay their episodes'
+decisions), the simulator steps counted beside the decisions, and the weights loaded strictly."""
+
+import json
+
+import pytest
+import torch
+
+from beyond.policies.global_policy import GlobalPolicyConfig
+from beyond.policies.global_policy_weights import load_global_policy
+from beyond.rl.train_policy import PolicyTrainConfig, datasets_for, train_policy
+
+NET = GlobalPolicyConfig(conv_widths=(8, 8, 8), features=16, target_embedding=4, hidden_size=16)
+TINY = PolicyTrainConfig(total_frames=2 * 3 * 4, bc_frames=2 * 3, num_envs=2, rollout_steps=3, width=64, height=48,
+                         train_scenes=2, episodes_per_scene=2, val_scenes=1, val_episodes=1, eval_every=4,
+                         checkpoint_every=100, decision_interval=4, local_planner="greedy", net=NET)
+
+
+@pytest.fixture(scope="module")
+def datasets():
+    return datasets_for(TINY)
+
+
+def test_train_kill_resume_gives_the_uninterrupted_parameters(tmp_path, datasets, one_torch_thread):
+    straight = train_policy(TINY, tmp_path / "straight", progress=False, datasets=datasets)
+    assert straight["finished"] and straight["frames"] == TINY.total_frames
+    assert straight["sim_steps"] > straight["frames"]  # a decision spans several simulator steps
+    part = train_policy(TINY, tmp_path / "resumed", progress=False, datasets=datasets, stop_after=2)
+    assert not part["finished"] and part["update"] == 2
+    rest = train_policy(TINY, tmp_path / "resumed", progress=False, datasets=datasets)
+    assert rest["sim_steps"] == straight["sim_steps"]
+    a = torch.load(tmp_path / "straight" / "checkpoint.pt", weights_only=True)
+    b = torch.load(tmp_path / "resumed" / "checkpoint.pt", weights_only=True)
+    assert a["update"] == b["update"] == 4
+    for k in a["model"]:
+        assert torch.equal(a["model"][k], b["model"][k]), k
+    lines = [json.loads(s) for s in (tmp_path / "straight" / "metrics.jsonl").read_text().splitlines()]
+    assert "loss/bc_loss" in lines[0] and "loss/policy_loss" in lines[2]  # the frontier teacher, then PPO
+    assert "val/success" in lines[3]
+    model, card = load_global_policy(tmp_path / "straight" / "best.pt", decoding="cartesian", crop=256)
+    assert model.config == NET and card["selection"].startswith("val success")
+    with pytest.raises(ValueError, match="polar"):
+        load_global_policy(tmp_path / "straight" / "best.pt", decoding="polar")
