@@ -10,7 +10,6 @@ Its STOP ends the episode, as in the challenge. Frames are rendered at the netwo
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass, field
 
 import torch
@@ -76,16 +75,10 @@ def env_config_for(config: DDPPOTrainConfig):
 
 
 def datasets_for(config: DDPPOTrainConfig):
-    from beyond.sim.config import EpisodeConfig
-    from beyond.sim.episodes import generate_dataset
+    from beyond.sim.episodes import train_and_val_datasets
 
-    train_ds = generate_dataset(EpisodeConfig(split="train", num_scenes=config.train_scenes,
-                                              episodes_per_scene=config.episodes_per_scene, seed=config.seed),
-                                progress=False)
-    per_scene = math.ceil(config.val_episodes / config.val_scenes)
-    val = generate_dataset(EpisodeConfig(split="val", num_scenes=config.val_scenes, first_scene=config.val_first_scene,
-                                         episodes_per_scene=per_scene, seed=config.seed), progress=False)
-    return train_ds, val
+    return train_and_val_datasets(config.train_scenes, config.episodes_per_scene, config.val_first_scene,
+                                  config.val_scenes, config.val_episodes, config.seed)
 
 
 @torch.no_grad()

@@ -96,16 +96,10 @@ def beyond_config_for(config: PolicyTrainConfig, decision_interval: int | None =
 
 
 def datasets_for(config: PolicyTrainConfig):
-    from beyond.sim.config import EpisodeConfig
-    from beyond.sim.episodes import generate_dataset
+    from beyond.sim.episodes import train_and_val_datasets
 
-    train_ds = generate_dataset(EpisodeConfig(split="train", num_scenes=config.train_scenes,
-                                              episodes_per_scene=config.episodes_per_scene, seed=config.seed),
-                                progress=False)
-    per_scene = math.ceil(config.val_episodes / config.val_scenes)
-    val = generate_dataset(EpisodeConfig(split="val", num_scenes=config.val_scenes, first_scene=config.val_first_scene,
-                                         episodes_per_scene=per_scene, seed=config.seed), progress=False)
-    return train_ds, val
+    return train_and_val_datasets(config.train_scenes, config.episodes_per_scene, config.val_first_scene,
+                                  config.val_scenes, config.val_episodes, config.seed)
 
 
 def make_env(config: PolicyTrainConfig, dataset, shuffle: bool = True):

@@ -82,3 +82,16 @@ def generate_dataset(config: EpisodeConfig, seeds=None, progress: bool = True) -
                                              e.object_category, e.info))
         goals.update(g)
     return ObjectNavDataset(episodes, goals)
+
+
+def train_and_val_datasets(train_scenes: int, episodes_per_scene: int, val_first_scene: int, val_scenes: int,
+                           val_episodes: int, seed: int = 0) -> tuple[ObjectNavDataset, ObjectNavDataset]:
+    """A trainer's ObjectNav episodes: ``episodes_per_scene`` in each of the first ``train_scenes``
+    train scenes, and ``val_episodes`` (rounded up to whole scenes) over ``val_scenes`` val scenes
+    from ``val_first_scene`` for checkpoint selection; deterministic in ``seed``."""
+    train = generate_dataset(EpisodeConfig(split="train", num_scenes=train_scenes,
+                                           episodes_per_scene=episodes_per_scene, seed=seed), progress=False)
+    per_scene = math.ceil(val_episodes / val_scenes)
+    val = generate_dataset(EpisodeConfig(split="val", num_scenes=val_scenes, first_scene=val_first_scene,
+                                         episodes_per_scene=per_scene, seed=seed), progress=False)
+    return train, val
