@@ -45,3 +45,4 @@ train:
     hidden_size: 256
     recurrent: true
     init_log_std: 0.0
+    head: linear             # linear: the mean from the core; spatial: the expected cell of a softmax over the map features
