@@ -28,7 +28,7 @@ def bc_update(evaluate: Callable, parameters: Iterable[torch.nn.Parameter], opti
     params = list(parameters)
     for group in optimizer.param_groups:
         group["lr"] = float(lr)
-    totals, count = {"bc_loss": 0.0, "value_loss": 0.0, "label_accuracy": 0.0}, 0
+    totals, count = {"bc_loss": 0.0, "value_loss": 0.0}, 0
     for epoch in range(epochs):
         for mb, batch in enumerate(storage.minibatches(minibatches, generator)):
             logprob, _, values = evaluate(batch)
@@ -45,6 +45,8 @@ def bc_update(evaluate: Callable, parameters: Iterable[torch.nn.Parameter], opti
             optimizer.step()
             totals["bc_loss"] += nll.item()
             totals["value_loss"] += value_loss.item()
-            totals["label_accuracy"] += float((logprob > math.log(0.5)).float().mean())
+            if not batch["actions"].is_floating_point():  # discrete labels the policy gives > 0.5 (a density has none)
+                share = float((logprob > math.log(0.5)).float().mean())
+                totals["label_accuracy"] = totals.get("label_accuracy", 0.0) + share
             count += 1
     return {k: v / count for k, v in totals.items()} | {"lr": float(lr)}
