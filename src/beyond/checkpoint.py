@@ -61,3 +61,34 @@ def half_state(model: torch.nn.Module) -> dict:
     """The model's state dict on the CPU with floating tensors as float16 (shipped weights)."""
     return {k: (v.detach().to("cpu", torch.float16) if v.is_floating_point() else v.detach().cpu())
             for k, v in model.state_dict().items()}
+
+
+# ---- shipped weights: {"format", "model_config", "state_dict" (float16), "card"} ------------------
+def save_weights_file(model: torch.nn.Module, path: str | Path, fmt: str, card: dict | None = None) -> None:
+    """Writes ``model`` (which has a ``config`` with ``to_dict``) in the shipped-weights layout,
+    atomically, under the format name ``fmt``."""
+    atomic_torch_save({"format": fmt, "model_config": model.config.to_dict(), "state_dict": half_state(model),
+                       "card": card or {}}, path)
+
+
+def read_weights_file(path: str | Path, fmt: str, what: str, hint: str = "") -> dict:
+    """The dict of a weights file of format ``fmt`` (``what`` names it in errors; ``hint`` is
+    added to the message of another format)."""
+    obj = read_torch_file(path, what)
+    if obj.get("format") != fmt:
+        raise ValueError(f"{path}: format {obj.get('format')!r}, expected {fmt!r}{hint}")
+    return obj
+
+
+def config_from_dict(config_cls, config_dict, source: str, what: str):
+    """``config_cls.from_dict(config_dict)`` if it has exactly the class's keys and valid values;
+    otherwise a ValueError naming ``source`` and ``what`` config it is."""
+    expected = set(config_cls().to_dict())
+    if not isinstance(config_dict, dict) or set(config_dict) != expected:
+        got = sorted(config_dict) if isinstance(config_dict, dict) else type(config_dict).__name__
+        raise ValueError(f"{source}: {what} config has keys {got}, expected {sorted(expected)} "
+                         "(a checkpoint of another architecture)")
+    try:
+        return config_cls.from_dict(config_dict)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{source}: invalid {what} config: {e}") from None

@@ -19,8 +19,9 @@ def _env_config(args):
     return load_config(EnvConfig, _config_path(args), [o for o in args.set or [] if not o.startswith("agent.")])
 
 
-def _config_path(args):
-    return args.config if args.config else (DEFAULT_CONFIG if DEFAULT_CONFIG.is_file() else None)
+def _config_path(args, default: Path = DEFAULT_CONFIG):
+    """``--config``, else ``default`` if it exists (a fresh checkout has them), else None."""
+    return args.config if args.config else (default if default.is_file() else None)
 
 
 def _agent_parts(args):
@@ -363,8 +364,8 @@ def _train_navigator(args, what: str, config_cls, default_config: Path, train_fn
 
     if args.nproc < 1:
         raise ValueError(f"--nproc must be >= 1, got {args.nproc}")
-    path = args.config if args.config else (default_config if default_config.is_file() else None)
-    cfg = load_config(config_cls, path, args.set or [])  # a bad config fails here, before any launch
+    # a bad config fails here, before any launch
+    cfg = load_config(config_cls, _config_path(args, default_config), args.set or [])
     if args.nproc > 1 and not launched_by_torchrun():
         return _launch_ranks(args, what)
     result = train_fn(cfg, args.out, device=args.device, progress=not args.quiet, stop_after=args.stop_after)
@@ -392,8 +393,8 @@ def cmd_train_policy(args) -> int:
     if args.decoding is not None:
         args.set = [*(args.set or []), f"train.decoding={args.decoding}"]
     if args.out is None:
-        path = args.config if args.config else (DEFAULT_POLICY_CONFIG if DEFAULT_POLICY_CONFIG.is_file() else None)
-        args.out = f"runs/policy_{load_config(PolicyTrainConfig, path, args.set).decoding}"
+        config = load_config(PolicyTrainConfig, _config_path(args, DEFAULT_POLICY_CONFIG), args.set)
+        args.out = f"runs/policy_{config.decoding}"
     return _train_navigator(args, "train-policy", PolicyTrainConfig, DEFAULT_POLICY_CONFIG, train_policy)
 
 
@@ -457,7 +458,7 @@ def cmd_bench(args) -> int:
     elif args.target == "agent":
         from beyond.agents.bench import bench_agent
 
-        result = bench_agent(steps=40 if args.quick else 300, decoding=args.decoding or "cartesian")
+        result = bench_agent(steps=40 if args.quick else 300, decoding=args.decoding)
     elif args.target == "policy":
         from beyond.policies.bench import bench_policy
 

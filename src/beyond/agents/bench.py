@@ -10,6 +10,7 @@ search and local goal), planner (the local controller). One torch thread.
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import torch
 
@@ -38,8 +39,6 @@ def bench_agent(steps: int = 300, decoding: str = "cartesian", perception: str =
                                    perception, local_planner, policy)
         dataset = generate_dataset(EpisodeConfig(split="val", num_scenes=2, episodes_per_scene=3), progress=False)
         sensors = {"semantic_category": True} if "semantic_category" in agent.required_sensors else {}
-        from dataclasses import replace
-
         env = ObjectNavEnv(replace(env_cfg, sensor=replace(env_cfg.sensor, **sensors)), dataset=dataset)
         agent_seconds, done_steps, episode = 0.0, 0, 0
         warmup = 5

@@ -114,6 +114,11 @@ class BeyondAgent(ModularAgent):
             if pc.crop != map_config.crop:
                 raise ValueError(f"the policy was trained on {pc.crop}-cell crops, the map gives {map_config.crop}")
         self.name = "beyond" if beyond.decoding == "cartesian" else "beyond-polar"
+        from beyond.policies.global_policy import GlobalPolicyConfig
+
+        # the policy's input geometry (a training environment's agent has no policy of its own)
+        self.policy_config = policy.config if policy is not None else GlobalPolicyConfig(
+            decoding=beyond.decoding, crop=map_config.crop)
         super().__init__(perception or GroundTruthPerception(), PolicyGoalSelector(beyond.target_handover),
                          sensor=sensor, task=task, controller=controller, stop_config=stop_config,
                          map_config=map_config, config=config)
@@ -148,16 +153,9 @@ class BeyondAgent(ModularAgent):
         int64, ``compass`` (1,) float32 (``beyond.policies.global_policy.policy_input``)."""
         from beyond.policies.global_policy import policy_input
 
-        pc = self._policy_config()
-        return {"map": policy_input(self.map, target, pc), "objectgoal": np.array([target], dtype=np.int64),
+        return {"map": policy_input(self.map, target, self.policy_config),
+                "objectgoal": np.array([target], dtype=np.int64),
                 "compass": np.array([self.map.pose[2]], dtype=np.float32)}
-
-    def _policy_config(self):
-        from beyond.policies.global_policy import GlobalPolicyConfig
-
-        if self.policy is not None:
-            return self.policy.config
-        return GlobalPolicyConfig(decoding=self.beyond.decoding, crop=self.map.config.crop)
 
     def set_goal(self, y) -> None:
         """Decodes the policy's output ``y`` in [0, 1]^2 into the goal (an episodic point)."""
@@ -192,9 +190,7 @@ class BeyondAgent(ModularAgent):
 
     # ---- navigation -----------------------------------------------------------------------------
     def _navigate(self, step: Step) -> int:
-        t0 = time.perf_counter()
-        self.goal_selector.update(self.map, step.target)
-        self.stage_seconds["goal_selection"] += time.perf_counter() - t0
+        self._update_goal_selector(step)
         if self.wants_decision and not self.handing_over:
             if self.policy is not None:
                 self._decide(step)

@@ -15,6 +15,7 @@ from beyond.sim.config import EnvConfig
 AGENT_NAMES = ("random", "oracle", "frontier", "ddppo", "beyond", "beyond-polar")
 PERCEPTIONS = ("gt", "learned")
 LOCAL_PLANNERS = ("greedy", "learned")
+LOCAL_PLANNER_CHOICES = ("default", *LOCAL_PLANNERS)  # default: the agent's own (PERCEIVING_AGENTS)
 # Agents built of the modular parts, and the local planner each has unless told otherwise: the
 # frontier agent the greedy controller, the BEyond agents the learned planner (the paper's).
 PERCEIVING_AGENTS = {"frontier": "greedy", "beyond": "learned", "beyond-polar": "learned"}
@@ -52,8 +53,8 @@ class AgentPartsConfig:
     def __post_init__(self):
         if self.perception not in PERCEPTIONS:
             raise ValueError(f"agent.perception must be one of {', '.join(PERCEPTIONS)}, got {self.perception!r}")
-        if self.local_planner not in ("default", *LOCAL_PLANNERS):
-            raise ValueError(f"agent.local_planner must be one of default, {', '.join(LOCAL_PLANNERS)}, "
+        if self.local_planner not in LOCAL_PLANNER_CHOICES:
+            raise ValueError(f"agent.local_planner must be one of {', '.join(LOCAL_PLANNER_CHOICES)}, "
                              f"got {self.local_planner!r}")
 
 
@@ -64,9 +65,9 @@ def agent_spec(name: str, perception: str = "gt", local_planner: str = "default"
     returned as they are."""
     if perception not in PERCEPTIONS:
         raise ValueError(f"unknown perception {perception!r}; expected one of {', '.join(PERCEPTIONS)}")
-    if local_planner not in ("default", *LOCAL_PLANNERS):
-        raise ValueError(f"unknown local planner {local_planner!r}; expected one of default, "
-                         f"{', '.join(LOCAL_PLANNERS)}")
+    if local_planner not in LOCAL_PLANNER_CHOICES:
+        raise ValueError(f"unknown local planner {local_planner!r}; expected one of "
+                         f"{', '.join(LOCAL_PLANNER_CHOICES)}")
     spec = parse_spec(name)
     if spec.name not in PERCEIVING_AGENTS:
         return name
@@ -126,11 +127,6 @@ def parse_spec(spec: str) -> AgentSpec:
     if "greedy" in mods:
         planner = "greedy"
     return AgentSpec(name, perception, planner, interval, handover)
-
-
-def with_perception(name: str, perception: str) -> str:
-    """``agent_spec`` with the greedy local planner."""
-    return agent_spec(name, perception)
 
 
 def build_perception(perception: str):

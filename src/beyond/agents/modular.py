@@ -7,7 +7,7 @@ from __future__ import annotations
 import math
 import time
 from abc import ABC, abstractmethod
-from collections import defaultdict
+from collections import defaultdict, deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -131,18 +131,14 @@ class ModularAgent(Agent):
         self.collision_clears = 0
         self._collision_points: list[tuple[float, float]] = []  # episodic points marked by collisions
         self._greedy_steps_left = 0
-        self._nav_positions: list[np.ndarray] = []  # gps at the last planner_patience navigation steps
+        # gps at the last planner_patience navigation steps of a learned planner
+        self._nav_positions: deque[np.ndarray] = deque(maxlen=self.config.planner_patience)
         self.recovery: list[int] = []
         self._last_look = -10**9
 
     # ---- one step ------------------------------------------------------------------------------
     def act(self, observations: dict) -> dict:
         return self.act_perceived(self.perceive(observations))
-
-    def perceive(self, observations: dict) -> Step:
-        """Segments the frame, marks a blocked step and updates the map: the first half of ``act``
-        (a training environment reads the map in between, before the global decision)."""
-        return self._perceive(observations)
 
     def act_perceived(self, step: Step) -> dict:
         """The second half of ``act``: the first behaviour that has an action gives it
@@ -160,7 +156,9 @@ class ModularAgent(Agent):
         self.last_action = action
         return {"action": int(action)}
 
-    def _perceive(self, observations: dict) -> Step:
+    def perceive(self, observations: dict) -> Step:
+        """Segments the frame, marks a blocked step and updates the map: the first half of ``act``
+        (a training environment reads the map in between, before the global decision)."""
         target = int(np.asarray(observations["objectgoal"]).reshape(-1)[0])
         gps = np.asarray(observations["gps"], dtype=np.float64)
         compass = float(np.asarray(observations["compass"]).reshape(-1)[0])
@@ -198,12 +196,12 @@ class ModularAgent(Agent):
                     self.map.grid[OCCUPIED, row, col] = 1
                     self._collision_points.append((float(last_gps[0] + df), float(last_gps[1] + dr)))
 
-    def _clear_collision_marks(self) -> bool:
+    def _clear_collision_marks(self) -> None:
         """Removes the cells that only collisions marked (the depth camera marks real obstacles
         again as soon as it sees them): marks left by bumps into furniture legs or door frames can
-        close a doorway on the map for good. True if there were any."""
+        close a doorway on the map for good."""
         if not self._collision_points:
-            return False
+            return
         rows, cols = self.map.episodic_to_cell(*np.array(self._collision_points).T)
         n = self.map.config.size
         inside = (rows >= 0) & (rows < n) & (cols >= 0) & (cols < n)
@@ -213,7 +211,6 @@ class ModularAgent(Agent):
         self.map.grid[OCCUPIED, rows[~labelled], cols[~labelled]] = 0
         self._collision_points.clear()
         self.collision_clears += 1
-        return True
 
     # ---- the behaviours, in the order they are tried (None: not mine to decide) ---------------------
     def _stop_at_target(self, step: Step) -> int | None:
@@ -281,10 +278,13 @@ class ModularAgent(Agent):
         return TURN_LEFT if self.steps <= self.config.initial_turns else None
 
     def _navigate(self, step: Step) -> int:
+        self._update_goal_selector(step)
+        return self._plan_and_control(step)
+
+    def _update_goal_selector(self, step: Step) -> None:
         t0 = time.perf_counter()
         self.goal_selector.update(self.map, step.target)
         self.stage_seconds["goal_selection"] += time.perf_counter() - t0
-        return self._plan_and_control(step)
 
     def _plan_and_control(self, step: Step) -> int:
         """A* to the selector's goal (on the comfortable, then the tight inflation) and the local
@@ -330,10 +330,8 @@ class ModularAgent(Agent):
             # The greedy controller walks into what blocks the goal, and the collision marks
             # the map (a learned planner that never collides would wait there for ever).
             action = int(self.fallback.act(pointgoal))
-            self.controller_action = None
         else:
             action = int(self.controller.act(pointgoal, step.observations))
-            self.controller_action = action
         self.stage_seconds["planner"] += time.perf_counter() - t1
         if action == STOP:
             # A learned planner's STOP means "local goal reached", never the end of the episode
@@ -350,8 +348,6 @@ class ModularAgent(Agent):
         ``ModularAgentConfig.planner_patience``)."""
         c = self.config
         self._nav_positions.append(step.gps)
-        if len(self._nav_positions) > c.planner_patience:
-            self._nav_positions.pop(0)
         if self._greedy_steps_left > 0:
             self._greedy_steps_left -= 1
             return True

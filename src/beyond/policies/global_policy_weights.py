@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from beyond.checkpoint import atomic_torch_save, half_state, load_state_strict, read_torch_file
+from beyond.checkpoint import config_from_dict, load_state_strict, read_weights_file, save_weights_file
 from beyond.policies.global_policy import DECODINGS, GlobalPolicyConfig, GlobalPolicyNet
 
 GLOBAL_POLICY_FORMAT = "beyond-global-policy-weights-v1"
@@ -15,8 +15,7 @@ SHIPPED_POLICY = {"cartesian": _WEIGHTS / "beyond_policy_cartesian.pt", "polar":
 
 
 def save_global_policy(model: GlobalPolicyNet, path: str | Path, card: dict | None = None) -> None:
-    atomic_torch_save({"format": GLOBAL_POLICY_FORMAT, "model_config": model.config.to_dict(),
-                       "state_dict": half_state(model), "card": card or {}}, path)
+    save_weights_file(model, path, GLOBAL_POLICY_FORMAT, card)
 
 
 def load_global_policy(path: str | Path | None, decoding: str | None = None,
@@ -34,20 +33,8 @@ def load_global_policy(path: str | Path | None, decoding: str | None = None,
         if path.resolve() == shipped and not path.is_file():
             raise FileNotFoundError(f"the shipped {d} global policy {path} does not exist: train it with "
                                     f"`beyond train-policy --decoding {d}`")
-    obj = read_torch_file(path, "global-policy weights")
-    if obj.get("format") != GLOBAL_POLICY_FORMAT:
-        raise ValueError(f"{path}: format {obj.get('format')!r}, expected {GLOBAL_POLICY_FORMAT!r} "
-                         "(not a global policy's weights)")
-    config_dict = obj.get("model_config")
-    expected = set(GlobalPolicyConfig().to_dict())
-    if not isinstance(config_dict, dict) or set(config_dict) != expected:
-        got = sorted(config_dict) if isinstance(config_dict, dict) else type(config_dict).__name__
-        raise ValueError(f"{path}: global policy config has keys {got}, expected {sorted(expected)} "
-                         "(a checkpoint of another architecture)")
-    try:
-        config = GlobalPolicyConfig.from_dict(config_dict)
-    except (TypeError, ValueError) as e:
-        raise ValueError(f"{path}: invalid global policy config: {e}") from None
+    obj = read_weights_file(path, GLOBAL_POLICY_FORMAT, "global-policy weights", " (not a global policy's weights)")
+    config = config_from_dict(GlobalPolicyConfig, obj.get("model_config"), str(path), "global policy")
     if decoding is not None and config.decoding != decoding:
         raise ValueError(f"{path}: a checkpoint of the {config.decoding!r} decoding, expected the {decoding!r} "
                          "decoding (their goals mean different things)")

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from beyond.checkpoint import atomic_torch_save, half_state, load_state_strict, read_torch_file
+from beyond.checkpoint import config_from_dict, load_state_strict, read_weights_file, save_weights_file
 from beyond.policies.planner_net import PlannerNet, PlannerNetConfig
 
 PLANNER_FORMAT = "beyond-planner-weights-v1"
@@ -24,21 +24,12 @@ def _format_of(model) -> str:
 
 def save_planner(model: PlannerNet, path: str | Path, card: dict | None = None) -> None:
     """Saves a PlannerNet or an ObjectNavNet (each under its own format)."""
-    atomic_torch_save({"format": _format_of(model), "model_config": model.config.to_dict(),
-                       "state_dict": half_state(model), "card": card or {}}, path)
+    save_weights_file(model, path, _format_of(model), card)
 
 
 def planner_from_state(config_dict, state_dict, source: str, model_class=PlannerNet) -> PlannerNet:
     """A ``model_class`` of ``config_dict`` holding exactly ``state_dict`` (strict)."""
-    expected = set(PlannerNetConfig().to_dict())
-    if not isinstance(config_dict, dict) or set(config_dict) != expected:
-        got = sorted(config_dict) if isinstance(config_dict, dict) else type(config_dict).__name__
-        raise ValueError(f"{source}: planner config has keys {got}, expected {sorted(expected)} "
-                         "(a checkpoint of another architecture)")
-    try:
-        config = PlannerNetConfig.from_dict(config_dict)
-    except (TypeError, ValueError) as e:
-        raise ValueError(f"{source}: invalid planner config: {e}") from None
+    config = config_from_dict(PlannerNetConfig, config_dict, source, "planner")
     model = model_class(config)
     load_state_strict(model, state_dict, source)
     return model
@@ -57,8 +48,6 @@ def load_objectnav_net(path: str | Path = SHIPPED_OBJECTNAV):
 
 
 def _load(path, fmt: str, model_class, what: str):
-    obj = read_torch_file(path, what)
-    if obj.get("format") != fmt:
-        raise ValueError(f"{path}: format {obj.get('format')!r}, expected {fmt!r}")
+    obj = read_weights_file(path, fmt, what)
     model = planner_from_state(obj.get("model_config"), obj.get("state_dict"), str(path), model_class)
     return model.eval(), dict(obj.get("card") or {})

@@ -23,6 +23,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from beyond.policies.global_policy import INPUT_CHANNELS
 from beyond.sim.categories import NUM_CATEGORIES
 
 
@@ -35,12 +36,20 @@ class PaperReward:
     success: float = 2.5
 
 
+def paper_reward_terms(prev_distance: float, distance: float, success: bool, planner_agrees: bool,
+                       config: PaperReward = PaperReward()) -> dict[str, float]:
+    """One simulator step's reward, term by term: ``reward_slack``, ``reward_agreement``
+    (agreement * [the planner agrees with the oracle]), ``reward_progress`` (prev_distance -
+    distance) and ``reward_success`` (success * [success])."""
+    return {"reward_slack": config.slack, "reward_agreement": config.agreement * float(bool(planner_agrees)),
+            "reward_progress": float(prev_distance) - float(distance),
+            "reward_success": config.success * float(bool(success))}
+
+
 def paper_reward(prev_distance: float, distance: float, success: bool, planner_agrees: bool,
                  config: PaperReward = PaperReward()) -> float:
-    """One simulator step's reward: slack + agreement * [planner agrees with the oracle]
-    + (prev_distance - distance) + success * [success]."""
-    return (config.slack + config.agreement * float(bool(planner_agrees)) + (float(prev_distance) - float(distance))
-            + config.success * float(bool(success)))
+    """One simulator step's reward: the sum of ``paper_reward_terms``."""
+    return sum(paper_reward_terms(prev_distance, distance, success, planner_agrees, config).values())
 
 
 def sigmoid(u) -> np.ndarray:
@@ -68,9 +77,7 @@ class GlobalPolicyEnv(gym.Env):
         self.env = ObjectNavEnv(replace(env_config, sensor=sensor), dataset=dataset, shuffle=shuffle,
                                 scene_dir=scene_dir)
         self.reward_config = reward
-        pc = self.agent._policy_config()
-        k = pc.crop // pc.pool
-        from beyond.policies.global_policy import INPUT_CHANNELS
+        k = self.agent.policy_config.input_side
 
         self.observation_space = spaces.Dict({
             "map": spaces.Box(0, 1, (INPUT_CHANNELS, k, k), np.uint8),
@@ -79,7 +86,6 @@ class GlobalPolicyEnv(gym.Env):
         })
         self.action_space = spaces.Box(-np.inf, np.inf, (2,), np.float32)
         self._step = None
-        self._episode_return = 0.0
 
     @property
     def task(self):
@@ -88,13 +94,10 @@ class GlobalPolicyEnv(gym.Env):
     def _observation(self) -> dict:
         return self.agent.policy_observation(self._step.target)
 
-    def _begin_episode(self, seed, options) -> tuple[dict, dict] | None:
-        """Resets the simulator and the agent and runs the look around; None if the episode ended
-        in it (the stop rule fired at the start)."""
-        obs, info = self.env.reset(seed=seed, options=options)
-        return self._look_around(obs, info)
-
-    def _look_around(self, obs, info):
+    def _start_episode(self, obs, info) -> tuple[dict, dict] | None:
+        """From the simulator's first observation of an episode: resets the agent and runs its look
+        around; the policy's first observation and the info, or None if the episode ended in it
+        (the stop rule fired at the start)."""
         self._start_state = self.env.get_state()
         self._actions: list[list[float]] = []
         self._teacher = None
@@ -111,9 +114,8 @@ class GlobalPolicyEnv(gym.Env):
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
         while True:
-            began = self._begin_episode(seed, options)
+            began = self._start_episode(*self.env.reset(seed=seed, options=options))
             if began is not None:
-                self._episode_return = 0.0
                 return began
             if options:
                 raise ValueError(f"episode {options}: it ended during the initial look around")
@@ -131,8 +133,8 @@ class GlobalPolicyEnv(gym.Env):
         self.agent.set_goal(sigmoid(u))
         task, cfg = self.env.task, self.reward_config
         oracle = oracle_for(task)
-        terms = {"reward_slack": 0.0, "reward_agreement": 0.0, "reward_progress": 0.0, "reward_success": 0.0}
-        reward, sim_steps, agreements = 0.0, 0, 0
+        terms = dict.fromkeys(("reward_slack", "reward_agreement", "reward_progress", "reward_success"), 0.0)
+        sim_steps, agreements = 0, 0
         prev_d = task.distance_to_goal()
         while True:
             s = task.agent_state
@@ -141,12 +143,8 @@ class GlobalPolicyEnv(gym.Env):
             agrees = self.agent.last_behaviour == "navigate" and act == oracle_action
             obs, _, term, trunc, info = self.env.step(act)
             d = float(info["distance_to_goal"])
-            success = bool(info["success"])
-            reward += paper_reward(prev_d, d, success, agrees, cfg)
-            terms["reward_slack"] += cfg.slack
-            terms["reward_agreement"] += cfg.agreement * agrees
-            terms["reward_progress"] += prev_d - d
-            terms["reward_success"] += cfg.success * success
+            for name, value in paper_reward_terms(prev_d, d, info["success"], agrees, cfg).items():
+                terms[name] += value
             prev_d = d
             sim_steps += 1
             agreements += int(agrees)
@@ -155,9 +153,8 @@ class GlobalPolicyEnv(gym.Env):
             self._step = self.agent.perceive(obs)
             if self.agent.wants_decision and not self.agent.handing_over:
                 break
-        self._episode_return += reward
         info = dict(info, sim_steps=sim_steps, planner_agreements=agreements, decisions=self.agent.decisions, **terms)
-        return self._observation(), float(reward), bool(term), bool(trunc), info
+        return self._observation(), float(sum(terms.values())), bool(term), bool(trunc), info
 
     # ---- a teacher for behaviour cloning ---------------------------------------------------------
     def teacher_action(self) -> np.ndarray:
@@ -165,10 +162,10 @@ class GlobalPolicyEnv(gym.Env):
         mapped target cell if any, else the nearest frontier (``FrontierGoalSelector``; the agent's
         own map only, no ground truth), as a crop cell; the crop's centre when there is none. A
         warm start for PPO (``train.bc_frames``), as DAgger from the greedy oracle is the planner's."""
+        from beyond.agents.frontier import FrontierGoalSelector
         from beyond.mapping.semantic_map import OCCUPIED
         from beyond.planning.astar import inflate
-
-        from beyond.agents.frontier import FrontierGoalSelector
+        from beyond.sim.geometry import episodic_polar
 
         agent, m = self.agent, self.agent.map
         if self._teacher is None:
@@ -178,17 +175,13 @@ class GlobalPolicyEnv(gym.Env):
         obstacles = inflate(m.grid[OCCUPIED] > 0, agent.config.inflation / m.config.resolution)
         goal = frontier.select(m, self._step.target, obstacles)
         k = m.config.crop
-        if goal is None:
+        if agent.beyond.decoding == "polar":
+            rho, phi = episodic_polar(m.pose[:2], m.pose[2], m.cell_to_episodic(*(goal or m.agent_cell())))
+            y = np.array([min(rho / agent.beyond.max_rho, 1.0), (phi / np.pi + 1.0) / 2.0])
+        elif goal is None:
             y = np.full(2, 0.5)
         else:
-            r, c = m.agent_cell()
-            y = (np.array(goal, dtype=np.float64) - (r, c) + k // 2) / (k - 1)
-        if self.agent.beyond.decoding == "polar":
-            f, rt = m.cell_to_episodic(*(goal if goal is not None else m.agent_cell()))
-            from beyond.sim.geometry import episodic_polar
-
-            rho, phi = episodic_polar(m.pose[:2], m.pose[2], (f, rt))
-            y = np.array([min(rho / agent.beyond.max_rho, 1.0), (phi / np.pi + 1.0) / 2.0])
+            y = (np.array(goal, dtype=np.float64) - m.agent_cell() + k // 2) / (k - 1)
         y = np.clip(y, 0.5 / k, 1.0 - 0.5 / k)
         return np.log(y / (1.0 - y))
 
@@ -199,18 +192,16 @@ class GlobalPolicyEnv(gym.Env):
         restores the agent's map and memory exactly without serialising them."""
         if self._step is None:
             raise RuntimeError("get_state() before the first reset()")
-        return {"start": self._start_state, "actions": [list(a) for a in self._actions],
-                "episode_return": self._episode_return}
+        return {"start": self._start_state, "actions": [list(a) for a in self._actions]}
 
     def set_state(self, state: dict) -> dict:
         """Restores ``get_state``'s state; returns the policy's observation."""
         obs = self.env.set_state(state["start"])
-        if self._look_around(obs, {}) is None:
+        if self._start_episode(obs, {}) is None:
             raise ValueError("the saved episode ends during its initial look around: not a state get_state() gives")
         for a in state["actions"]:
             _, _, term, trunc, _ = self.step(np.asarray(a, dtype=np.float64))
             if term or trunc:
                 raise ValueError("replaying the saved decisions ended the episode early: the state does not "
                                  "belong to this dataset or config")
-        self._episode_return = float(state["episode_return"])
         return self._observation()

@@ -19,7 +19,6 @@ The episode datasets, their checks and their generation are in ``beyond.sim.poin
 from __future__ import annotations
 
 import math
-from collections import OrderedDict
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -92,7 +91,6 @@ class PointNavTask(EmbodiedTask):
         super().__init__(config, scene_dir)
         self.pointnav = pointnav
         self.episode: PointNavEpisode | None = None
-        self._field_cache: OrderedDict = OrderedDict()
 
     # ---- episode lifecycle -----------------------------------------------------------------
     def reset(self, episode: PointNavEpisode) -> dict:
@@ -101,15 +99,10 @@ class PointNavTask(EmbodiedTask):
         self._load_scene(episode)
         start = self._check_start(episode)
         key = (episode.scene_id, episode.goals)
-        fld = self._field_cache.get(key)
-        if fld is None or fld.navgrid is not self.assets.navgrid:
-            geo = episode.info.get("geodesic_distance")
-            limit = float(geo) + self.FIELD_MARGIN if isinstance(geo, (int, float)) and math.isfinite(geo) else math.inf
-            fld = goal_distance_field(episode, self.assets, limit)
-        self._field_cache[key] = fld
-        self._field_cache.move_to_end(key)
-        while len(self._field_cache) > self.FIELD_CACHE:
-            self._field_cache.popitem(last=False)
+        geo = episode.info.get("geodesic_distance")
+        limit = float(geo) + self.FIELD_MARGIN if isinstance(geo, (int, float)) and math.isfinite(geo) else math.inf
+        fld = self._cached_field(key, lambda: goal_distance_field(episode, self.assets, limit),
+                                 fresh=lambda f: f.navgrid is self.assets.navgrid)
         self._field_key = key
         self.goal_field = fld
         gx, _, gz = episode.goal_position

@@ -15,6 +15,7 @@ their metrics.
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,12 +45,26 @@ class EmbodiedTask:
     ``_check_start`` and ``_begin`` (in that order, with its own goal checks between them) and
     defines ``_goal_observations`` (its goal sensor), ``distance_to_goal`` and ``get_metrics``."""
 
+    FIELD_CACHE = 4  # goal distance fields kept, least recently used dropped first
+
     def __init__(self, config: EnvConfig = EnvConfig(), scene_dir: str | None = None):
         self.config = config
         self.scene_dir = scene_dir
         self.episode = None
         self.renderer: Renderer | None = None
         self.episode_over = True
+        self._field_cache: OrderedDict = OrderedDict()
+
+    def _cached_field(self, key, make, fresh=lambda value: True):
+        """The goal field (or whatever ``make()`` gives) cached under ``key``, made again when
+        absent or not ``fresh``; the cache keeps the ``FIELD_CACHE`` most recently used."""
+        value = self._field_cache.pop(key, None)
+        if value is None or not fresh(value):
+            value = make()
+        self._field_cache[key] = value
+        while len(self._field_cache) > self.FIELD_CACHE:
+            self._field_cache.popitem(last=False)
+        return value
 
     # ---- episode lifecycle -----------------------------------------------------------------
     def _load_scene(self, episode) -> None:
@@ -161,7 +176,6 @@ class ObjectNavTask(EmbodiedTask):
 
     def __init__(self, config: EnvConfig = EnvConfig(), scene_dir: str | None = None):
         super().__init__(config, scene_dir)
-        self._field_cache: dict[tuple, object] = {}
         self.episode: ObjectNavEpisode | None = None
 
     # ---- episode lifecycle -----------------------------------------------------------------
@@ -172,12 +186,8 @@ class ObjectNavTask(EmbodiedTask):
             raise ValueError(f"episode {episode.episode_id} has no goals")
         start = self._check_start(episode)
         key = (episode.scene_id, episode.object_category, id(goals))
-        if key not in self._field_cache:
-            while len(self._field_cache) >= self.FIELD_CACHE:
-                self._field_cache.pop(next(iter(self._field_cache)))  # the least recently used
-            self._field_cache[key] = (goals, self.assets.navgrid.distance_field(view_point_array(goals)))
-        self._field_cache[key] = self._field_cache.pop(key)  # now the most recently used
-        self.goals, self.goal_field = self._field_cache[key]
+        self.goals, self.goal_field = self._cached_field(
+            key, lambda: (goals, self.assets.navgrid.distance_field(view_point_array(goals))))
         self._begin(episode, start)
         self.start_distance = self.distance_to_goal()
         if not math.isfinite(self.start_distance):
