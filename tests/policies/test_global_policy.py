@@ -8,8 +8,8 @@ from torch.distributions import Normal, SigmoidTransform, TransformedDistributio
 
 from beyond.mapping.semantic_map import OCCUPIED, MapConfig, SemanticMap, category_channel
 from beyond.policies.global_policy import (
-    EXPLORED_CHANNEL, INPUT_CHANNELS, TARGET_CHANNEL, GlobalPolicyConfig, GlobalPolicyNet, gaussian_entropy,
-    gaussian_log_prob, policy_input, sigmoid_gaussian_log_prob,
+    EXPLORED_CHANNEL, FRONTIER_CHANNEL, INPUT_CHANNELS, TARGET_CHANNEL, GlobalPolicyConfig, GlobalPolicyNet,
+    coordinate_planes, frontier_plane, gaussian_entropy, gaussian_log_prob, policy_input, sigmoid_gaussian_log_prob,
 )
 from beyond.policies.global_policy_weights import (
     GLOBAL_POLICY_FORMAT, SHIPPED_POLICY, load_global_policy, save_global_policy,
@@ -118,7 +118,9 @@ def test_sampling_is_seeded_and_deterministic_sampling_gives_the_mean():
     mean = net(obs, h, m)[0]
     a, lp, _, _ = net.sample(obs, h, m, deterministic=True)
     assert torch.equal(a, mean)
-    torch.testing.assert_close(lp, torch.full((4,), -math.log(2 * math.pi)))  # log_std 0 at the mean
+    # at the mean only the normalisation is left: -sum(log_std) - log(2 pi)
+    expected = -float(net.log_std.detach().sum()) - math.log(2 * math.pi)
+    torch.testing.assert_close(lp, torch.full((4,), expected))
     goal = net.goal(a)
     assert ((goal > 0) & (goal < 1)).all() and goal.shape == (4, 2)
     with torch.no_grad():
@@ -153,13 +155,40 @@ def test_policy_input_pools_the_crop_adds_explored_and_the_target_plane():
     assert set(zip(*np.nonzero(x[EXPLORED_CHANNEL]))) == {(7, 1)}
     assert set(zip(*np.nonzero(x[TARGET_CHANNEL]))) == {(6, 4)}
     np.testing.assert_array_equal(x[TARGET_CHANNEL], x[category_channel(5)])
-    assert x.sum() == 2 + 1 + 2 and x.max() == 1  # nothing else, values 0/1
+    # the lone explored window is free and touches unseen cells: the only frontier cell
+    assert set(zip(*np.nonzero(x[FRONTIER_CHANNEL]))) == {(7, 1)}
+    assert x.sum() == 2 + 1 + 2 + 1 and x.max() == 1  # nothing else, values 0/1
     assert not policy_input(smap, 6, SMALL)[TARGET_CHANNEL].any()  # another target: its own (empty) channel
     # a window of several marked cells (nonzero values) still pools to 1
     smap.grid[0, 16:20, 16:20] = 3
     assert policy_input(smap, 5, SMALL)[0, 0, 0] == 1
     with pytest.raises(ValueError, match="crop"):
         policy_input(smap, 5, GlobalPolicyConfig(crop=64))
+
+
+def test_frontier_plane_is_seen_free_space_next_to_unseen():
+    explored = np.zeros((9, 9), np.uint8)
+    explored[2:7, 2:7] = 1
+    occupied = np.zeros_like(explored)
+    occupied[2, 2:7] = 1  # the top edge is a wall
+    trajectory = np.zeros_like(explored)
+    f = frontier_plane(explored, occupied, trajectory, seen_radius=0)
+    ring = {(r, c) for r in range(3, 7) for c in range(2, 7) if r == 6 or c in (2, 6)}
+    assert set(zip(*np.nonzero(f))) == ring  # the sides and bottom; not the wall, not the inside
+    # cells near the trajectory count as seen even if depth never saw them
+    trajectory[6, 4] = 1
+    g = frontier_plane(explored, occupied, trajectory, seen_radius=1)
+    assert g[7, 3:6].all() and not g[6, 3:6].any()  # the seen border moved down one row there
+    assert not frontier_plane(np.ones_like(explored), occupied, trajectory, 0).any()  # nothing unseen
+
+
+def test_coordinate_planes_are_centred():
+    c = coordinate_planes(4)
+    assert c.shape == (3, 4, 4)
+    torch.testing.assert_close(c[0, :, 0], torch.tensor([-0.75, -0.25, 0.25, 0.75]))
+    torch.testing.assert_close(c[1, 0], torch.tensor([-0.75, -0.25, 0.25, 0.75]))
+    torch.testing.assert_close(c[2], torch.sqrt(c[0] ** 2 + c[1] ** 2))
+    assert "coords" not in GlobalPolicyNet(SMALL).state_dict()  # constants, not weights
 
 
 def test_policy_input_zero_pads_off_the_map_and_matches_a_reference_pool():
@@ -169,7 +198,8 @@ def test_policy_input_zero_pads_off_the_map_and_matches_a_reference_pool():
     smap.pose = (28 * SMALL_MAP.resolution, 0.0, 0.0)  # agent at row 4: crop rows 0..11 are off the map
     assert smap.agent_cell() == (4, 32)
     x = policy_input(smap, 0, SMALL)
-    assert not x[:, :3].any() and x[:, 3:].all()
+    assert not x[:, :3].any() and x[:FRONTIER_CHANNEL, 3:].all()
+    assert not x[FRONTIER_CHANNEL].any()  # every seen cell is occupied: no frontier
     rng = np.random.default_rng(1)
     smap.grid[...] = rng.random(smap.grid.shape) < 0.05
     for pool in (2, 4, 8, 16, 1):  # the packed-integer path (2, 4, 8) and the generic one
@@ -242,7 +272,7 @@ def test_spatial_head_points_at_the_cell_its_logits_favour():
         net.spatial_logits.weight[0, 0] = 100.0
         mid = torch.zeros(1, net.config.conv_widths[1], side // 4, side // 4)
         mid[0, 0, 3, 12] = 1.0
-        y = torch.sigmoid(net._mean(torch.zeros(1, net.config.hidden_size), mid))[0]
+        y = torch.sigmoid(net._mean(torch.zeros(1, net.config.hidden_size), mid, torch.zeros(1)))[0]
     assert torch.allclose(y, torch.tensor([3.5 / 16, 12.5 / 16]), atol=1e-4)  # (row, col) of the hot cell
     # PPO reaches every part of it
     net = GlobalPolicyNet(GlobalPolicyConfig(head="spatial"))
@@ -254,3 +284,31 @@ def test_spatial_head_points_at_the_cell_its_logits_favour():
     logp, ent, val = net.evaluate_actions(seq, net.initial_hidden(1), torch.ones(2, 1), torch.zeros(2, 2))
     (logp.sum() + val.sum()).backward()
     assert net.spatial_film.weight.grad is not None and net.cnn[0].weight.grad.abs().sum() > 0
+
+
+def test_polar_of_point_matches_episodic_polar():
+    from beyond.policies.global_policy import polar_of_point
+    from beyond.sim.geometry import episodic_polar
+
+    rng = np.random.default_rng(3)
+    points = rng.uniform(0.1, 0.9, (32, 2))
+    compass = rng.uniform(-np.pi, np.pi, 32)
+    got = polar_of_point(torch.tensor(points), torch.tensor(compass)).numpy()
+    half = 6.4  # metres of half the crop's side: any scale, the output is relative to it
+    for (r, c), th, (y0, y1) in zip(points, compass, got):
+        forward, right = (0.5 - r) * 2 * half, (c - 0.5) * 2 * half  # episodic offset of the crop point
+        rho, phi = episodic_polar((0.0, 0.0), th, (forward, right))
+        assert y0 == pytest.approx(min(rho / half, 1.0), abs=1e-5)
+        assert y1 == pytest.approx((phi / np.pi + 1) / 2, abs=1e-5)
+
+
+def test_spatial_polar_policy_needs_max_rho_at_half_the_crop():
+    from beyond.agents.beyond_agent import BeyondAgent, BeyondAgentConfig
+
+    net = GlobalPolicyNet(GlobalPolicyConfig(decoding="polar", head="spatial"))
+    BeyondAgent(policy=net, beyond=BeyondAgentConfig(decoding="polar", max_rho=6.4))  # 256 cells x 5 cm / 2
+    with pytest.raises(ValueError, match="max_rho"):
+        BeyondAgent(policy=net, beyond=BeyondAgentConfig(decoding="polar", max_rho=5.0))
+    obs = _obs(3, config=net.config)
+    mean, _, _ = net(obs, net.initial_hidden(3), torch.ones(3))
+    assert torch.isfinite(mean).all() and mean.shape == (3, 2)

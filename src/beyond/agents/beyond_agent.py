@@ -113,6 +113,10 @@ class BeyondAgent(ModularAgent):
                 raise ValueError(f"a {pc.decoding} policy cannot drive a {beyond.decoding} agent")
             if pc.crop != map_config.crop:
                 raise ValueError(f"the policy was trained on {pc.crop}-cell crops, the map gives {map_config.crop}")
+            half_side = map_config.crop * map_config.resolution / 2.0
+            if pc.decoding == "polar" and pc.head == "spatial" and not math.isclose(beyond.max_rho, half_side):
+                raise ValueError(f"a spatial polar policy reads rho = 1 at half the crop ({half_side} m): "
+                                 f"beyond.max_rho is {beyond.max_rho}")
         self.name = "beyond" if beyond.decoding == "cartesian" else "beyond-polar"
         from beyond.policies.global_policy import GlobalPolicyConfig
 

@@ -6,21 +6,30 @@ is a 2-D Gaussian (mean from the network, a learned state-independent log standa
 whose sample goes through a sigmoid into [0, 1]^2 (read as a cell or as (rho, phi) by the
 cartesian or polar decoding; the weights of one decoding are never loaded as the other).
 
-Input, ``INPUT_CHANNELS`` = 27 planes of the crop, each max-pooled by ``pool`` (4: 256 -> 64):
+Input, ``INPUT_CHANNELS`` = 28 planes of the crop, each max-pooled by ``pool`` (4: 256 -> 64):
 
 - 0..24: the paper's 25 map channels;
 - 25 (derived): the map's ``explored`` plane (cells seen by depth, the floor included), kept by
   the map beside its 25 channels: without it the policy cannot tell seen free space from unseen space,
   both being 0 on every paper channel;
 - 26 (derived): the target category's own channel (``category_channel(target)``) again, so the
-  network need not learn 21 ways of finding it from the target embedding alone.
+  network need not learn 21 ways of finding it from the target embedding alone;
+- 27 (derived): the frontier, computed on the pooled planes: seen cells (``explored``, or within
+  ``FRONTIER_SEEN_RADIUS`` of the trajectory, channel 23: the floor at the agent's feet is below
+  the camera's view) that are not occupied (channel 22) and touch an unseen one. Where to explore
+  is the policy's whole job until the target is mapped; with the frontier given, its convolutions
+  need not rediscover the boundary of the seen space from two planes.
+
+The network adds three fixed planes of its own (row, column and distance from the crop's centre,
+CoordConv): a convolution is translation-invariant, and a goal must be placed relative to the
+agent. They are constants, built in the network, not stored in rollouts.
 
 The max-pool is the network's first, fixed operation; it runs in ``policy_input`` (numpy) rather
 than in the network so that rollouts store the pooled uint8 planes (27 x 64 x 64 = 110 KB a step
 instead of 1.6 MB for the raw crop). The pooled value is presence: 1 where any cell of the window
 is nonzero (the map holds 0/1 only, so this is exactly the max).
 
-Network (sized for a CPU): three 3x3 stride-2 convs (64 -> 32 -> 16 -> 8), a linear layer to
+Network (sized for a CPU): three 3x3 stride-2 convs (64 -> 32 -> 16 -> 8) on the 28 + 3 planes, a linear layer to
 ``features``; the target as an embedding and the compass as [cos, sin] (no wrap-around at +-pi);
 a GRU core (or an MLP with the same interface, its hidden state always zeros); a linear actor mean
 (orthogonal init, gain 0.01: goals start near the centre) and a linear critic.
@@ -42,15 +51,18 @@ import numpy as np
 import torch
 from torch import nn
 
-from beyond.mapping.semantic_map import NUM_CHANNELS, category_channel
+from beyond.mapping.semantic_map import NUM_CHANNELS, OCCUPIED, TRAJECTORY, category_channel
 from beyond.policies.goal_decoding import DECODINGS
 from beyond.policies.planner_net import gru_sequence
 from beyond.sim.categories import NUM_CATEGORIES
 EXPLORED_CHANNEL = NUM_CHANNELS  # 25
 TARGET_CHANNEL = NUM_CHANNELS + 1  # 26
+FRONTIER_CHANNEL = NUM_CHANNELS + 2  # 27
+FRONTIER_SEEN_RADIUS = 1.0  # metres around the trajectory that count as seen (as the frontier agent's)
+COORD_PLANES = 3  # the network's own row, column and radius planes
 HEADS = ("linear", "spatial")
 SPATIAL_EPS = 1e-3  # the spatial head's expected point is kept this far inside (0, 1) for its logit
-INPUT_CHANNELS = NUM_CHANNELS + 2  # 27
+INPUT_CHANNELS = NUM_CHANNELS + 3  # 28
 _LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 
 
@@ -64,9 +76,13 @@ class GlobalPolicyConfig:
     target_embedding: int = 32
     hidden_size: int = 256
     recurrent: bool = True  # GRU core; False: an MLP core (hidden state kept as zeros)
-    init_log_std: float = 0.0
+    # -1: a standard deviation of 0.37 in logit space, about 1 m around a cartesian goal near the
+    # agent; 0 spreads the first samples over the whole crop
+    init_log_std: float = -1.0
     # "linear": the mean from the core's output; "spatial": the expected cell of a softmax over the
-    # 16 x 16 feature map of the second conv, modulated by the core's output (a goal is a place)
+    # 16 x 16 feature map of the second conv, modulated by the core's output (a goal is a place);
+    # for the polar decoding that point is read as (rho, phi) from the agent (``polar_of_point``),
+    # rho = 1 at half the crop's side: the agent's ``max_rho`` must be that many metres
     head: str = "linear"
 
     def __post_init__(self):
@@ -127,10 +143,40 @@ def _pool_presence(planes: np.ndarray, p: int, out: np.ndarray) -> None:
     np.not_equal(red, 0, out=out)
 
 
+def _dilate(mask: np.ndarray, radius: int) -> np.ndarray:
+    """``mask`` (h, w) bool grown by a (2 radius + 1)^2 square, by shifted ORs."""
+    out = mask.copy()
+    for axis in (0, 1):
+        acc = out.copy()
+        for s in range(1, radius + 1):
+            if axis == 0:
+                acc[s:] |= out[:-s]
+                acc[:-s] |= out[s:]
+            else:
+                acc[:, s:] |= out[:, :-s]
+                acc[:, :-s] |= out[:, s:]
+        out = acc
+    return out
+
+
+def frontier_plane(explored: np.ndarray, occupied: np.ndarray, trajectory: np.ndarray, seen_radius: int) -> np.ndarray:
+    """Frontier cells of (h, w) 0/1 planes: seen (explored, or within ``seen_radius`` cells of the
+    trajectory), not occupied, and 4-adjacent to an unseen cell. uint8 0/1."""
+    seen = (explored > 0) | _dilate(trajectory > 0, seen_radius)
+    unseen = ~seen
+    near = np.zeros_like(unseen)
+    near[1:] |= unseen[:-1]
+    near[:-1] |= unseen[1:]
+    near[:, 1:] |= unseen[:, :-1]
+    near[:, :-1] |= unseen[:, 1:]
+    return (seen & (occupied == 0) & near).astype(np.uint8)
+
+
 def policy_input(semantic_map, target: int, config: GlobalPolicyConfig) -> np.ndarray:
     """uint8 (INPUT_CHANNELS, crop // pool, crop // pool): the agent-centred crop of the map's 25
-    channels and its ``explored`` plane, max-pooled by ``pool`` (0/1 presence), plus the pooled
-    channel of ``target`` (a task id). What rollouts store and the network takes as ``map``."""
+    channels and its ``explored`` plane, max-pooled by ``pool`` (0/1 presence), the pooled channel
+    of ``target`` (a task id) and the frontier of the pooled planes. What rollouts store and the
+    network takes as ``map``."""
     if semantic_map.config.crop != config.crop:
         raise ValueError(f"the map's crop is {semantic_map.config.crop} cells, the policy's config.crop is "
                          f"{config.crop}: they must be equal")
@@ -140,7 +186,17 @@ def policy_input(semantic_map, target: int, config: GlobalPolicyConfig) -> np.nd
     explored = semantic_map.crop_array(semantic_map.explored[None])
     _pool_presence(explored, config.pool, out[EXPLORED_CHANNEL:TARGET_CHANNEL])
     out[TARGET_CHANNEL] = out[category_channel(target)]
+    radius = int(round(FRONTIER_SEEN_RADIUS / (semantic_map.config.resolution * config.pool)))
+    out[FRONTIER_CHANNEL] = frontier_plane(out[EXPLORED_CHANNEL], out[OCCUPIED], out[TRAJECTORY], radius)
     return out
+
+
+def coordinate_planes(side: int) -> torch.Tensor:
+    """(COORD_PLANES, side, side): row and column in [-1, 1] and the distance from the centre
+    (1 at the middle of an edge)."""
+    t = (torch.arange(side, dtype=torch.float32) + 0.5) / side * 2.0 - 1.0
+    rows, cols = torch.meshgrid(t, t, indexing="ij")
+    return torch.stack([rows, cols, torch.sqrt(rows * rows + cols * cols)])
 
 
 # ------------------------------------------------------------------------------------------
@@ -156,6 +212,19 @@ def sigmoid_gaussian_log_prob(y: torch.Tensor, mean: torch.Tensor, log_std: torc
     """Log-density of y = sigmoid(u) in (0, 1)^d, u ~ N(mean, exp(log_std)^2), summed over the
     last dim: change of variables, log p(logit y) - sum log(y (1 - y))."""
     return gaussian_log_prob(torch.logit(y), mean, log_std) - (torch.log(y) + torch.log1p(-y)).sum(-1)
+
+
+def polar_of_point(point: torch.Tensor, compass: torch.Tensor) -> torch.Tensor:
+    """(B, 2) points (row, col) in [0, 1]^2 of the north-up crop centred on the agent, as the polar
+    decoding's (rho / half the crop's side, (phi / pi + 1) / 2), phi in the agent's frame (Habitat's
+    convention, positive = left) for an agent with ``compass`` (B,): ``episodic_polar`` in torch.
+    rho is capped at 1 (the corners of the crop are farther than half its side)."""
+    forward, right_ep = 1.0 - 2.0 * point[:, 0], 2.0 * point[:, 1] - 1.0  # episodic, half-sides
+    c, s = torch.cos(compass), -torch.sin(compass)  # rotating by -compass: into the agent's frame
+    ahead, right = forward * c + right_ep * s, right_ep * c - forward * s
+    rho = torch.sqrt(ahead * ahead + right * right).clamp(max=1.0)
+    phi = torch.atan2(-right, ahead)
+    return torch.stack([rho, (phi / math.pi + 1.0) / 2.0], dim=1)
 
 
 def gaussian_entropy(log_std: torch.Tensor) -> torch.Tensor:
@@ -180,13 +249,15 @@ class GlobalPolicyNet(nn.Module):
         self.config = c = config
         w1, w2, w3 = c.conv_widths
         self.cnn = nn.Sequential(
-            nn.Conv2d(INPUT_CHANNELS, w1, 3, stride=2, padding=1), nn.ReLU(inplace=True),
+            nn.Conv2d(INPUT_CHANNELS + COORD_PLANES, w1, 3, stride=2, padding=1), nn.ReLU(inplace=True),
             nn.Conv2d(w1, w2, 3, stride=2, padding=1), nn.ReLU(inplace=True),
             nn.Conv2d(w2, w3, 3, stride=2, padding=1), nn.ReLU(inplace=True),
             nn.Flatten(),
         )
+        # constants, not parameters: persistent=False keeps them out of the weights file
+        self.register_buffer("coords", coordinate_planes(c.input_side), persistent=False)
         with torch.no_grad():
-            flat = self.cnn(torch.zeros(1, INPUT_CHANNELS, c.input_side, c.input_side)).shape[1]
+            flat = self.cnn(torch.zeros(1, INPUT_CHANNELS + COORD_PLANES, c.input_side, c.input_side)).shape[1]
         self.visual = nn.Sequential(nn.Linear(flat, c.features), nn.ReLU(inplace=True))
         self.target = nn.Embedding(NUM_CATEGORIES, c.target_embedding)
         core_in = c.features + c.target_embedding + 2  # + [cos, sin] of the compass
@@ -200,7 +271,8 @@ class GlobalPolicyNet(nn.Module):
             nn.init.zeros_(self.actor.bias)
         else:
             self.spatial_film = nn.Linear(c.hidden_size, w2)
-            self.spatial_logits = nn.Conv2d(w2, 1, 1)
+            self.spatial_logits = nn.Conv2d(w2 + COORD_PLANES, 1, 1)
+            self.register_buffer("spatial_coords", coordinate_planes(c.input_side // 4), persistent=False)
             nn.init.zeros_(self.spatial_logits.weight)  # a uniform softmax: goals start at the centre
             nn.init.zeros_(self.spatial_logits.bias)
         self.critic = nn.Linear(c.hidden_size, 1)
@@ -224,21 +296,26 @@ class GlobalPolicyNet(nn.Module):
             raise ValueError(f"obs['map'] must be (B, {INPUT_CHANNELS}, {side}, {side}) for crop {self.config.crop} "
                              f"/ pool {self.config.pool}, got {tuple(x.shape)}")
         compass = obs["compass"].reshape(-1).float()
-        mid = self.cnn[:4](x.float())  # after the second conv: (B, w2, side / 4, side / 4)
+        planes = torch.cat([x.float(), self.coords.expand(x.shape[0], -1, -1, -1)], dim=1)
+        mid = self.cnn[:4](planes)  # after the second conv: (B, w2, side / 4, side / 4)
         feats = torch.cat([self.visual(self.cnn[4:](mid)), self.target(obs["objectgoal"].reshape(-1).long()),
                            torch.cos(compass)[:, None], torch.sin(compass)[:, None]], dim=1)
         return feats, (mid if self.config.head == "spatial" else None)
 
-    def _mean(self, out: torch.Tensor, mid: torch.Tensor | None) -> torch.Tensor:
-        """The actor's mean (pre-sigmoid) from the core's output (and the spatial feature map)."""
+    def _mean(self, out: torch.Tensor, mid: torch.Tensor | None, compass: torch.Tensor) -> torch.Tensor:
+        """The actor's mean (pre-sigmoid) from the core's output (and the spatial feature map; the
+        compass turns its point into the polar decoding's output)."""
         if mid is None:
             return self.actor(out)
-        logits = self.spatial_logits(torch.relu(mid + self.spatial_film(out)[:, :, None, None]))  # (B, 1, h, w)
+        h = torch.relu(mid + self.spatial_film(out)[:, :, None, None])
+        logits = self.spatial_logits(torch.cat([h, self.spatial_coords.expand(h.shape[0], -1, -1, -1)], dim=1))
         b, _, h, w = logits.shape
         prob = torch.softmax(logits.reshape(b, h * w), dim=1).view(b, h, w)
         rows = (torch.arange(h, dtype=prob.dtype, device=prob.device) + 0.5) / h
         cols = (torch.arange(w, dtype=prob.dtype, device=prob.device) + 0.5) / w
         point = torch.stack([(prob.sum(2) * rows).sum(1), (prob.sum(1) * cols).sum(1)], dim=1)
+        if self.config.decoding == "polar":
+            point = polar_of_point(point, compass.reshape(-1).float())
         point = point.clamp(SPATIAL_EPS, 1.0 - SPATIAL_EPS)
         return torch.log(point) - torch.log1p(-point)
 
@@ -253,7 +330,7 @@ class GlobalPolicyNet(nn.Module):
         """One step: (actor mean [B, 2], value [B], new hidden [B, H])."""
         feats, mid = self._features(obs)
         out, h = self._recur(feats, hidden, masks.reshape(1, -1))
-        return self._mean(out, mid), self.critic(out).squeeze(1), h
+        return self._mean(out, mid, obs["compass"]), self.critic(out).squeeze(1), h
 
     @torch.no_grad()
     def sample(self, obs: dict, hidden: torch.Tensor, masks: torch.Tensor,
@@ -277,6 +354,6 @@ class GlobalPolicyNet(nn.Module):
         (log-probabilities [T*n], entropies [T*n], values [T*n])."""
         feats, mid = self._features(obs)
         out, _ = self._recur(feats, hidden, masks)
-        mean = self._mean(out, mid)
+        mean = self._mean(out, mid, obs["compass"])
         logp = gaussian_log_prob(actions.reshape(mean.shape), mean, self.log_std)
         return logp, gaussian_entropy(self.log_std).expand(mean.shape[0]), self.critic(out).squeeze(1)
