@@ -21,6 +21,7 @@ train:
   decision_interval: 10      # simulator steps per decision in training
   target_handover: true
   local_planner: learned     # or greedy
+  polar_planning: astar      # polar goals: A* to them; direct: handed to the local planner (the paper)
   agreement_reward: 0.001    # the paper's; 0 for the ablation
   ppo:
     lr: 0.00025
@@ -44,5 +45,7 @@ train:
     target_embedding: 32
     hidden_size: 256
     recurrent: true
-    init_log_std: 0.0
-    head: linear             # linear: the mean from the core; spatial: the expected cell of a softmax over the map features
+    init_log_std: -1.0
+    head: spatial            # linear: the mean from the core; spatial: the expected cell of a softmax over the map features
+    frontier_prior: 60.0     # spatial head's initial logits: + this on frontier cells ...
+    radius_prior: 40.0       # ... - this x the distance from the agent (half crop sides): "the nearest frontier"

@@ -85,7 +85,8 @@ def test_polar_goal_goes_to_the_planner_relative_to_the_heading_at_the_decision(
             return 1  # forward
 
     agent = BeyondAgent(None, sensor=CFG.sensor, task=CFG.task, controller=Recorder(),
-                        beyond=BeyondAgentConfig(decoding="polar", target_handover=False, decision_interval=100))
+                        beyond=BeyondAgentConfig(decoding="polar", target_handover=False, decision_interval=100,
+                                                   polar_planning="direct"))
     env = ObjectNavEnv(CFG, dataset=open_room(), scene_dir=open_room.scene_dir)
     agent.reset()
     obs, _ = env.reset()
@@ -128,14 +129,16 @@ def test_specs_name_the_parts_of_both_agent_families():
     assert agent_spec("frontier+planner", "learned") == "frontier+learned+planner"  # the flags add to a spec
     assert agent_spec("frontier+planner", "gt", "greedy") == "frontier"
     assert agent_spec("beyond+k10", "learned", "greedy") == "beyond+learned+greedy+k10"
-    for spec in ("beyond-polar+learned+greedy+k4+nohandover", "frontier+learned+planner", "beyond+nohandover"):
+    for spec in ("beyond-polar+learned+greedy+k4+nohandover", "frontier+learned+planner", "beyond+nohandover",
+                 "beyond-polar+k10+direct"):
         assert format_spec(parse_spec(spec)) == spec
-    assert parse_spec("beyond+learned") == ("beyond", "learned", "learned", None, True)
-    assert parse_spec("frontier+planner") == ("frontier", "gt", "learned", None, True)
-    assert parse_spec("beyond-polar+greedy+k10+nohandover") == ("beyond-polar", "gt", "greedy", 10, False)
+    assert parse_spec("beyond+learned") == ("beyond", "learned", "learned", None, True, False)
+    assert parse_spec("frontier+planner") == ("frontier", "gt", "learned", None, True, False)
+    assert parse_spec("beyond-polar+greedy+k10+nohandover") == ("beyond-polar", "gt", "greedy", 10, False, False)
+    assert parse_spec("beyond-polar+direct").polar_direct is True
     assert parse_spec("beyond+nohandover").target_handover is False
     for bad in ("beyond+planner", "frontier+greedy", "beyond+greedy+learned", "ddppo+greedy", "beyond+k0",
-                "beyond+k3+k4", "frontier+k10", "beyond+k10+learned"):
+                "beyond+k3+k4", "frontier+k10", "beyond+k10+learned", "beyond+direct", "beyond-polar+direct+direct"):
         with pytest.raises(ValueError, match="unknown agent"):
             parse_spec(bad)
 

@@ -270,9 +270,12 @@ def test_spatial_head_points_at_the_cell_its_logits_favour():
         net.spatial_film.bias.zero_()
         net.spatial_logits.weight.zero_()
         net.spatial_logits.weight[0, 0] = 100.0
+        net.frontier_prior.zero_()
+        net.radius_prior.zero_()
         mid = torch.zeros(1, net.config.conv_widths[1], side // 4, side // 4)
         mid[0, 0, 3, 12] = 1.0
-        y = torch.sigmoid(net._mean(torch.zeros(1, net.config.hidden_size), mid, torch.zeros(1)))[0]
+        no_frontier = torch.zeros(1, 1, side // 4, side // 4)
+        y = torch.sigmoid(net._mean(torch.zeros(1, net.config.hidden_size), (mid, no_frontier), torch.zeros(1)))[0]
     assert torch.allclose(y, torch.tensor([3.5 / 16, 12.5 / 16]), atol=1e-4)  # (row, col) of the hot cell
     # PPO reaches every part of it
     net = GlobalPolicyNet(GlobalPolicyConfig(head="spatial"))
@@ -284,6 +287,21 @@ def test_spatial_head_points_at_the_cell_its_logits_favour():
     logp, ent, val = net.evaluate_actions(seq, net.initial_hidden(1), torch.ones(2, 1), torch.zeros(2, 2))
     (logp.sum() + val.sum()).backward()
     assert net.spatial_film.weight.grad is not None and net.cnn[0].weight.grad.abs().sum() > 0
+
+
+def test_spatial_head_starts_at_the_nearest_frontier():
+    net = GlobalPolicyNet(GlobalPolicyConfig(head="spatial")).eval()
+    side = net.config.input_side  # 64: the head's 16 x 16 cells are 4 x 4 input cells
+    x = torch.zeros(1, INPUT_CHANNELS, side, side, dtype=torch.uint8)
+    x[0, FRONTIER_CHANNEL, 8, 40] = 1  # head cell (2, 10): 6.5 cells from the centre (8, 8)
+    x[0, FRONTIER_CHANNEL, 44, 36] = 1  # head cell (11, 9): 3.2 cells away, the nearer one
+    obs = {"map": x, "objectgoal": torch.tensor([2]), "compass": torch.zeros(1)}
+    y = torch.sigmoid(net(obs, net.initial_hidden(1), torch.zeros(1))[0])[0]
+    assert torch.allclose(y, torch.tensor([11.5 / 16, 9.5 / 16]), atol=0.02)
+    # no frontier at all: the radius prior alone, a point at the agent
+    obs["map"] = torch.zeros_like(x)
+    y = torch.sigmoid(net(obs, net.initial_hidden(1), torch.zeros(1))[0])[0]
+    assert torch.allclose(y, torch.full((2,), 0.5), atol=0.02)
 
 
 def test_polar_of_point_matches_episodic_polar():

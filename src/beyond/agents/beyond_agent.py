@@ -7,8 +7,10 @@ goal_decoding``) into a global goal:
 
 - Cartesian: a cell of the crop; A* plans to it (or to the reachable cell nearest it) on the
   occupied channel and the local planner follows the path, as for the frontier agent.
-- Polar: (rho, phi) from the agent, handed to the local planner directly as the paper does
-  (``polar_planning="direct"``), or planned to with A* like a Cartesian goal (``"astar"``).
+- Polar: (rho, phi) from the agent, planned to with A* like a Cartesian goal (``polar_planning=
+  "astar"``, the default), or handed to the local planner directly as the paper does
+  (``"direct"``: the planner then walks at walls between it and a goal it cannot see; on val,
+  0.30 success against 0.90 with A*, docs/models/beyond_policy.md).
 
 The goal is kept as an episodic point, so it stays where it was chosen when the map re-centres. A
 new decision comes every ``decision_interval`` steps (the paper: every step), or sooner once the
@@ -49,7 +51,7 @@ class BeyondAgentConfig:
     decision_interval: int = 1  # simulator steps between two decisions (the paper: 1)
     target_handover: bool = True  # a mapped target takes over from the policy's goal
     max_rho: float = 6.4  # polar: metres for y[0] = 1 (half the 12.8 m crop: the edge of what it sees)
-    polar_planning: str = "direct"  # direct: the polar goal to the local planner (the paper); astar
+    polar_planning: str = "astar"  # astar: A* to the polar goal; direct: to the local planner (the paper)
     goal_reached: float = 0.5  # metres: a goal this close asks for the next decision early
     deterministic: bool = True  # the Gaussian's mean (evaluation); False samples
 

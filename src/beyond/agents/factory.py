@@ -85,7 +85,8 @@ def format_spec(spec: "AgentSpec") -> str:
         out += "+planner" if spec.local_planner == "learned" else "+greedy"
     if spec.decision_interval is not None:
         out += f"+k{spec.decision_interval}"
-    return out + ("" if spec.target_handover else "+nohandover")
+    out += "" if spec.target_handover else "+nohandover"
+    return out + ("+direct" if spec.polar_direct else "")
 
 
 class AgentSpec(NamedTuple):
@@ -94,20 +95,26 @@ class AgentSpec(NamedTuple):
     local_planner: str
     decision_interval: int | None = None  # BEyond ablations: "+k<N>" a decision every N steps
     target_handover: bool = True  # "+nohandover": the policy's goal even with the target mapped
+    polar_direct: bool = False  # "+direct" (beyond-polar): the polar goal to the local planner, no A*
 
 
 def parse_spec(spec: str) -> AgentSpec:
     """The parts of an agent spec (``agent_spec``'s inverse, plus the BEyond ablations:
     ``+k<N>`` a decision every N steps instead of every step, ``+nohandover`` no hand-over to a
-    mapped target; they come last, e.g. ``beyond+learned+k10+nohandover``)."""
+    mapped target, and for beyond-polar ``+direct``, the polar goal handed to the local planner as
+    the paper does instead of planned to with A*; they come last, e.g.
+    ``beyond+learned+k10+nohandover``)."""
     name, *mods = spec.split("+")
-    interval, handover = None, True
+    interval, handover, direct = None, True, False
+    flags = ("nohandover", "direct") if name == "beyond-polar" else ("nohandover",)
     if name in ("beyond", "beyond-polar"):
-        while mods and (mods[-1] == "nohandover" or (mods[-1][:1] == "k" and mods[-1][1:].isdigit())):
+        while mods and (mods[-1] in flags or (mods[-1][:1] == "k" and mods[-1][1:].isdigit())):
             last = mods.pop()
             if last == "nohandover" and handover:
                 handover = False
-            elif last != "nohandover" and interval is None and int(last[1:]) >= 1:
+            elif last == "direct" and not direct:
+                direct = True
+            elif last not in flags and interval is None and int(last[1:]) >= 1:
                 interval = int(last[1:])
             else:
                 raise ValueError(f"unknown agent {spec!r}: {last!r} given twice or out of range")
@@ -119,14 +126,15 @@ def parse_spec(spec: str) -> AgentSpec:
             raise ValueError(f"unknown agent {spec!r}; '+learned' (learned segmentation) and then '+planner' "
                              f"(the learned local planner, for frontier) or '+greedy' (the greedy controller, for "
                              f"beyond and beyond-polar) apply to {', '.join(PERCEIVING_AGENTS)}; beyond and "
-                             f"beyond-polar take '+k<N>' (a decision every N steps) and '+nohandover' last")
+                             f"beyond-polar take '+k<N>' (a decision every N steps) and '+nohandover' last, "
+                             f"beyond-polar also '+direct' (no A* to its goal)")
     perception = "learned" if "learned" in mods else "gt"
     planner = PERCEIVING_AGENTS.get(name, "greedy")
     if "planner" in mods:
         planner = "learned"
     if "greedy" in mods:
         planner = "greedy"
-    return AgentSpec(name, perception, planner, interval, handover)
+    return AgentSpec(name, perception, planner, interval, handover, direct)
 
 
 def build_perception(perception: str):
@@ -193,7 +201,7 @@ def build_agent(name: str, seed: int = 0, env: EnvConfig = EnvConfig()) -> Agent
     ``"frontier+learned+planner"``.
     ``seed`` seeds agents that draw random numbers (the others ignore it); ``env`` is the
     environment's config: the agents' camera geometry and step sizes are its sensor's and task's."""
-    name, perception, local_planner, decision_interval, handover = parse_spec(name)
+    name, perception, local_planner, decision_interval, handover, polar_direct = parse_spec(name)
     if not isinstance(env, EnvConfig):
         raise TypeError(f"env must be an EnvConfig, got {type(env).__name__}")
     if name == "random":
@@ -214,7 +222,8 @@ def build_agent(name: str, seed: int = 0, env: EnvConfig = EnvConfig()) -> Agent
         decoding = "cartesian" if name == "beyond" else "polar"
         policy, _ = cached_global_policy(decoding)
         beyond = BeyondAgentConfig(decoding=decoding, target_handover=handover,
-                                   decision_interval=decision_interval or BeyondAgentConfig.decision_interval)
+                                   decision_interval=decision_interval or BeyondAgentConfig.decision_interval,
+                                   polar_planning="direct" if polar_direct else "astar")
         return build_beyond_agent(env, beyond, perception, local_planner, policy)
     elif name == "ddppo":
         from beyond.agents.ddppo_agent import DDPPOAgent

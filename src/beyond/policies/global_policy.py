@@ -84,6 +84,12 @@ class GlobalPolicyConfig:
     # for the polar decoding that point is read as (rho, phi) from the agent (``polar_of_point``),
     # rho = 1 at half the crop's side: the agent's ``max_rho`` must be that many metres
     head: str = "linear"
+    # The spatial head's initial prior, added to its logits: frontier_prior x [a frontier cell in
+    # the 16 x 16 window] - radius_prior x [its distance from the agent, in half crop sides]. The
+    # defaults start the policy at "the nearest frontier" (5 logits a 0.8 m cell farther, any
+    # frontier far above any other cell); both are learned. 0, 0: a uniform start.
+    frontier_prior: float = 60.0
+    radius_prior: float = 40.0
 
     def __post_init__(self):
         if self.decoding not in DECODINGS:
@@ -100,6 +106,10 @@ class GlobalPolicyConfig:
             raise ValueError(f"GlobalPolicyConfig.recurrent must be a bool, got {self.recurrent!r}")
         if not math.isfinite(self.init_log_std):
             raise ValueError(f"GlobalPolicyConfig.init_log_std must be finite, got {self.init_log_std}")
+        for name in ("frontier_prior", "radius_prior"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v)):
+                raise ValueError(f"GlobalPolicyConfig.{name} must be a finite number, got {v!r}")
         if self.head not in HEADS:
             raise ValueError(f"GlobalPolicyConfig.head must be one of {HEADS}, got {self.head!r}")
 
@@ -273,6 +283,8 @@ class GlobalPolicyNet(nn.Module):
             self.spatial_film = nn.Linear(c.hidden_size, w2)
             self.spatial_logits = nn.Conv2d(w2 + COORD_PLANES, 1, 1)
             self.register_buffer("spatial_coords", coordinate_planes(c.input_side // 4), persistent=False)
+            self.frontier_prior = nn.Parameter(torch.tensor(float(c.frontier_prior)))
+            self.radius_prior = nn.Parameter(torch.tensor(float(c.radius_prior)))
             nn.init.zeros_(self.spatial_logits.weight)  # a uniform softmax: goals start at the centre
             nn.init.zeros_(self.spatial_logits.bias)
         self.critic = nn.Linear(c.hidden_size, 1)
@@ -288,8 +300,9 @@ class GlobalPolicyNet(nn.Module):
         """The goal point in [0, 1]^2 of pre-sigmoid actions u (..., 2)."""
         return torch.sigmoid(action)
 
-    def _features(self, obs: dict) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """(the core's input [B, F], the 16 x 16 feature map of the spatial head or None)."""
+    def _features(self, obs: dict) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor] | None]:
+        """(the core's input [B, F], for the spatial head (its feature map after the second conv,
+        the frontier plane pooled to that size), else None)."""
         x = obs["map"]
         side = self.config.input_side
         if x.dim() != 4 or tuple(x.shape[1:]) != (INPUT_CHANNELS, side, side):
@@ -300,15 +313,21 @@ class GlobalPolicyNet(nn.Module):
         mid = self.cnn[:4](planes)  # after the second conv: (B, w2, side / 4, side / 4)
         feats = torch.cat([self.visual(self.cnn[4:](mid)), self.target(obs["objectgoal"].reshape(-1).long()),
                            torch.cos(compass)[:, None], torch.sin(compass)[:, None]], dim=1)
-        return feats, (mid if self.config.head == "spatial" else None)
+        if self.config.head != "spatial":
+            return feats, None
+        frontier = nn.functional.max_pool2d(x[:, FRONTIER_CHANNEL:FRONTIER_CHANNEL + 1].float(), 4)
+        return feats, (mid, frontier)
 
-    def _mean(self, out: torch.Tensor, mid: torch.Tensor | None, compass: torch.Tensor) -> torch.Tensor:
-        """The actor's mean (pre-sigmoid) from the core's output (and the spatial feature map; the
-        compass turns its point into the polar decoding's output)."""
-        if mid is None:
+    def _mean(self, out: torch.Tensor, spatial, compass: torch.Tensor) -> torch.Tensor:
+        """The actor's mean (pre-sigmoid) from the core's output (and, for the spatial head, the
+        feature map and the 16 x 16 frontier plane; the compass turns its point into the polar
+        decoding's output)."""
+        if spatial is None:
             return self.actor(out)
+        mid, frontier = spatial
         h = torch.relu(mid + self.spatial_film(out)[:, :, None, None])
         logits = self.spatial_logits(torch.cat([h, self.spatial_coords.expand(h.shape[0], -1, -1, -1)], dim=1))
+        logits = logits + self.frontier_prior * frontier - self.radius_prior * self.spatial_coords[2]
         b, _, h, w = logits.shape
         prob = torch.softmax(logits.reshape(b, h * w), dim=1).view(b, h, w)
         rows = (torch.arange(h, dtype=prob.dtype, device=prob.device) + 0.5) / h
@@ -328,9 +347,9 @@ class GlobalPolicyNet(nn.Module):
 
     def forward(self, obs: dict, hidden: torch.Tensor, masks: torch.Tensor):
         """One step: (actor mean [B, 2], value [B], new hidden [B, H])."""
-        feats, mid = self._features(obs)
+        feats, spatial = self._features(obs)
         out, h = self._recur(feats, hidden, masks.reshape(1, -1))
-        return self._mean(out, mid, obs["compass"]), self.critic(out).squeeze(1), h
+        return self._mean(out, spatial, obs["compass"]), self.critic(out).squeeze(1), h
 
     @torch.no_grad()
     def sample(self, obs: dict, hidden: torch.Tensor, masks: torch.Tensor,
@@ -352,8 +371,8 @@ class GlobalPolicyNet(nn.Module):
         """For PPO: observations of a (T, n) sequence flattened to [T*n, ...], the hidden state
         [n, H] before its first step, masks [T, n], pre-sigmoid actions [T*n, 2]. Returns
         (log-probabilities [T*n], entropies [T*n], values [T*n])."""
-        feats, mid = self._features(obs)
+        feats, spatial = self._features(obs)
         out, _ = self._recur(feats, hidden, masks)
-        mean = self._mean(out, mid, obs["compass"])
+        mean = self._mean(out, spatial, obs["compass"])
         logp = gaussian_log_prob(actions.reshape(mean.shape), mean, self.log_std)
         return logp, gaussian_entropy(self.log_std).expand(mean.shape[0]), self.critic(out).squeeze(1)

@@ -48,6 +48,7 @@ class PolicyTrainConfig:
     decision_interval: int = 10  # simulator steps per decision in training
     target_handover: bool = True
     local_planner: str = "learned"
+    polar_planning: str = "astar"  # polar goals: A* to them, or "direct" to the local planner (the paper)
     agreement_reward: float = 1e-3  # the paper's; 0 for the ablation without it
     ppo: PPOConfig = field(default_factory=lambda: PPOConfig(lr=2.5e-4, epochs=4, minibatches=2, entropy_coef=1e-3))
     net: GlobalPolicyConfig = GlobalPolicyConfig()
@@ -92,7 +93,8 @@ def beyond_config_for(config: PolicyTrainConfig, decision_interval: int | None =
     from beyond.agents.beyond_agent import BeyondAgentConfig
 
     return BeyondAgentConfig(decoding=config.decoding, target_handover=config.target_handover,
-                             decision_interval=decision_interval or config.decision_interval)
+                             decision_interval=decision_interval or config.decision_interval,
+                             polar_planning=config.polar_planning)
 
 
 def datasets_for(config: PolicyTrainConfig):
