@@ -429,7 +429,7 @@ def cmd_plot_training(args) -> int:
         label, sep, path = item.partition("=")
         runs[label if sep else Path(item).name] = path if sep else item
     keys = [k for k in args.keys.split(",") if k]
-    out = plot_runs(runs, keys, args.out, title=args.title or "")
+    out = plot_runs(runs, keys, args.out, title=args.title or "", x=args.x)
     print(json.dumps({"out": str(out), "runs": list(runs), "keys": keys}))
     return 0
 
@@ -592,6 +592,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("runs", nargs="+", help="run directories, optionally LABEL=DIR")
     s.add_argument("--keys", default="val/success,val/spl", help="comma-separated metrics (default val/success,val/spl)")
     s.add_argument("--title")
+    s.add_argument("--x", choices=["frames", "sim_steps"], default="frames",
+                   help="the x axis: frames (default) or simulator steps (the global policy's frames are decisions)")
     s.add_argument("--out", required=True, help="output .png")
     s.set_defaults(func=cmd_plot_training)
 

@@ -27,3 +27,15 @@ def test_curves_are_drawn_and_a_resumed_update_counts_once(tmp_path):
         plot_runs({"a": run}, ["val/spl"], tmp_path / "d.png")
     with pytest.raises(FileNotFoundError):
         read_metrics(tmp_path / "none")
+
+
+def test_curves_against_simulator_steps(tmp_path):
+    recs = [{"update": u, "frames": 100 * u, "sim_steps": 1000 * u, "val/success": u / 10} for u in range(1, 6)]
+    run = _run(tmp_path, recs)
+    img = iio.imread(plot_runs({"a": run}, ["val/success"], tmp_path / "s.png", x="sim_steps"))
+    assert img.shape == (480, 800, 3)
+    del recs[2]["sim_steps"]
+    other = tmp_path / "b"
+    other.mkdir()
+    with pytest.raises(ValueError, match="no 'sim_steps'"):
+        plot_runs({"a": _run(other, recs)}, ["val/success"], tmp_path / "t.png", x="sim_steps")

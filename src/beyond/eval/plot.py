@@ -77,14 +77,19 @@ def line_plot(series: dict[str, tuple[list[float], list[float]]], path: str | Pa
     return path
 
 
-def plot_runs(runs: dict[str, str | Path], keys: list[str], path: str | Path, title: str = "") -> Path:
-    """``keys`` of each run's metrics against frames, one line per (run, key)."""
+def plot_runs(runs: dict[str, str | Path], keys: list[str], path: str | Path, title: str = "",
+              x: str = "frames") -> Path:
+    """``keys`` of each run's metrics against ``x`` ("frames", or "sim_steps": the simulator steps
+    of a run whose frames are global decisions), one line per (run, key)."""
     series = {}
     for label, run in runs.items():
         recs = read_metrics(run)
         for key in keys:
-            pts = [(r["frames"], r[key]) for r in recs if key in r]
-            if not pts:
+            rows = [r for r in recs if key in r]
+            if not rows:
                 raise ValueError(f"{run}: no {key!r} in its metrics")
+            if not all(x in r for r in rows):
+                raise ValueError(f"{run}: its records of {key!r} have no {x!r}")
+            pts = [(r[x], r[key]) for r in rows]
             series[f"{label} {key}" if len(runs) > 1 else key] = ([p[0] for p in pts], [p[1] for p in pts])
-    return line_plot(series, path, title=title, xlabel="frames", ylabel=", ".join(keys), ylim=(0.0, 1.0))
+    return line_plot(series, path, title=title, xlabel=x.replace("_", " "), ylabel=", ".join(keys), ylim=(0.0, 1.0))
