@@ -84,12 +84,16 @@ class GlobalPolicyConfig:
     # for the polar decoding that point is read as (rho, phi) from the agent (``polar_of_point``),
     # rho = 1 at half the crop's side: the agent's ``max_rho`` must be that many metres
     head: str = "linear"
-    # The spatial head's initial prior, added to its logits: frontier_prior x [a frontier cell in
-    # the 16 x 16 window] - radius_prior x [its distance from the agent, in half crop sides]. The
-    # defaults start the policy at "the nearest frontier" (5 logits a 0.8 m cell farther, any
-    # frontier far above any other cell); both are learned. 0, 0: a uniform start.
-    frontier_prior: float = 60.0
-    radius_prior: float = 40.0
+    # The spatial head's logits are spatial_scale x (its 1x1 conv + frontier_prior x [a frontier
+    # cell in the 16 x 16 window] - radius_prior x [its distance from the agent, in half crop
+    # sides]). The defaults start the policy at "the nearest frontier" (5 logits a 0.8 m cell
+    # farther, any frontier far above any other cell); both priors are learned. The scale is a
+    # fixed inverse temperature: with it, an Adam step moves the learned logits as much as the
+    # priors' gaps (without it PPO left the prior untouched: weights moved by 0.02 in 700 steps).
+    # 0, 0: a uniform start.
+    spatial_scale: float = 40.0
+    frontier_prior: float = 1.5
+    radius_prior: float = 1.0
 
     def __post_init__(self):
         if self.decoding not in DECODINGS:
@@ -106,6 +110,8 @@ class GlobalPolicyConfig:
             raise ValueError(f"GlobalPolicyConfig.recurrent must be a bool, got {self.recurrent!r}")
         if not math.isfinite(self.init_log_std):
             raise ValueError(f"GlobalPolicyConfig.init_log_std must be finite, got {self.init_log_std}")
+        if not (isinstance(self.spatial_scale, (int, float)) and self.spatial_scale > 0):
+            raise ValueError(f"GlobalPolicyConfig.spatial_scale must be > 0, got {self.spatial_scale!r}")
         for name in ("frontier_prior", "radius_prior"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v)):
@@ -327,7 +333,8 @@ class GlobalPolicyNet(nn.Module):
         mid, frontier = spatial
         h = torch.relu(mid + self.spatial_film(out)[:, :, None, None])
         logits = self.spatial_logits(torch.cat([h, self.spatial_coords.expand(h.shape[0], -1, -1, -1)], dim=1))
-        logits = logits + self.frontier_prior * frontier - self.radius_prior * self.spatial_coords[2]
+        prior = self.frontier_prior * frontier - self.radius_prior * self.spatial_coords[2]
+        logits = self.config.spatial_scale * (logits + prior)
         b, _, h, w = logits.shape
         prob = torch.softmax(logits.reshape(b, h * w), dim=1).view(b, h, w)
         rows = (torch.arange(h, dtype=prob.dtype, device=prob.device) + 0.5) / h
