@@ -320,6 +320,15 @@ def test_polar_of_point_matches_episodic_polar():
         assert y1 == pytest.approx((phi / np.pi + 1) / 2, abs=1e-5)
 
 
+def test_polar_of_point_has_finite_gradients_at_the_agent():
+    from beyond.policies.global_policy import polar_of_point
+
+    point = torch.tensor([[0.5, 0.5], [0.3, 0.6]], dtype=torch.float64, requires_grad=True)
+    out = polar_of_point(point, torch.tensor([0.4, -1.0], dtype=torch.float64))
+    out.sum().backward()
+    assert torch.isfinite(out).all() and torch.isfinite(point.grad).all()  # NaN here stopped a training run
+
+
 def test_spatial_polar_policy_needs_max_rho_at_half_the_crop():
     from beyond.agents.beyond_agent import BeyondAgent, BeyondAgentConfig
 

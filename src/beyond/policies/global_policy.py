@@ -238,6 +238,9 @@ def polar_of_point(point: torch.Tensor, compass: torch.Tensor) -> torch.Tensor:
     forward, right_ep = 1.0 - 2.0 * point[:, 0], 2.0 * point[:, 1] - 1.0  # episodic, half-sides
     c, s = torch.cos(compass), -torch.sin(compass)  # rotating by -compass: into the agent's frame
     ahead, right = forward * c + right_ep * s, right_ep * c - forward * s
+    # A point on the agent itself (no frontier anywhere: the radius prior alone) has no direction:
+    # the gradients of sqrt and atan2 are 0/0 there. Nudged 1e-6 ahead, both stay finite.
+    ahead = ahead + (ahead * ahead + right * right < 1e-12).to(ahead.dtype) * 1e-6
     rho = torch.sqrt(ahead * ahead + right * right).clamp(max=1.0)
     phi = torch.atan2(-right, ahead)
     return torch.stack([rho, (phi / math.pi + 1.0) / 2.0], dim=1)
