@@ -67,6 +67,27 @@ def test_progress_and_agreement_reward_a_goal_toward_the_target(open_room):
         assert info["reward_agreement"] == pytest.approx(1e-3 * info["planner_agreements"])
 
 
+def test_an_undefined_distance_adds_no_progress_and_no_nan(open_room):
+    env = make_env(open_room, interval=6)
+    env.reset()
+    start = env.task.distance_to_goal()
+    real_step = env.env.step
+    calls = []
+
+    def step(action):  # the 2nd and 3rd steps read inf, as off the navigable grid
+        obs, r, term, trunc, info = real_step(action)
+        calls.append(info["distance_to_goal"])
+        if len(calls) in (2, 3):
+            info = dict(info, distance_to_goal=float("inf"))
+        return obs, r, term, trunc, info
+
+    env.env.step = step
+    _, reward, _, _, info = env.step(np.array([-2.0, -2.0]))
+    assert np.isfinite(reward) and info["sim_steps"] == len(calls) >= 4
+    # the progress telescopes over the defined distances: start minus the last one
+    assert info["reward_progress"] == pytest.approx(start - calls[-1])
+
+
 def test_handover_steps_belong_to_the_last_decision(open_room):
     env = make_env(open_room, start=(4.0, 4.0), yaw=0.0, interval=1, handover=True)
     env.reset()

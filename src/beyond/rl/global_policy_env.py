@@ -13,10 +13,16 @@ The reward of an RL step is the sum over its simulator steps of the paper's rewa
 greedy oracle's; + the decrease of the geodesic distance to the nearest goal view point; +2.5 on
 success. The oracle's action and the geodesic distance are ground truth: they feed only the
 reward, never the observation (the map crop, the target, the compass).
+
+The geodesic distance is undefined (inf) where the agent stands on no navigable cell of the
+simulator's grid (its collision sliding reaches a few such spots): such a step's progress is 0,
+and the next defined distance is compared with the last defined one, so the progress still sums
+to the start distance minus the last one (a NaN reward from inf - inf stopped a run at update 70).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import gymnasium as gym
@@ -99,6 +105,7 @@ class GlobalPolicyEnv(gym.Env):
         around; the policy's first observation and the info, or None if the episode ended in it
         (the stop rule fired at the start)."""
         self._start_state = self.env.get_state()
+        self._distance = self.env.task.distance_to_goal()  # the last defined one (a start is navigable)
         self._actions: list[list[float]] = []
         self._teacher = None
         self.agent.reset()
@@ -135,7 +142,7 @@ class GlobalPolicyEnv(gym.Env):
         oracle = oracle_for(task)
         terms = dict.fromkeys(("reward_slack", "reward_agreement", "reward_progress", "reward_success"), 0.0)
         sim_steps, agreements = 0, 0
-        prev_d = task.distance_to_goal()
+        prev_d = self._distance
         while True:
             s = task.agent_state
             oracle_action = oracle.act(s.position[0], s.position[2], s.yaw)
@@ -143,9 +150,10 @@ class GlobalPolicyEnv(gym.Env):
             agrees = self.agent.last_behaviour == "navigate" and act == oracle_action
             obs, _, term, trunc, info = self.env.step(act)
             d = float(info["distance_to_goal"])
+            d = d if math.isfinite(d) else prev_d  # off the navigable grid: no progress measured
             for name, value in paper_reward_terms(prev_d, d, info["success"], agrees, cfg).items():
                 terms[name] += value
-            prev_d = d
+            prev_d = self._distance = d
             sim_steps += 1
             agreements += int(agrees)
             if term or trunc:
