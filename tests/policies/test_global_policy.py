@@ -12,7 +12,7 @@ from beyond.policies.global_policy import (
     coordinate_planes, frontier_plane, gaussian_entropy, gaussian_log_prob, policy_input, sigmoid_gaussian_log_prob,
 )
 from beyond.policies.global_policy_weights import (
-    GLOBAL_POLICY_FORMAT, SHIPPED_POLICY, load_global_policy, save_global_policy,
+    GLOBAL_POLICY_FORMAT, load_global_policy, save_global_policy,
 )
 from beyond.policies.planner_net import PlannerNet, PlannerNetConfig
 from beyond.policies.planner_weights import save_planner
@@ -248,10 +248,11 @@ def test_weights_round_trip_and_strict_loading(tmp_path):
         load_global_policy(broken("shape.pt", state_dict={**obj["state_dict"], "critic.weight": torch.zeros(1, 3)}))
 
 
-def test_missing_shipped_weights_say_how_to_train_them():
-    path = SHIPPED_POLICY["polar"]
-    if path.is_file():
-        pytest.skip("the shipped polar policy exists")
+def test_missing_shipped_weights_say_how_to_train_them(monkeypatch, tmp_path):
+    import beyond.policies.global_policy_weights as w
+
+    path = (tmp_path / "beyond_policy_polar.pt").resolve()
+    monkeypatch.setitem(w.SHIPPED_POLICY, "polar", path)
     with pytest.raises(FileNotFoundError, match="beyond train-policy --decoding polar") as e:
         load_global_policy(None, decoding="polar")
     assert str(path) in str(e.value)
