@@ -8,6 +8,7 @@ from numba import njit
 
 from beyond.agents.modular import GoalSelector, ModularAgent, ModularAgentConfig
 from beyond.agents.stop_rule import StopRuleConfig
+from beyond.mapping.frontier import frontier_cells
 from beyond.mapping.semantic_map import OCCUPIED, MapConfig, SemanticMap, category_channel, shift_cells
 from beyond.perception.base import Perception
 from beyond.perception.ground_truth import GroundTruthPerception
@@ -149,14 +150,7 @@ class FrontierGoalSelector(GoalSelector):
         r0, r1 = max(start[0] - margin, 0), start[0] + margin + 1
         c0, c1 = max(start[1] - margin, 0), start[1] + margin + 1
         free[r0:r1, c0:c1] |= grid[OCCUPIED, r0:r1, c0:c1] == 0
-        explored = (semantic_map.explored > 0) | self._near
-        unknown = ~explored
-        near_unknown = np.zeros_like(unknown)
-        near_unknown[1:] |= unknown[:-1]
-        near_unknown[:-1] |= unknown[1:]
-        near_unknown[:, 1:] |= unknown[:, :-1]
-        near_unknown[:, :-1] |= unknown[:, 1:]
-        frontier = free & explored & near_unknown
+        frontier = frontier_cells((semantic_map.explored > 0) | self._near, free)
         r, c = _nearest_by_bfs(free, frontier, start[0], start[1])
         if r < 0:
             return None

@@ -51,6 +51,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from beyond.mapping.frontier import frontier_cells
 from beyond.mapping.semantic_map import NUM_CHANNELS, OCCUPIED, TRAJECTORY, category_channel
 from beyond.policies.goal_decoding import DECODINGS
 from beyond.policies.planner_net import gru_sequence
@@ -179,13 +180,7 @@ def frontier_plane(explored: np.ndarray, occupied: np.ndarray, trajectory: np.nd
     """Frontier cells of (h, w) 0/1 planes: seen (explored, or within ``seen_radius`` cells of the
     trajectory), not occupied, and 4-adjacent to an unseen cell. uint8 0/1."""
     seen = (explored > 0) | _dilate(trajectory > 0, seen_radius)
-    unseen = ~seen
-    near = np.zeros_like(unseen)
-    near[1:] |= unseen[:-1]
-    near[:-1] |= unseen[1:]
-    near[:, 1:] |= unseen[:, :-1]
-    near[:, :-1] |= unseen[:, 1:]
-    return (seen & (occupied == 0) & near).astype(np.uint8)
+    return frontier_cells(seen, occupied == 0).astype(np.uint8)
 
 
 def policy_input(semantic_map, target: int, config: GlobalPolicyConfig) -> np.ndarray:
