@@ -6,6 +6,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from beyond.agents.base import run_episode
 from beyond.agents.factory import build_agent
 from beyond.mapping.semantic_map import OCCUPIED
 from beyond.sim.config import EnvConfig, EpisodeConfig, SensorConfig
@@ -40,16 +41,6 @@ def _occupied_cells_on_truth(agent, task, tolerance_cells: int = 1) -> float:
     return float(hits.mean())
 
 
-def _run(env, agent, index):
-    agent.reset()
-    obs, info = env.reset(options={"episode_index": index})
-    done = False
-    while not done:
-        obs, _, term, trunc, info = env.step(agent.act(obs)["action"])
-        done = term or trunc
-    return info
-
-
 @pytest.fixture(scope="module")
 def wide_env():
     ds = generate_dataset(EpisodeConfig(split="val", num_scenes=1, first_scene=3, episodes_per_scene=3),
@@ -64,7 +55,7 @@ def test_frontier_agent_with_a_wide_camera_maps_walls_where_they_are_and_succeed
     assert agent.map.sensor == WIDE and agent.stop_rule.sensor == WIDE
     results = []
     for k in range(3):
-        info = _run(env, agent, k)
+        info = run_episode(agent, env, k)
         results.append((info["success"], _occupied_cells_on_truth(agent, env.task)))
     assert all(s == 1.0 for s, _ in results), results
     assert min(f for _, f in results) > 0.97, results

@@ -13,3 +13,13 @@ def test_frontier_is_the_free_edge_of_the_seen_space():
     assert set(zip(*np.nonzero(f))) == edge  # the centre touches only seen cells
     assert not frontier_cells(np.ones_like(seen), free).any()  # nothing unseen: no frontier
     assert not frontier_cells(seen, np.zeros_like(seen)).any()  # nothing free: no frontier
+
+
+def test_square_dilation():
+    from beyond.mapping.frontier import dilate_square
+
+    m = np.zeros((7, 7), bool)
+    m[3, 3] = True
+    assert dilate_square(m, 0).sum() == 1
+    d = dilate_square(m, 2)
+    assert d[1:6, 1:6].all() and d.sum() == 25  # the 5 x 5 square, corners included

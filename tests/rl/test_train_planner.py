@@ -10,6 +10,8 @@ from beyond.policies.planner_net import PlannerNetConfig
 from beyond.policies.planner_weights import load_planner
 from beyond.rl.train_planner import PlannerTrainConfig, train_datasets, train_planner
 
+from tests.rl.resume_check import check_exact_resume
+
 NET = PlannerNetConfig(input_size=(36, 48), conv_widths=(8, 8, 8), visual_features=16, goal_features=8,
                        action_embedding=4, hidden_size=16)
 TINY = PlannerTrainConfig(total_frames=4 * 8 * 6, bc_frames=4 * 8 * 2, num_envs=4, rollout_steps=8, width=48,
@@ -23,16 +25,7 @@ def datasets():
 
 
 def test_train_kill_resume_gives_the_uninterrupted_parameters(tmp_path, datasets, one_torch_thread):
-    straight = train_planner(TINY, tmp_path / "straight", progress=False, datasets=datasets)
-    assert straight["finished"] and straight["frames"] == TINY.total_frames
-    part = train_planner(TINY, tmp_path / "resumed", progress=False, datasets=datasets, stop_after=3)
-    assert not part["finished"] and part["update"] == 3
-    train_planner(TINY, tmp_path / "resumed", progress=False, datasets=datasets)
-    a = torch.load(tmp_path / "straight" / "checkpoint.pt", weights_only=True)
-    b = torch.load(tmp_path / "resumed" / "checkpoint.pt", weights_only=True)
-    assert a["update"] == b["update"] == 6
-    for k in a["model"]:
-        assert torch.equal(a["model"][k], b["model"][k]), k
+    check_exact_resume(train_planner, TINY, tmp_path, datasets, stop_after=3, updates=6)
     # the logs: one line per update, the first two behaviour cloning, then PPO; validation kept the best
     lines = [json.loads(s) for s in (tmp_path / "straight" / "metrics.jsonl").read_text().splitlines()]
     assert [r["update"] for r in lines] == [1, 2, 3, 4, 5, 6]

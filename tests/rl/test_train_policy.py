@@ -4,11 +4,12 @@ decisions), the simulator steps counted beside the decisions, and the weights lo
 import json
 
 import pytest
-import torch
 
 from beyond.policies.global_policy import GlobalPolicyConfig
 from beyond.policies.global_policy_weights import load_global_policy
 from beyond.rl.train_policy import PolicyTrainConfig, datasets_for, train_policy
+
+from tests.rl.resume_check import check_exact_resume
 
 NET = GlobalPolicyConfig(conv_widths=(8, 8, 8), features=16, target_embedding=4, hidden_size=16)
 TINY = PolicyTrainConfig(total_frames=2 * 3 * 4, bc_frames=2 * 3, num_envs=2, rollout_steps=3, width=64, height=48,
@@ -22,18 +23,9 @@ def datasets():
 
 
 def test_train_kill_resume_gives_the_uninterrupted_parameters(tmp_path, datasets, one_torch_thread):
-    straight = train_policy(TINY, tmp_path / "straight", progress=False, datasets=datasets)
-    assert straight["finished"] and straight["frames"] == TINY.total_frames
+    straight, rest = check_exact_resume(train_policy, TINY, tmp_path, datasets, stop_after=2, updates=4)
     assert straight["sim_steps"] > straight["frames"]  # a decision spans several simulator steps
-    part = train_policy(TINY, tmp_path / "resumed", progress=False, datasets=datasets, stop_after=2)
-    assert not part["finished"] and part["update"] == 2
-    rest = train_policy(TINY, tmp_path / "resumed", progress=False, datasets=datasets)
     assert rest["sim_steps"] == straight["sim_steps"]
-    a = torch.load(tmp_path / "straight" / "checkpoint.pt", weights_only=True)
-    b = torch.load(tmp_path / "resumed" / "checkpoint.pt", weights_only=True)
-    assert a["update"] == b["update"] == 4
-    for k in a["model"]:
-        assert torch.equal(a["model"][k], b["model"][k]), k
     lines = [json.loads(s) for s in (tmp_path / "straight" / "metrics.jsonl").read_text().splitlines()]
     assert "loss/bc_loss" in lines[0] and "loss/policy_loss" in lines[2]  # the frontier teacher, then PPO
     assert "val/success" in lines[3]

@@ -28,6 +28,18 @@ class Agent(ABC):
         return {}
 
 
+def run_episode(agent: Agent, env, index: int) -> dict:
+    """Runs ``agent`` (not a ``GroundTruthAgent``: nothing binds it here) through episode ``index``
+    of ``env`` (an ObjectNav or PointNav env) until it ends; returns the last step's info."""
+    agent.reset()
+    obs, info = env.reset(options={"episode_index": index})
+    done = False
+    while not done:
+        obs, _, term, trunc, info = env.step(agent.act(obs)["action"])
+        done = term or trunc
+    return info
+
+
 class GroundTruthAgent(Agent):
     """An agent that reads the simulator's ground truth (an upper bound, never a real result).
 

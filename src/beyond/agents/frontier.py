@@ -8,7 +8,7 @@ from numba import njit
 
 from beyond.agents.modular import GoalSelector, ModularAgent, ModularAgentConfig
 from beyond.agents.stop_rule import StopRuleConfig
-from beyond.mapping.frontier import frontier_cells
+from beyond.mapping.frontier import SEEN_RADIUS, frontier_cells
 from beyond.mapping.semantic_map import OCCUPIED, MapConfig, SemanticMap, category_channel, shift_cells
 from beyond.perception.base import Perception
 from beyond.perception.ground_truth import GroundTruthPerception
@@ -51,7 +51,7 @@ class FrontierGoalSelector(GoalSelector):
     some): the target cells within ``give_up_radius`` of it are set aside for the rest of the
     episode."""
 
-    def __init__(self, seen_radius: float = 1.0, escape_radius: float = 0.3, give_up_steps: int = 12,
+    def __init__(self, seen_radius: float = SEEN_RADIUS, escape_radius: float = 0.3, give_up_steps: int = 12,
                  give_up_radius: float = 1.0, near_goal: float = 1.4):
         self.seen_radius = seen_radius
         self.escape_radius = escape_radius

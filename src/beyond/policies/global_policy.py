@@ -15,8 +15,8 @@ Input, ``INPUT_CHANNELS`` = 28 planes of the crop, each max-pooled by ``pool`` (
 - 26 (derived): the target category's own channel (``category_channel(target)``) again, so the
   network need not learn 21 ways of finding it from the target embedding alone;
 - 27 (derived): the frontier, computed on the pooled planes: seen cells (``explored``, or within
-  ``FRONTIER_SEEN_RADIUS`` of the trajectory, channel 23: the floor at the agent's feet is below
-  the camera's view) that are not occupied (channel 22) and touch an unseen one. Where to explore
+  ``beyond.mapping.frontier.SEEN_RADIUS`` of the trajectory, channel 23) that are not occupied
+  (channel 22) and touch an unseen one. Where to explore
   is the policy's whole job until the target is mapped; with the frontier given, its convolutions
   need not rediscover the boundary of the seen space from two planes.
 
@@ -51,7 +51,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from beyond.mapping.frontier import frontier_cells
+from beyond.mapping.frontier import SEEN_RADIUS, dilate_square, frontier_cells
 from beyond.mapping.semantic_map import NUM_CHANNELS, OCCUPIED, TRAJECTORY, category_channel
 from beyond.policies.goal_decoding import DECODINGS
 from beyond.policies.planner_net import gru_sequence
@@ -59,7 +59,6 @@ from beyond.sim.categories import NUM_CATEGORIES
 EXPLORED_CHANNEL = NUM_CHANNELS  # 25
 TARGET_CHANNEL = NUM_CHANNELS + 1  # 26
 FRONTIER_CHANNEL = NUM_CHANNELS + 2  # 27
-FRONTIER_SEEN_RADIUS = 1.0  # metres around the trajectory that count as seen (as the frontier agent's)
 COORD_PLANES = 3  # the network's own row, column and radius planes
 HEADS = ("linear", "spatial")
 SPATIAL_EPS = 1e-3  # the spatial head's expected point is kept this far inside (0, 1) for its logit
@@ -160,26 +159,10 @@ def _pool_presence(planes: np.ndarray, p: int, out: np.ndarray) -> None:
     np.not_equal(red, 0, out=out)
 
 
-def _dilate(mask: np.ndarray, radius: int) -> np.ndarray:
-    """``mask`` (h, w) bool grown by a (2 radius + 1)^2 square, by shifted ORs."""
-    out = mask.copy()
-    for axis in (0, 1):
-        acc = out.copy()
-        for s in range(1, radius + 1):
-            if axis == 0:
-                acc[s:] |= out[:-s]
-                acc[:-s] |= out[s:]
-            else:
-                acc[:, s:] |= out[:, :-s]
-                acc[:, :-s] |= out[:, s:]
-        out = acc
-    return out
-
-
 def frontier_plane(explored: np.ndarray, occupied: np.ndarray, trajectory: np.ndarray, seen_radius: int) -> np.ndarray:
     """Frontier cells of (h, w) 0/1 planes: seen (explored, or within ``seen_radius`` cells of the
     trajectory), not occupied, and 4-adjacent to an unseen cell. uint8 0/1."""
-    seen = (explored > 0) | _dilate(trajectory > 0, seen_radius)
+    seen = (explored > 0) | dilate_square(trajectory > 0, seen_radius)
     return frontier_cells(seen, occupied == 0).astype(np.uint8)
 
 
@@ -197,7 +180,7 @@ def policy_input(semantic_map, target: int, config: GlobalPolicyConfig) -> np.nd
     explored = semantic_map.crop_array(semantic_map.explored[None])
     _pool_presence(explored, config.pool, out[EXPLORED_CHANNEL:TARGET_CHANNEL])
     out[TARGET_CHANNEL] = out[category_channel(target)]
-    radius = int(round(FRONTIER_SEEN_RADIUS / (semantic_map.config.resolution * config.pool)))
+    radius = int(round(SEEN_RADIUS / (semantic_map.config.resolution * config.pool)))
     out[FRONTIER_CHANNEL] = frontier_plane(out[EXPLORED_CHANNEL], out[OCCUPIED], out[TRAJECTORY], radius)
     return out
 

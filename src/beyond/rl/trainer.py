@@ -32,6 +32,7 @@ from pathlib import Path
 
 import torch
 
+from beyond.agents.base import run_episode
 from beyond.checkpoint import atomic_torch_save, load_state_strict, read_torch_file
 from beyond.rl.bc import bc_update
 from beyond.rl.distributed import Rank, StragglerCounter, all_sum, close_distributed, init_distributed
@@ -87,12 +88,7 @@ def mean_episode_metrics(agent, env, episodes: int | None = None) -> dict:
     keys = ("success", "spl", "softspl", "distance_to_goal")
     totals = dict.fromkeys(keys, 0.0)
     for k in range(n):
-        agent.reset()
-        obs, info = env.reset(options={"episode_index": k})
-        done = False
-        while not done:
-            obs, _, term, trunc, info = env.step(agent.act(obs)["action"])
-            done = term or trunc
+        info = run_episode(agent, env, k)
         for key in keys:
             totals[key] += float(info[key])
     return {key: v / max(n, 1) for key, v in totals.items()} | {"episodes": n}
