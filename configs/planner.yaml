@@ -18,6 +18,9 @@ train:
   seed: 0
   bc_frames: 0               # DAgger warm start from the greedy oracle over the first bc_frames
   bc_lr: 0.001
+  init_weights: ""           # fine-tune from these planner weights ("" = from scratch)
+  waypoint_lookahead: 0.0    # > 0: moving goals, the pointgoal reads the point this far along the path
+  waypoint_fraction: 1.0     # ... in this fraction of the episodes
   ppo:
     lr: 0.00025
     epochs: 2

@@ -47,6 +47,6 @@ train:
     recurrent: true
     init_log_std: -1.0
     head: spatial            # linear: the mean from the core; spatial: the expected cell of a softmax over the map features
-    spatial_scale: 40.0      # spatial head's logits: this x (learned + frontier_prior on frontier cells
-    frontier_prior: 1.5      #   - radius_prior x the distance from the agent in half crop sides):
-    radius_prior: 1.0        #   the policy starts at "the nearest frontier"
+    spatial_scale: 40.0      # spatial head: logits over the 64x64 input cells, this x (learned + frontier_prior on frontier cells
+    frontier_prior: 4.0      #   - radius_prior x the path distance from the agent in half input sides):
+    radius_prior: 1.0        #   the policy starts at "the nearest frontier by path"

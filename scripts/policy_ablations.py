@@ -33,6 +33,8 @@ VARIANTS = [
     ("cartesian trained k1", "cartesian", "trained", {}, 1),
     ("cartesian prior k10", "cartesian", "prior", {}, 10),
     ("cartesian prior k1", "cartesian", "prior", {}, 1),
+    ("cartesian prior k10 greedy", "cartesian", "prior", {"local_planner": "greedy"}, 10),
+    ("cartesian prior k1 greedy", "cartesian", "prior", {"local_planner": "greedy"}, 1),
     ("cartesian trained k10 nohandover", "cartesian", "trained", {"target_handover": False}, 10),
     ("cartesian trained k10 greedy", "cartesian", "trained", {"local_planner": "greedy"}, 10),
     ("polar trained k10", "polar", "trained", {}, 10),
@@ -45,11 +47,15 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--prior", required=True, help="directory for the untrained networks (made if missing)")
     ap.add_argument("--out", required=True, help="JSON lines file, appended to")
+    ap.add_argument("--only", action="append", metavar="VARIANT",
+                    help="run only these variants (repeatable; names as in VARIANTS, or frontier, frontier+planner)")
     args = ap.parse_args()
+    wanted = lambda name: args.only is None or name in args.only  # noqa: E731
     val = generate_dataset(EpisodeConfig(split="val", num_scenes=10, first_scene=10, episodes_per_scene=4, seed=0),
                            progress=False)
     base = {d: load_config(PolicyTrainConfig, CONFIG, [f"train.decoding={d}"]) for d in ("cartesian", "polar")}
-    nets = {"trained": {d: load_global_policy(None, decoding=d)[0] for d in base}, "prior": {}}
+    trained = {d for name, d, which, _, _ in VARIANTS if which == "trained" and wanted(name)}
+    nets = {"trained": {d: load_global_policy(None, decoding=d)[0] for d in trained}, "prior": {}}
     for d, cfg in base.items():
         path = Path(args.prior) / f"beyond_policy_{d}.pt"
         if not path.is_file():
@@ -65,10 +71,14 @@ def main() -> None:
             out.flush()
 
         for name, d, which, changes, k in VARIANTS:
+            if not wanted(name):
+                continue
             record(name, evaluate_policy(nets[which][d], val, replace(base[d], **changes), None, decision_interval=k))
         env_cfg = env_config_for(base["cartesian"])
         env = ObjectNavEnv(replace(env_cfg, sensor=replace(env_cfg.sensor, semantic_category=True)), dataset=val)
         for agent in ("frontier", "frontier+planner"):
+            if not wanted(agent):
+                continue
             record(agent, mean_episode_metrics(build_agent(agent, env=env_cfg), env, None))
 
 

@@ -414,8 +414,11 @@ def cmd_eval_planner(args) -> int:
                                         seed=args.seed, progress=False)
     model, card = load_planner(args.weights or SHIPPED_PLANNER)
     env_cfg = _env_config(args)
-    result = evaluate_planner(model, dataset, env_cfg, args.episodes, progress=not args.quiet)
-    result.update(regime=args.regime, split=args.split, scenes=[args.first_scene, args.first_scene + args.scenes - 1],
+    from beyond.sim.pointnav import PointNavConfig
+
+    pointnav = PointNavConfig(waypoint_lookahead=args.waypoint)
+    result = evaluate_planner(model, dataset, env_cfg, args.episodes, progress=not args.quiet, pointnav=pointnav)
+    result.update(regime=args.regime, waypoint=args.waypoint, split=args.split, scenes=[args.first_scene, args.first_scene + args.scenes - 1],
                   resolution=[env_cfg.sensor.width, env_cfg.sensor.height], weights=str(args.weights or "shipped"))
     print(json.dumps(result))
     return 0
@@ -584,6 +587,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--scenes", type=int, default=10)
     s.add_argument("--episodes", type=int, default=100)
     s.add_argument("--seed", type=int, default=1)
+    s.add_argument("--waypoint", type=float, default=0.0, metavar="METRES",
+                   help="moving goals: the pointgoal reads the point this far along the path, as the agent's "
+                        "local goal (default 0: the goal itself)")
     s.add_argument("--quiet", action="store_true")
     _add_config_args(s)
     s.set_defaults(func=cmd_eval_planner)

@@ -8,7 +8,7 @@ from torch.distributions import Normal, SigmoidTransform, TransformedDistributio
 
 from beyond.mapping.semantic_map import OCCUPIED, MapConfig, SemanticMap, category_channel
 from beyond.policies.global_policy import (
-    EXPLORED_CHANNEL, FRONTIER_CHANNEL, INPUT_CHANNELS, TARGET_CHANNEL, GlobalPolicyConfig, GlobalPolicyNet,
+    EXPLORED_CHANNEL, FRONTIER_CHANNEL, INPUT_CHANNELS, PATH_CHANNEL, TARGET_CHANNEL, UNREACHABLE, GlobalPolicyConfig, GlobalPolicyNet,
     coordinate_planes, frontier_plane, gaussian_entropy, gaussian_log_prob, policy_input, sigmoid_gaussian_log_prob,
 )
 from beyond.policies.global_policy_weights import (
@@ -157,7 +157,10 @@ def test_policy_input_pools_the_crop_adds_explored_and_the_target_plane():
     np.testing.assert_array_equal(x[TARGET_CHANNEL], x[category_channel(5)])
     # the lone explored window is free and touches unseen cells: the only frontier cell
     assert set(zip(*np.nonzero(x[FRONTIER_CHANNEL]))) == {(7, 1)}
-    assert x.sum() == 2 + 1 + 2 + 1 and x.max() == 1  # nothing else, values 0/1
+    assert x[:PATH_CHANNEL].sum() == 2 + 1 + 2 + 1 and x[:PATH_CHANNEL].max() == 1  # nothing else, values 0/1
+    # the path plane: steps from the agent's pooled cell (4, 4) round the two occupied cells
+    assert x[PATH_CHANNEL, 4, 4] == 0 and x[PATH_CHANNEL, 0, 4] == 4 and x[PATH_CHANNEL, 7, 0] == 7
+    assert x[PATH_CHANNEL, 0, 2] == 6 and x[PATH_CHANNEL, 0, 0] == UNREACHABLE and x[PATH_CHANNEL, 0, 1] == UNREACHABLE
     assert not policy_input(smap, 6, SMALL)[TARGET_CHANNEL].any()  # another target: its own (empty) channel
     # a window of several marked cells (nonzero values) still pools to 1
     smap.grid[0, 16:20, 16:20] = 3
@@ -198,7 +201,7 @@ def test_policy_input_zero_pads_off_the_map_and_matches_a_reference_pool():
     smap.pose = (28 * SMALL_MAP.resolution, 0.0, 0.0)  # agent at row 4: crop rows 0..11 are off the map
     assert smap.agent_cell() == (4, 32)
     x = policy_input(smap, 0, SMALL)
-    assert not x[:, :3].any() and x[:FRONTIER_CHANNEL, 3:].all()
+    assert not x[:FRONTIER_CHANNEL, :3].any() and x[:FRONTIER_CHANNEL, 3:].all()
     assert not x[FRONTIER_CHANNEL].any()  # every seen cell is occupied: no frontier
     rng = np.random.default_rng(1)
     smap.grid[...] = rng.random(smap.grid.shape) < 0.05
@@ -258,15 +261,29 @@ def test_missing_shipped_weights_say_how_to_train_them(monkeypatch, tmp_path):
     assert str(path) in str(e.value)
 
 
+def test_local_soft_argmax_is_the_expectation_around_the_best_cell():
+    from beyond.policies.global_policy import local_soft_argmax
+
+    logits = torch.full((2, 8, 8), -50.0)
+    logits[0, 2, 5] = 10.0  # one hot cell
+    logits[1, 0, 0], logits[1, 0, 1] = 10.0, 10.0  # two equal cells at the corner: their midpoint
+    logits[1, 7, 7] = 9.9  # far away, nearly as large: outside the window, ignored
+    y = local_soft_argmax(logits, 2)
+    torch.testing.assert_close(y[0], torch.tensor([2.5 / 8, 5.5 / 8]))
+    torch.testing.assert_close(y[1], torch.tensor([0.5 / 8, 1.0 / 8]))
+    # differentiable in the window's logits
+    logits = torch.zeros(1, 8, 8, requires_grad=True)
+    with torch.no_grad():
+        logits[0, 4, 4] = 1.0
+    local_soft_argmax(logits, 1)[0, 1].backward()
+    assert logits.grad[0, 4, 5] > 0 and logits.grad[0, 4, 3] < 0 and logits.grad[0, 0, 0] == 0
+
+
 def test_spatial_head_points_at_the_cell_its_logits_favour():
     torch.manual_seed(0)
     net = GlobalPolicyNet(GlobalPolicyConfig(head="spatial")).eval()
     side = net.config.input_side
-    obs = {"map": torch.zeros(1, INPUT_CHANNELS, side, side, dtype=torch.uint8),
-           "objectgoal": torch.tensor([2]), "compass": torch.zeros(1)}
-    mean, _, _ = net(obs, net.initial_hidden(1), torch.zeros(1))
-    assert torch.allclose(torch.sigmoid(mean), torch.full((1, 2), 0.5), atol=1e-6)  # uniform at the start
-    with torch.no_grad():  # logits = 100 x feature channel 0: the softmax is one-hot on its hot cell
+    with torch.no_grad():  # learned logits = 100 x feature channel 0: the hot 16 x 16 cell wins
         net.spatial_film.weight.zero_()
         net.spatial_film.bias.zero_()
         net.spatial_logits.weight.zero_()
@@ -275,9 +292,10 @@ def test_spatial_head_points_at_the_cell_its_logits_favour():
         net.radius_prior.zero_()
         mid = torch.zeros(1, net.config.conv_widths[1], side // 4, side // 4)
         mid[0, 0, 3, 12] = 1.0
-        no_frontier = torch.zeros(1, 1, side // 4, side // 4)
-        y = torch.sigmoid(net._mean(torch.zeros(1, net.config.hidden_size), (mid, no_frontier), torch.zeros(1)))[0]
-    assert torch.allclose(y, torch.tensor([3.5 / 16, 12.5 / 16]), atol=1e-4)  # (row, col) of the hot cell
+        planes = (mid, torch.zeros(1, side, side), torch.zeros(1, side, side))
+        y = torch.sigmoid(net._mean(torch.zeros(1, net.config.hidden_size), planes, torch.zeros(1)))[0]
+    # its 4 x 4 input cells tie: the window's expectation is inside that block (rows 12-15, cols 48-51)
+    assert 12 / side <= y[0] <= 16 / side and 48 / side <= y[1] <= 52 / side
     # PPO reaches every part of it
     net = GlobalPolicyNet(GlobalPolicyConfig(head="spatial"))
     with torch.no_grad():
@@ -288,21 +306,39 @@ def test_spatial_head_points_at_the_cell_its_logits_favour():
     logp, ent, val = net.evaluate_actions(seq, net.initial_hidden(1), torch.ones(2, 1), torch.zeros(2, 2))
     (logp.sum() + val.sum()).backward()
     assert net.spatial_film.weight.grad is not None and net.cnn[0].weight.grad.abs().sum() > 0
+    assert net.frontier_prior.grad is not None and net.radius_prior.grad is not None
 
 
-def test_spatial_head_starts_at_the_nearest_frontier():
+def _path_obs(occupied: np.ndarray, frontier: np.ndarray) -> dict:
+    from beyond.policies.global_policy import path_plane
+
+    x = np.zeros((INPUT_CHANNELS,) + occupied.shape, np.uint8)
+    x[OCCUPIED], x[FRONTIER_CHANNEL], x[PATH_CHANNEL] = occupied, frontier, path_plane(occupied)
+    return {"map": torch.from_numpy(x)[None], "objectgoal": torch.tensor([2]), "compass": torch.zeros(1)}
+
+
+def test_spatial_head_starts_at_the_nearest_frontier_by_path():
     net = GlobalPolicyNet(GlobalPolicyConfig(head="spatial")).eval()
-    side = net.config.input_side  # 64: the head's 16 x 16 cells are 4 x 4 input cells
-    x = torch.zeros(1, INPUT_CHANNELS, side, side, dtype=torch.uint8)
-    x[0, FRONTIER_CHANNEL, 8, 40] = 1  # head cell (2, 10): 6.5 cells from the centre (8, 8)
-    x[0, FRONTIER_CHANNEL, 44, 36] = 1  # head cell (11, 9): 3.2 cells away, the nearer one
-    obs = {"map": x, "objectgoal": torch.tensor([2]), "compass": torch.zeros(1)}
+    side = net.config.input_side  # 64, the agent at (32, 32)
+    occupied = np.zeros((side, side), np.uint8)
+    frontier = np.zeros_like(occupied)
+    frontier[26, 32] = 1  # 6 cells ahead by straight line, but behind a wall ...
+    occupied[28, 20:45] = 1  # ... 25 cells wide: round it, 6 + 2 x 13 steps
+    frontier[32, 47] = 1  # 15 cells to the right, in the open: the nearer by path
+    obs = _path_obs(occupied, frontier)
     y = torch.sigmoid(net(obs, net.initial_hidden(1), torch.zeros(1))[0])[0]
-    assert torch.allclose(y, torch.tensor([11.5 / 16, 9.5 / 16]), atol=0.02)
-    # no frontier at all: the radius prior alone, a point at the agent
-    obs["map"] = torch.zeros_like(x)
+    torch.testing.assert_close(y, torch.tensor([32.5 / side, 47.5 / side]), atol=0.02, rtol=0)
+    # without the wall, the nearer by straight line is the nearer by path too
+    obs = _path_obs(np.zeros_like(occupied), frontier)
     y = torch.sigmoid(net(obs, net.initial_hidden(1), torch.zeros(1))[0])[0]
-    assert torch.allclose(y, torch.full((2,), 0.5), atol=0.02)
+    torch.testing.assert_close(y, torch.tensor([26.5 / side, 32.5 / side]), atol=0.02, rtol=0)
+    # a frontier no path leads to is not a goal: no reachable frontier, the agent's own cell
+    walled = np.zeros_like(occupied)
+    walled[20, :] = 1
+    only_behind = np.zeros_like(frontier)
+    only_behind[10, 32] = 1
+    y = torch.sigmoid(net(_path_obs(walled, only_behind), net.initial_hidden(1), torch.zeros(1))[0])[0]
+    torch.testing.assert_close(y, torch.full((2,), 32.5 / side), atol=0.02, rtol=0)
 
 
 def test_polar_of_point_matches_episodic_polar():

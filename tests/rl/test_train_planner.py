@@ -73,3 +73,23 @@ def test_two_ranks_through_torchrun(tmp_path):
     result = json.loads(r.stdout.strip().splitlines()[-1])
     assert result["world_size"] == 2 and result["frames"] == 512 and result["finished"]
     assert (tmp_path / "rank0.pt").is_file() and (tmp_path / "rank1.pt").is_file()
+
+
+def test_fine_tuning_starts_from_the_given_weights_strictly(tmp_path, one_torch_thread):
+    from beyond.policies.planner_net import PlannerNet
+    from beyond.policies.planner_weights import save_planner
+    from beyond.rl.train_planner import initial_planner
+
+    torch.manual_seed(5)
+    start = PlannerNet(NET)
+    save_planner(start, tmp_path / "start.pt")
+    tuned = initial_planner(replace(TINY, init_weights=str(tmp_path / "start.pt")))
+    for (name, a), b in zip(start.state_dict().items(), tuned.state_dict().values()):  # float16 on disk
+        torch.testing.assert_close(b, a.half().float(), msg=name)
+    wider = replace(NET, hidden_size=32)
+    with pytest.raises(ValueError, match="init_weights .* is not the config's net"):
+        initial_planner(replace(TINY, init_weights=str(tmp_path / "start.pt"), net=wider))
+    with pytest.raises(ValueError, match="init_weights: no file"):
+        replace(TINY, init_weights=str(tmp_path / "missing.pt"))
+    with pytest.raises(ValueError, match="waypoint_fraction"):
+        replace(TINY, waypoint_lookahead=2.0, waypoint_fraction=2.0)

@@ -27,8 +27,10 @@ def test_train_kill_resume_gives_the_uninterrupted_parameters(tmp_path, datasets
     assert straight["sim_steps"] > straight["frames"]  # a decision spans several simulator steps
     assert rest["sim_steps"] == straight["sim_steps"]
     lines = [json.loads(s) for s in (tmp_path / "straight" / "metrics.jsonl").read_text().splitlines()]
-    assert "loss/bc_loss" in lines[0] and "loss/policy_loss" in lines[2]  # the frontier teacher, then PPO
-    assert "val/success" in lines[3]
+    # the starting network is validated first and competes for best.pt (update 0)
+    assert lines[0]["update"] == 0 and "val/success" in lines[0] and "loss/policy_loss" not in lines[0]
+    assert "loss/bc_loss" in lines[1] and "loss/policy_loss" in lines[3]  # the frontier teacher, then PPO
+    assert "val/success" in lines[4]
     model, card = load_global_policy(tmp_path / "straight" / "best.pt", decoding="cartesian", crop=256)
     assert model.config == NET and card["selection"].startswith("val success")
     with pytest.raises(ValueError, match="polar"):

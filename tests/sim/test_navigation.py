@@ -431,3 +431,27 @@ def test_distance_is_finite_where_the_agent_can_stand_but_the_grid_is_not_naviga
     closed = NavGrid.build(two_closed_rooms_scene())
     left = closed.cell_to_world(*closed.world_to_cell(2.0, 2.0))
     assert math.isinf(closed.distance_field([left]).distance(6.0, 2.0))  # the other room: unreachable
+
+
+def test_waypoint_is_along_the_path_in_line_of_sight():
+    g = NavGrid.build(wall_with_gap_scene().compile())  # wall at x = 4, gap over z in [4, 5]
+    goal = (5.0, 1.0)
+    f = g.distance_field([goal])
+    # in the open, far from the goal's room: the point about 2 m along the path toward the gap
+    a = (2.0, 2.0)
+    w = f.waypoint(*a, 2.0)
+    assert math.dist(a, w) <= 2.0 + 0.3
+    assert f.distance(*a) - f.distance(*w) == pytest.approx(math.dist(a, w), abs=0.1)  # straight along the path
+    assert f.distance(*w) < f.distance(*a) - 1.5
+    # just before the gap: the path bends round the wall's end, the waypoint stops in sight of the agent
+    b = (3.0, 4.5)
+    wb = f.waypoint(*b, 3.0)
+    assert g.is_navigable(*wb) or f.distance(*wb) < math.inf
+    assert f.distance(*b) - f.distance(*wb) == pytest.approx(math.dist(b, wb), abs=0.1)  # not through the wall
+    assert wb[0] > 3.5  # on its way through the gap
+    # within the lookahead of the goal: the goal itself
+    assert f.waypoint(5.5, 1.5, 1.0) == goal
+    with pytest.raises(ValueError, match="lookahead"):
+        f.waypoint(*a, 0.0)
+    with pytest.raises(ValueError, match="finite"):
+        f.waypoint(float("nan"), 1.0, 1.0)

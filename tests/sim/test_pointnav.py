@@ -386,3 +386,28 @@ def test_threaded_batched_pointnav_gives_identical_steps(local_dataset):
         assert np.array_equal(ra, rb)
     a.close()
     b.close()
+
+
+def test_waypoint_goals_move_along_the_path_and_keep_the_goals_metrics(scene_dir):
+    goal = at((6.0, 6.0), 0.0, 4.0, 0.0)  # 4 m straight ahead
+    ep = episode(goal, eid="far")
+    moving = PointNavConfig(waypoint_lookahead=1.5)
+    assert moving.uses_waypoints("far") and not PointNavConfig().uses_waypoints("far")
+    env = make_env(scene_dir, ep, pointnav=moving)
+    obs, _ = env.reset(options={"episode_index": 0})
+    rho, phi = obs[POINTGOAL]
+    assert rho == pytest.approx(1.5, abs=0.15) and abs(phi) < 0.1  # 1.5 m ahead toward the goal, not 4 m
+    for _ in range(8):  # 2 m forward: the waypoint stays ahead, the goal's distance falls
+        obs, _, _, _, info = env.step(F)
+    assert obs[POINTGOAL][0] == pytest.approx(1.5, abs=0.15)
+    assert info["distance_to_goal"] == pytest.approx(2.0, abs=0.05)
+    for _ in range(4):
+        obs, _, _, _, info = env.step(F)
+    assert obs[POINTGOAL][0] == pytest.approx(1.0, abs=0.05)  # within 1.5 m: the goal itself
+    # the fraction picks episodes by id, the same every time
+    half = PointNavConfig(waypoint_lookahead=1.0, waypoint_fraction=0.5)
+    picks = [half.uses_waypoints(str(k)) for k in range(400)]
+    assert picks == [half.uses_waypoints(str(k)) for k in range(400)] and 150 < sum(picks) < 250
+    for bad in ({"waypoint_lookahead": -1.0}, {"waypoint_fraction": 1.5}, {"waypoint_lookahead": float("inf")}):
+        with pytest.raises(ValueError, match="waypoint"):
+            PointNavConfig(**bad)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 # Metres around the trajectory that count as seen although depth never saw them: the floor at the
 # agent's feet is below the camera's view (the frontier agent's and the policy's frontier plane).
@@ -34,3 +35,26 @@ def frontier_cells(seen: np.ndarray, free: np.ndarray) -> np.ndarray:
     near_unseen[:, 1:] |= unseen[:, :-1]
     near_unseen[:, :-1] |= unseen[:, 1:]
     return seen & free & near_unseen
+
+
+@njit(cache=True)
+def bfs_steps(passable: np.ndarray, sr: int, sc: int) -> np.ndarray:
+    """int32 (h, w): 4-connected steps from (sr, sc) over the ``passable`` cells; -1 where none
+    leads (and on impassable cells other than the start)."""
+    h, w = passable.shape
+    out = np.full((h, w), -1, np.int32)
+    qr = np.empty(h * w, np.int32)
+    qc = np.empty(h * w, np.int32)
+    out[sr, sc] = 0
+    qr[0], qc[0] = sr, sc
+    head, tail = 0, 1
+    while head < tail:
+        r, c = qr[head], qc[head]
+        head += 1
+        for dr, dc in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+            nr, nc = r + dr, c + dc
+            if 0 <= nr < h and 0 <= nc < w and out[nr, nc] < 0 and passable[nr, nc]:
+                out[nr, nc] = out[r, c] + 1
+                qr[tail], qc[tail] = nr, nc
+                tail += 1
+    return out

@@ -6,7 +6,7 @@ is a 2-D Gaussian (mean from the network, a learned state-independent log standa
 whose sample goes through a sigmoid into [0, 1]^2 (read as a cell or as (rho, phi) by the
 cartesian or polar decoding; the weights of one decoding are never loaded as the other).
 
-Input, ``INPUT_CHANNELS`` = 28 planes of the crop, each max-pooled by ``pool`` (4: 256 -> 64):
+Input, ``INPUT_CHANNELS`` = 29 planes of the crop, each max-pooled by ``pool`` (4: 256 -> 64):
 
 - 0..24: the paper's 25 map channels;
 - 25 (derived): the map's ``explored`` plane (cells seen by depth, the floor included), kept by
@@ -18,18 +18,23 @@ Input, ``INPUT_CHANNELS`` = 28 planes of the crop, each max-pooled by ``pool`` (
   ``beyond.mapping.frontier.SEEN_RADIUS`` of the trajectory, channel 23) that are not occupied
   (channel 22) and touch an unseen one. Where to explore
   is the policy's whole job until the target is mapped; with the frontier given, its convolutions
-  need not rediscover the boundary of the seen space from two planes.
+  need not rediscover the boundary of the seen space from two planes;
+- 28 (derived): the path distance from the agent, in pooled cells (4-connected steps over the
+  pooled cells not occupied, channel 22, unknown ones included as A* treats them; the agent's own
+  3 x 3 cells always passable; capped at 254, ``UNREACHABLE`` = 255). The nearest frontier by
+  straight line is often behind a wall; the frontier agent goes to the nearest by path, and so does
+  the spatial head's prior with this plane. The network reads it divided by half the input side.
 
 The network adds three fixed planes of its own (row, column and distance from the crop's centre,
 CoordConv): a convolution is translation-invariant, and a goal must be placed relative to the
 agent. They are constants, built in the network, not stored in rollouts.
 
 The max-pool is the network's first, fixed operation; it runs in ``policy_input`` (numpy) rather
-than in the network so that rollouts store the pooled uint8 planes (27 x 64 x 64 = 110 KB a step
+than in the network so that rollouts store the pooled uint8 planes (29 x 64 x 64 = 119 KB a step
 instead of 1.6 MB for the raw crop). The pooled value is presence: 1 where any cell of the window
 is nonzero (the map holds 0/1 only, so this is exactly the max).
 
-Network (sized for a CPU): three 3x3 stride-2 convs (64 -> 32 -> 16 -> 8) on the 28 + 3 planes, a linear layer to
+Network (sized for a CPU): three 3x3 stride-2 convs (64 -> 32 -> 16 -> 8) on the 29 + 3 planes, a linear layer to
 ``features``; the target as an embedding and the compass as [cos, sin] (no wrap-around at +-pi);
 a GRU core (or an MLP with the same interface, its hidden state always zeros); a linear actor mean
 (orthogonal init, gain 0.01: goals start near the centre) and a linear critic.
@@ -51,7 +56,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from beyond.mapping.frontier import SEEN_RADIUS, dilate_square, frontier_cells
+from beyond.mapping.frontier import SEEN_RADIUS, bfs_steps, dilate_square, frontier_cells
 from beyond.mapping.semantic_map import NUM_CHANNELS, OCCUPIED, TRAJECTORY, category_channel
 from beyond.policies.goal_decoding import DECODINGS
 from beyond.policies.planner_net import gru_sequence
@@ -59,10 +64,13 @@ from beyond.sim.categories import NUM_CATEGORIES
 EXPLORED_CHANNEL = NUM_CHANNELS  # 25
 TARGET_CHANNEL = NUM_CHANNELS + 1  # 26
 FRONTIER_CHANNEL = NUM_CHANNELS + 2  # 27
+PATH_CHANNEL = NUM_CHANNELS + 3  # 28
+UNREACHABLE = 255  # the path plane's value where no path leads
 COORD_PLANES = 3  # the network's own row, column and radius planes
 HEADS = ("linear", "spatial")
 SPATIAL_EPS = 1e-3  # the spatial head's expected point is kept this far inside (0, 1) for its logit
-INPUT_CHANNELS = NUM_CHANNELS + 3  # 28
+SPATIAL_WINDOW = 2  # the spatial head's expectation is over the (2 w + 1)^2 input cells around its best cell
+INPUT_CHANNELS = NUM_CHANNELS + 4  # 29
 _LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 
 
@@ -79,20 +87,24 @@ class GlobalPolicyConfig:
     # -1: a standard deviation of 0.37 in logit space, about 1 m around a cartesian goal near the
     # agent; 0 spreads the first samples over the whole crop
     init_log_std: float = -1.0
-    # "linear": the mean from the core's output; "spatial": the expected cell of a softmax over the
-    # 16 x 16 feature map of the second conv, modulated by the core's output (a goal is a place);
-    # for the polar decoding that point is read as (rho, phi) from the agent (``polar_of_point``),
-    # rho = 1 at half the crop's side: the agent's ``max_rho`` must be that many metres
+    # "linear": the mean from the core's output; "spatial": a place on the input planes (64 x 64),
+    # chosen by logits over them: the 1x1-conv logits of the second conv's 16 x 16 feature map
+    # (modulated by the core's output), each read by its 4 x 4 input cells, plus priors (below);
+    # the point is the softmax expectation over the (2 SPATIAL_WINDOW + 1)^2 cells around the best
+    # one (a local soft-argmax: two frontiers at one distance on either side would otherwise
+    # average to the agent's own cell). For the polar decoding that point is read as (rho, phi)
+    # from the agent (``polar_of_point``), rho = 1 at half the crop's side: the agent's ``max_rho``
+    # must be that many metres.
     head: str = "linear"
-    # The spatial head's logits are spatial_scale x (its 1x1 conv + frontier_prior x [a frontier
-    # cell in the 16 x 16 window] - radius_prior x [its distance from the agent, in half crop
-    # sides]). The defaults start the policy at "the nearest frontier" (5 logits a 0.8 m cell
-    # farther, any frontier far above any other cell); both priors are learned. The scale is a
-    # fixed inverse temperature: with it, an Adam step moves the learned logits as much as the
-    # priors' gaps (without it PPO left the prior untouched: weights moved by 0.02 in 700 steps).
-    # 0, 0: a uniform start.
+    # The spatial head's logits are spatial_scale x (learned + frontier_prior x [a frontier cell]
+    # - radius_prior x [its path distance from the agent, in half input sides]). The defaults start
+    # the policy at "the nearest frontier by path", the frontier agent's rule (1.25 logits per
+    # 0.2 m cell farther; a reachable frontier within 4 half sides above any other cell; an
+    # unreachable one below the agent's surroundings); both priors are learned. The scale is a fixed
+    # inverse temperature: with it, an Adam step moves the learned logits as much as the priors'
+    # gaps (without it PPO left the prior untouched: weights moved by 0.02 in 700 steps).
     spatial_scale: float = 40.0
-    frontier_prior: float = 1.5
+    frontier_prior: float = 4.0
     radius_prior: float = 1.0
 
     def __post_init__(self):
@@ -166,11 +178,23 @@ def frontier_plane(explored: np.ndarray, occupied: np.ndarray, trajectory: np.nd
     return frontier_cells(seen, occupied == 0).astype(np.uint8)
 
 
+def path_plane(occupied: np.ndarray) -> np.ndarray:
+    """uint8 (m, m): 4-connected steps from the centre cell (m // 2, m // 2), the agent's, over the
+    cells of ``occupied`` (m, m) that are 0 (the centre's 3 x 3 always passable: the agent may
+    stand next to a pooled obstacle cell); capped at UNREACHABLE - 1, UNREACHABLE where no path."""
+    m = occupied.shape[0]
+    passable = occupied == 0
+    c = m // 2
+    passable[max(c - 1, 0):c + 2, max(c - 1, 0):c + 2] = True
+    steps = bfs_steps(passable, c, c)
+    return np.where(steps < 0, UNREACHABLE, np.minimum(steps, UNREACHABLE - 1)).astype(np.uint8)
+
+
 def policy_input(semantic_map, target: int, config: GlobalPolicyConfig) -> np.ndarray:
     """uint8 (INPUT_CHANNELS, crop // pool, crop // pool): the agent-centred crop of the map's 25
     channels and its ``explored`` plane, max-pooled by ``pool`` (0/1 presence), the pooled channel
-    of ``target`` (a task id) and the frontier of the pooled planes. What rollouts store and the
-    network takes as ``map``."""
+    of ``target`` (a task id), the frontier of the pooled planes and the path distance over them.
+    What rollouts store and the network takes as ``map``."""
     if semantic_map.config.crop != config.crop:
         raise ValueError(f"the map's crop is {semantic_map.config.crop} cells, the policy's config.crop is "
                          f"{config.crop}: they must be equal")
@@ -182,6 +206,7 @@ def policy_input(semantic_map, target: int, config: GlobalPolicyConfig) -> np.nd
     out[TARGET_CHANNEL] = out[category_channel(target)]
     radius = int(round(SEEN_RADIUS / (semantic_map.config.resolution * config.pool)))
     out[FRONTIER_CHANNEL] = frontier_plane(out[EXPLORED_CHANNEL], out[OCCUPIED], out[TRAJECTORY], radius)
+    out[PATH_CHANNEL] = path_plane(out[OCCUPIED])
     return out
 
 
@@ -222,6 +247,26 @@ def polar_of_point(point: torch.Tensor, compass: torch.Tensor) -> torch.Tensor:
     rho = torch.sqrt(ahead * ahead + right * right).clamp(max=1.0)
     phi = torch.atan2(-right, ahead)
     return torch.stack([rho, (phi / math.pi + 1.0) / 2.0], dim=1)
+
+
+def local_soft_argmax(logits: torch.Tensor, window: int) -> torch.Tensor:
+    """(B, 2) expected (row, col) in [0, 1]^2 of the cell centres of (B, h, w) ``logits``, under
+    their softmax restricted to the (2 window + 1)^2 cells around each map's largest logit (cut at
+    the edges). Differentiable in the logits of those cells; the choice of the window is not."""
+    b, h, w = logits.shape
+    best = logits.reshape(b, -1).argmax(1)
+    r0, c0 = best // w, best % w
+    offsets = torch.arange(-window, window + 1, device=logits.device)
+    rows = r0[:, None] + offsets  # (B, k)
+    cols = c0[:, None] + offsets
+    valid = ((rows >= 0) & (rows < h))[:, :, None] & ((cols >= 0) & (cols < w))[:, None, :]  # (B, k, k)
+    rr, cc = rows.clamp(0, h - 1), cols.clamp(0, w - 1)
+    patch = logits[torch.arange(b, device=logits.device)[:, None, None], rr[:, :, None], cc[:, None, :]]
+    patch = patch.masked_fill(~valid, float("-inf"))
+    prob = torch.softmax(patch.reshape(b, -1), dim=1).view_as(patch)
+    y = (prob.sum(2) * (rr.to(prob.dtype) + 0.5)).sum(1) / h
+    x = (prob.sum(1) * (cc.to(prob.dtype) + 0.5)).sum(1) / w
+    return torch.stack([y, x], dim=1)
 
 
 def gaussian_entropy(log_std: torch.Tensor) -> torch.Tensor:
@@ -296,31 +341,33 @@ class GlobalPolicyNet(nn.Module):
             raise ValueError(f"obs['map'] must be (B, {INPUT_CHANNELS}, {side}, {side}) for crop {self.config.crop} "
                              f"/ pool {self.config.pool}, got {tuple(x.shape)}")
         compass = obs["compass"].reshape(-1).float()
-        planes = torch.cat([x.float(), self.coords.expand(x.shape[0], -1, -1, -1)], dim=1)
+        planes = x.float()
+        path = planes[:, PATH_CHANNEL:PATH_CHANNEL + 1] / (side / 2)  # in half sides, as the coordinates
+        planes = torch.cat([planes[:, :PATH_CHANNEL], path, self.coords.expand(x.shape[0], -1, -1, -1)], dim=1)
         mid = self.cnn[:4](planes)  # after the second conv: (B, w2, side / 4, side / 4)
         feats = torch.cat([self.visual(self.cnn[4:](mid)), self.target(obs["objectgoal"].reshape(-1).long()),
                            torch.cos(compass)[:, None], torch.sin(compass)[:, None]], dim=1)
         if self.config.head != "spatial":
             return feats, None
-        frontier = nn.functional.max_pool2d(x[:, FRONTIER_CHANNEL:FRONTIER_CHANNEL + 1].float(), 4)
-        return feats, (mid, frontier)
+        return feats, (mid, planes[:, FRONTIER_CHANNEL], path[:, 0])
+
+    def spatial_logits_map(self, out: torch.Tensor, spatial) -> torch.Tensor:
+        """The spatial head's logits (B, side, side) over the input cells, from the core's output
+        and (the 16 x 16 feature map, the frontier plane, the path plane in half sides)."""
+        mid, frontier, path = spatial
+        h = torch.relu(mid + self.spatial_film(out)[:, :, None, None])
+        learned = self.spatial_logits(torch.cat([h, self.spatial_coords.expand(h.shape[0], -1, -1, -1)], dim=1))
+        k = frontier.shape[-1] // learned.shape[-1]
+        learned = learned[:, 0].repeat_interleave(k, dim=1).repeat_interleave(k, dim=2)
+        return self.config.spatial_scale * (learned + self.frontier_prior * frontier - self.radius_prior * path)
 
     def _mean(self, out: torch.Tensor, spatial, compass: torch.Tensor) -> torch.Tensor:
-        """The actor's mean (pre-sigmoid) from the core's output (and, for the spatial head, the
-        feature map and the 16 x 16 frontier plane; the compass turns its point into the polar
-        decoding's output)."""
+        """The actor's mean (pre-sigmoid) from the core's output (and, for the spatial head, its
+        planes; the compass turns its point into the polar decoding's output)."""
         if spatial is None:
             return self.actor(out)
-        mid, frontier = spatial
-        h = torch.relu(mid + self.spatial_film(out)[:, :, None, None])
-        logits = self.spatial_logits(torch.cat([h, self.spatial_coords.expand(h.shape[0], -1, -1, -1)], dim=1))
-        prior = self.frontier_prior * frontier - self.radius_prior * self.spatial_coords[2]
-        logits = self.config.spatial_scale * (logits + prior)
-        b, _, h, w = logits.shape
-        prob = torch.softmax(logits.reshape(b, h * w), dim=1).view(b, h, w)
-        rows = (torch.arange(h, dtype=prob.dtype, device=prob.device) + 0.5) / h
-        cols = (torch.arange(w, dtype=prob.dtype, device=prob.device) + 0.5) / w
-        point = torch.stack([(prob.sum(2) * rows).sum(1), (prob.sum(1) * cols).sum(1)], dim=1)
+        logits = self.spatial_logits_map(out, spatial)
+        point = local_soft_argmax(logits, SPATIAL_WINDOW)
         if self.config.decoding == "polar":
             point = polar_of_point(point, compass.reshape(-1).float())
         point = point.clamp(SPATIAL_EPS, 1.0 - SPATIAL_EPS)

@@ -86,7 +86,7 @@ class GlobalPolicyEnv(gym.Env):
         k = self.agent.policy_config.input_side
 
         self.observation_space = spaces.Dict({
-            "map": spaces.Box(0, 1, (INPUT_CHANNELS, k, k), np.uint8),
+            "map": spaces.Box(0, 255, (INPUT_CHANNELS, k, k), np.uint8),  # 0/1 planes and the path plane
             "objectgoal": spaces.Box(0, NUM_CATEGORIES - 1, (1,), np.int64),
             "compass": spaces.Box(-np.pi, np.pi, (1,), np.float32),
         })

@@ -50,6 +50,12 @@ class PlannerTrainConfig:
     # executing the oracle's action with a probability decaying linearly from 1 to 0 over them.
     bc_frames: int = 0
     bc_lr: float = 1e-3
+    # Fine-tuning: the run starts from these planner weights (strictly loaded; "" = from scratch).
+    init_weights: str = ""
+    # Moving goals (``PointNavConfig.waypoint_*``): the pointgoal of this fraction of the training
+    # and validation episodes reads a point this far along the path, as the agent's local goal.
+    waypoint_lookahead: float = 0.0
+    waypoint_fraction: float = 1.0
     ppo: PPOConfig = field(default_factory=lambda: PPOConfig(lr=2.5e-4, epochs=2, minibatches=2, entropy_coef=0.01))
     net: PlannerNetConfig = PlannerNetConfig()
 
@@ -57,6 +63,14 @@ class PlannerTrainConfig:
         if self.regime not in REGIMES:
             raise ValueError(f"regime must be one of {', '.join(REGIMES)}, got {self.regime!r}")
         check_run_config(self)
+        self.pointnav()  # checks the waypoint keys
+        if self.init_weights and not Path(self.init_weights).is_file():
+            raise ValueError(f"init_weights: no file {self.init_weights!r}")
+
+    def pointnav(self):
+        from beyond.sim.pointnav import PointNavConfig
+
+        return PointNavConfig(waypoint_lookahead=self.waypoint_lookahead, waypoint_fraction=self.waypoint_fraction)
 
 
 def to_dict(config: PlannerTrainConfig) -> dict:
@@ -85,15 +99,16 @@ def policy_obs(env_obs: dict, prev_action: torch.Tensor) -> dict:
 # ---- evaluation -------------------------------------------------------------------------------------
 @torch.no_grad()
 def evaluate_planner(model: PlannerNet, dataset, env_config, episodes: int | None = None,
-                     deterministic: bool = True, progress: bool = False) -> dict:
+                     deterministic: bool = True, progress: bool = False, pointnav=None) -> dict:
     """Success, SPL, SoftSPL, distance to goal and collisions of the planner on PointNav
     ``dataset`` (its first ``episodes``), one episode at a time, greedy actions by default. The
-    frames are the env's (``env_config.sensor``): the network area-averages them to its input."""
+    frames are the env's (``env_config.sensor``): the network area-averages them to its input;
+    ``pointnav``: the task's PointNavConfig (moving goals), habitat's PointNav by default."""
     from tqdm import tqdm
 
     from beyond.sim.pointnav import PointNavEnv
 
-    env = PointNavEnv(env_config, dataset=dataset)
+    env = PointNavEnv(env_config, dataset=dataset, pointnav=pointnav)
     n = len(env.dataset.episodes) if episodes is None else min(episodes, len(env.dataset.episodes))
     keys = ("success", "spl", "softspl", "distance_to_goal", "num_collisions", "num_steps")
     totals = dict.fromkeys(keys, 0.0)
@@ -155,18 +170,34 @@ def oracle_actions(envs) -> torch.Tensor:
     return torch.tensor(out, dtype=torch.long)
 
 
+def initial_planner(config: PlannerTrainConfig) -> PlannerNet:
+    """The run's starting network: fresh (the trainer seeds it), or ``init_weights`` loaded
+    strictly, whose architecture must be the config's ``net``."""
+    model = PlannerNet(config.net)
+    if config.init_weights:
+        from beyond.policies.planner_weights import load_planner
+
+        start, _ = load_planner(config.init_weights)
+        if start.config != config.net:
+            raise ValueError(f"init_weights {config.init_weights}: its network {start.config} is not the "
+                             f"config's net {config.net}")
+        model.load_state_dict(start.state_dict())
+    return model
+
+
 def planner_task(config: PlannerTrainConfig, datasets=None) -> TrainTask:
     """The local planner's ``TrainTask``: PointNav envs at the training resolution, PlannerNet."""
     from beyond.sim.vector import BatchedPointNavEnv
 
     train, val = datasets if datasets is not None else train_datasets(config)
     env_cfg = env_config_for(config)
+    pointnav = config.pointnav()
     return TrainTask(
-        name="planner", config_dict=to_dict(config), make_model=lambda: PlannerNet(config.net),
+        name="planner", config_dict=to_dict(config), make_model=lambda: initial_planner(config),
         make_envs=lambda: BatchedPointNavEnv(config.num_envs, env_cfg, dataset=train, shuffle=True,
-                                             autoreset="same_step"),
+                                             autoreset="same_step", pointnav=pointnav),
         policy_obs=policy_obs, obs_spec=obs_spec(config), hidden_size=config.net.hidden_size,
-        evaluate=lambda model: evaluate_planner(model, val, env_cfg, config.val_episodes),
+        evaluate=lambda model: evaluate_planner(model, val, env_cfg, config.val_episodes, pointnav=pointnav),
         save_weights=save_planner, oracle_actions=oracle_actions)
 
 

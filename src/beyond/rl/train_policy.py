@@ -147,7 +147,7 @@ def policy_task(config: PolicyTrainConfig, datasets=None) -> TrainTask:
         make_envs=make_envs, policy_obs=policy_obs, obs_spec=obs_spec(config), hidden_size=config.net.hidden_size,
         evaluate=lambda model: evaluate_policy(model, val, config, config.val_episodes),
         save_weights=save_global_policy, action_shape=(2,), action_dtype=torch.float32,
-        oracle_actions=teacher_actions)
+        oracle_actions=teacher_actions, evaluate_initial=True)
 
 
 def teacher_actions(envs) -> torch.Tensor:

@@ -61,6 +61,9 @@ class TrainTask:
     oracle_actions: Callable[[object], torch.Tensor] | None = None  # DAgger labels (ground truth)
     action_shape: tuple[int, ...] = ()  # () with torch.long: a discrete action; (2,) float32: the global goal
     action_dtype: torch.dtype = torch.long
+    # Validate the starting network before the first update and let it compete for best.pt: where
+    # the start is already a policy (the global policy's prior), training must beat it to replace it.
+    evaluate_initial: bool = False
 
 
 def check_run_config(config) -> None:
@@ -267,6 +270,15 @@ def train(task: TrainTask, config, out: str | Path, device: str = "cpu", progres
             metrics_file = open(out / "metrics.jsonl", "a")
             bar = tqdm(total=num_updates, initial=start, desc=f"train-{task.name}", unit="update",
                        disable=not progress)
+        if rank.is_main and task.evaluate_initial and start == 0 and not best:
+            ev = task.evaluate(model)
+            best = {"success": ev["success"], "spl": ev["spl"], "softspl": ev.get("softspl", 0.0), "update": 0,
+                    "frames": 0}
+            task.save_weights(model, out / "best.pt", {"selection": "val success, then SPL, then SoftSPL",
+                                                       **best, "config": task.config_dict})
+            metrics_file.write(json.dumps({"update": 0, "frames": 0, "sim_steps": 0,
+                                          **{f"val/{k}": v for k, v in ev.items()}}) + "\n")
+            metrics_file.flush()
         done_here = 0
         for update in range(start, num_updates):
             t0 = time.perf_counter()

@@ -641,6 +641,58 @@ def _field_at(field, nav, ox, oz, res, sptr, sxy, x, z):
 
 
 @njit(cache=True)
+def _waypoint(field, nav, ox, oz, res, x, z, lookahead):
+    """(found, wx, wz): the farthest cell in line of sight (``_segment_clear``) from (x, z) on the
+    steepest-descent walk of ``field`` (8 neighbours) from the reached cell nearest (x, z), up to
+    the cell where the field is ``lookahead`` below the distance at (x, z); found = False if no
+    reached cell is near."""
+    nx, nz = field.shape
+    ci = int(np.floor((x - ox) / res))
+    cj = int(np.floor((z - oz) / res))
+    # the walk starts at the nearest reached cell; it ends where the field is lookahead below the
+    # agent's own distance (the min of field + offset over those cells)
+    bi, bj, near, here = -1, -1, np.inf, np.inf
+    for i in range(max(ci - _FALLBACK_CELLS, 0), min(ci + _FALLBACK_CELLS + 1, nx)):
+        for j in range(max(cj - _FALLBACK_CELLS, 0), min(cj + _FALLBACK_CELLS + 1, nz)):
+            f = field[i, j]
+            if f < np.inf:
+                off = np.sqrt((ox + (i + 0.5) * res - x) ** 2 + (oz + (j + 0.5) * res - z) ** 2)
+                here = min(here, f + off)
+                if off < near:
+                    bi, bj, near = i, j, off
+    if bi < 0:
+        return False, x, z
+    stop = here - lookahead
+    max_len = int(4.0 * lookahead / res) + 8
+    pi = np.empty(max_len, dtype=np.int64)
+    pj = np.empty(max_len, dtype=np.int64)
+    n = 0
+    i, j = bi, bj
+    pi[0], pj[0] = i, j
+    n = 1
+    while n < max_len and field[i, j] > stop:
+        ni, nj, nf = -1, -1, field[i, j]
+        for di in range(-1, 2):
+            for dj in range(-1, 2):
+                a, b = i + di, j + dj
+                if (di == 0 and dj == 0) or a < 0 or b < 0 or a >= nx or b >= nz:
+                    continue
+                if field[a, b] < nf:
+                    ni, nj, nf = a, b, field[a, b]
+        if ni < 0:
+            break  # a minimum: the goal's own block
+        i, j = ni, nj
+        pi[n], pj[n] = i, j
+        n += 1
+    for k in range(n - 1, -1, -1):
+        cx = ox + (pi[k] + 0.5) * res
+        cz = oz + (pj[k] + 0.5) * res
+        if k == 0 or _segment_clear(nav, ox, oz, res, x, z, cx, cz):
+            return True, cx, cz
+    return True, x, z
+
+
+@njit(cache=True)
 def _field_at_many(field, nav, ox, oz, res, sptr, sxy, pts):
     out = np.empty(pts.shape[0], dtype=np.float64)
     for k in range(pts.shape[0]):
@@ -873,6 +925,25 @@ class DistanceField:
         g = self.navgrid
         return float(_field_at(self.field, g.navigable, g.origin[0], g.origin[1], g.resolution, self._sptr, self._sxy,
                                float(x), float(z)))
+
+    def waypoint(self, x: float, z: float, lookahead: float) -> tuple[float, float] | None:
+        """A point about ``lookahead`` metres along the shortest path from (x, z) to the nearest
+        source: the farthest cell of the field's steepest-descent walk, up to where the distance
+        has fallen by ``lookahead``, that is in straight, clear line from (x, z) (as the agent's
+        A* local goal is). The nearest source itself when it is within ``lookahead``; None where no
+        reached cell is near (x, z)."""
+        if not (math.isfinite(x) and math.isfinite(z)):
+            raise ValueError(f"position must be finite, got ({x}, {z})")
+        if not lookahead > 0:
+            raise ValueError(f"lookahead must be positive, got {lookahead}")
+        d = self.distance(x, z)
+        if d <= lookahead:
+            k = int(np.argmin(np.hypot(self.sources[:, 0] - x, self.sources[:, 1] - z)))
+            return float(self.sources[k, 0]), float(self.sources[k, 1])
+        g = self.navgrid
+        found, wx, wz = _waypoint(self.field, g.navigable, g.origin[0], g.origin[1], g.resolution, float(x), float(z),
+                                  float(lookahead))
+        return (float(wx), float(wz)) if found else None
 
     def distances(self, points) -> np.ndarray:
         """Vectorised ``distance`` for an (N, 2) array of (x, z)."""

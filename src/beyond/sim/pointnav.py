@@ -19,6 +19,7 @@ The episode datasets, their checks and their generation are in ``beyond.sim.poin
 from __future__ import annotations
 
 import math
+import zlib
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -54,10 +55,28 @@ class PointNavConfig:
     success_distance: float = 0.2  # metres, habitat-lab's PointNav SUCCESS_DISTANCE
     slack_reward: float = -0.01  # per step
     success_reward: float = 2.5
+    # Moving goals, as the modular agent hands its planner (a point some metres along the re-planned
+    # path): with waypoint_lookahead > 0, the pointgoal sensor of a waypoint_fraction of the episodes
+    # (chosen by episode id) reads the point waypoint_lookahead metres along the shortest path to the
+    # goal that is in clear line of sight (``DistanceField.waypoint``), the goal itself within that
+    # distance. Success, SPL and the reward stay those of the goal.
+    waypoint_lookahead: float = 0.0  # metres; 0: the goal itself (habitat's PointNav)
+    waypoint_fraction: float = 1.0
 
     def __post_init__(self):
         if not (self.success_distance > 0 and math.isfinite(self.success_distance)):
             raise ValueError(f"success_distance must be a positive number, got {self.success_distance}")
+        if not (self.waypoint_lookahead >= 0 and math.isfinite(self.waypoint_lookahead)):
+            raise ValueError(f"waypoint_lookahead must be >= 0 metres, got {self.waypoint_lookahead}")
+        if not 0.0 <= self.waypoint_fraction <= 1.0:
+            raise ValueError(f"waypoint_fraction must be in [0, 1], got {self.waypoint_fraction}")
+
+    def uses_waypoints(self, episode_id: str) -> bool:
+        """Whether the episode's pointgoal reads waypoints (a fixed hash of its id: the same every
+        run and every resume)."""
+        if self.waypoint_lookahead <= 0 or self.waypoint_fraction <= 0:
+            return False
+        return zlib.crc32(episode_id.encode()) % 10_000 < self.waypoint_fraction * 10_000
         for name in ("slack_reward", "success_reward"):
             if not math.isfinite(getattr(self, name)):
                 raise ValueError(f"{name} must be finite, got {getattr(self, name)}")
@@ -91,6 +110,7 @@ class PointNavTask(EmbodiedTask):
         super().__init__(config, scene_dir)
         self.pointnav = pointnav
         self.episode: PointNavEpisode | None = None
+        self.waypoints = False
 
     # ---- episode lifecycle -----------------------------------------------------------------
     def reset(self, episode: PointNavEpisode) -> dict:
@@ -107,6 +127,7 @@ class PointNavTask(EmbodiedTask):
         self.goal_field = fld
         gx, _, gz = episode.goal_position
         self.goal_xz = (gx, gz)
+        self.waypoints = self.pointnav.uses_waypoints(episode.episode_id)
         self._begin(episode, start)
         self.start_distance = self.distance_to_goal()
         if not math.isfinite(self.start_distance):
@@ -117,7 +138,16 @@ class PointNavTask(EmbodiedTask):
     # ---- observations and metrics ------------------------------------------------------------
     def _goal_observations(self) -> dict:
         s = self.agent_state
-        return {POINTGOAL: polar_goal((s.position[0], s.position[2]), s.yaw, self.goal_xz)}
+        return {POINTGOAL: polar_goal((s.position[0], s.position[2]), s.yaw, self.observed_goal())}
+
+    def observed_goal(self) -> tuple[float, float]:
+        """(x, z) the pointgoal sensor reads: the goal, or this step's waypoint toward it."""
+        if not self.waypoints:
+            return self.goal_xz
+        p = self.agent_state.position
+        self.distance_to_goal()  # extends a bounded field past the agent first
+        w = self.goal_field.waypoint(p[0], p[2], self.pointnav.waypoint_lookahead)
+        return self.goal_xz if w is None else w
 
     def distance_to_goal(self) -> float:
         """Geodesic distance from the agent to the goal point (the nearest goal if several)."""
