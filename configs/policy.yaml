@@ -18,7 +18,7 @@ train:
   seed: 0
   bc_frames: 0
   bc_lr: 0.001
-  decision_interval: 10      # simulator steps per decision in training
+  decision_interval: 1       # simulator steps per decision in training (the paper's every step)
   target_handover: true
   local_planner: learned     # or greedy
   polar_planning: astar      # polar goals: A* to them; direct: handed to the local planner (the paper)

@@ -40,6 +40,7 @@ VARIANTS = [
     ("polar trained k10", "polar", "trained", {}, 10),
     ("polar trained k10 direct", "polar", "trained", {"polar_planning": "direct"}, 10),
     ("polar prior k10", "polar", "prior", {}, 10),
+    ("polar prior k1", "polar", "prior", {}, 1),
 ]
 
 

@@ -455,3 +455,17 @@ def test_waypoint_is_along_the_path_in_line_of_sight():
         f.waypoint(*a, 0.0)
     with pytest.raises(ValueError, match="finite"):
         f.waypoint(float("nan"), 1.0, 1.0)
+
+
+def test_distance_is_finite_half_a_metre_into_a_gap_the_grid_does_not_resolve():
+    """A held-out episode's agent squeezed 0.5 m into a 0.371 m gap between a sofa and a wall (its
+    diameter 0.36 m): no cell centre there is navigable, yet it stood there; its distance is the
+    nearest reached cell's plus the straight line to it, not inf."""
+    g = NavGrid.build(single_room_scene(6, 4.0, objects=[("sofa", (2.0, 0.0, 2.0), (3.0, 0.8, 3.579))]))
+    x, z = 2.5, 3.579 + R + 0.0055  # in the 0.371 m gap between the sofa and the wall (inside at z = 3.95)
+    assert g.is_navigable(x, z)
+    i, j = g.world_to_cell(x, z)
+    assert not g.navigable[i - 9:i + 10, j - 3:j + 4].any()  # no navigable cell within 0.45 m along the gap
+    f = g.distance_field(np.array([[5.0, 1.0]]))
+    d = f.distance(x, z)
+    assert math.isfinite(d) and math.dist((x, z), (5.0, 1.0)) <= d < 5.5

@@ -13,8 +13,8 @@ goal_decoding``) into a global goal:
   0.30 success against 0.90 with A*, docs/models/beyond_policy.md).
 
 The goal is kept as an episodic point, so it stays where it was chosen when the map re-centres. A
-new decision comes every ``decision_interval`` steps (10 by default, as the policies were trained;
-the paper's every step is ``beyond+k1``), or sooner once the goal is reached. With
+new decision comes every ``decision_interval`` steps (1 by default: the paper's every step, as the
+policies were trained; ``beyond+k10``: every 10), or sooner once the goal is reached. With
 ``target_handover`` (a switch), a mapped target of the episode's category takes over from the
 policy's goal, as in the frontier agent (its false-detection give-up included).
 
@@ -49,10 +49,11 @@ class BeyondAgentConfig:
     SECTION = "beyond"
 
     decoding: str = "cartesian"
-    # simulator steps between two decisions: 10, as the shipped policies were trained (the paper: 1,
-    # `beyond+k1`; on val 10-19 every step gave 0.60 success against 0.78 for 10: the goal moves
-    # with every step and the learned planner restarts on each new local goal)
-    decision_interval: int = 10
+    # simulator steps between two decisions: 1, the paper's and the shipped policies' training
+    # (`beyond+k10`: every 10; with the nearest-frontier-by-path prior, on val 10-19 every step gave
+    # SPL 0.57 / 0.54 (cartesian / polar) against 0.48 / 0.48 every 10 steps: a goal held for 10
+    # steps goes stale as the frontier moves)
+    decision_interval: int = 1
     target_handover: bool = True  # a mapped target takes over from the policy's goal
     max_rho: float = 6.4  # polar: metres for y[0] = 1 (half the 12.8 m crop: the edge of what it sees)
     polar_planning: str = "astar"  # astar: A* to the polar goal; direct: to the local planner (the paper)

@@ -45,7 +45,7 @@ class PolicyTrainConfig:
     seed: int = 0
     bc_frames: int = 0  # 0: PPO from the start, as the paper; > 0: DAgger from the frontier teacher first
     bc_lr: float = 1e-3
-    decision_interval: int = 10  # simulator steps per decision in training
+    decision_interval: int = 1  # simulator steps per decision in training (the paper's every step)
     target_handover: bool = True
     local_planner: str = "learned"
     polar_planning: str = "astar"  # polar goals: A* to them, or "direct" to the local planner (the paper)

@@ -584,7 +584,10 @@ def _segment_clear(nav, ox, oz, res, x, z, ex, ez):
     return True
 
 
-_FALLBACK_CELLS = 6  # 0.3 m at 5 cm: beyond the agent's radius, so any spot it can stand on is covered
+# 0.6 m at 5 cm. The agent's swept disc fits through passages that are wider than its diameter by
+# less than a cell, where no cell centre is navigable: a held-out episode's agent squeezed 0.5 m into
+# a 0.371 m gap between a sofa and a wall (1.1 cm to spare) and read inf at 0.3 m.
+_FALLBACK_CELLS = 12
 
 
 @njit(cache=True)
