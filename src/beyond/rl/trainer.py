@@ -308,7 +308,7 @@ def train(task: TrainTask, config, out: str | Path, device: str = "cpu", progres
             dt = time.perf_counter() - t0
             record = {"update": update + 1, "frames": frames, "fps": steps / dt, "lr": lr,
                       **{f"loss/{k}": v for k, v in stats.items() if k != "lr"}}
-            if sim_steps != steps:
+            if sim_steps != steps or total_sim_steps != frames:  # an env step spans several
                 record |= {"sim_steps": total_sim_steps, "sim_steps_per_s": sim_steps / dt}
             if episodes:
                 record |= {"train/success": success / episodes, "train/spl": spl / episodes,
