@@ -29,18 +29,18 @@ from beyond.sim.episodes import generate_dataset
 CONFIG = Path(__file__).resolve().parents[1] / "configs" / "policy.yaml"
 # (name, decoding, which weights, PolicyTrainConfig changes, decision interval)
 VARIANTS = [
-    ("cartesian trained k10", "cartesian", "trained", {}, 10),
     ("cartesian trained k1", "cartesian", "trained", {}, 1),
-    ("cartesian prior k10", "cartesian", "prior", {}, 10),
+    ("cartesian trained k10", "cartesian", "trained", {}, 10),
     ("cartesian prior k1", "cartesian", "prior", {}, 1),
+    ("cartesian prior k10", "cartesian", "prior", {}, 10),
+    ("cartesian trained k1 nohandover", "cartesian", "trained", {"target_handover": False}, 1),
+    ("cartesian trained k1 greedy", "cartesian", "trained", {"local_planner": "greedy"}, 1),
     ("cartesian prior k10 greedy", "cartesian", "prior", {"local_planner": "greedy"}, 10),
     ("cartesian prior k1 greedy", "cartesian", "prior", {"local_planner": "greedy"}, 1),
-    ("cartesian trained k10 nohandover", "cartesian", "trained", {"target_handover": False}, 10),
-    ("cartesian trained k10 greedy", "cartesian", "trained", {"local_planner": "greedy"}, 10),
-    ("polar trained k10", "polar", "trained", {}, 10),
-    ("polar trained k10 direct", "polar", "trained", {"polar_planning": "direct"}, 10),
-    ("polar prior k10", "polar", "prior", {}, 10),
+    ("polar trained k1", "polar", "trained", {}, 1),
+    ("polar trained k1 direct", "polar", "trained", {"polar_planning": "direct"}, 1),
     ("polar prior k1", "polar", "prior", {}, 1),
+    ("polar prior k10", "polar", "prior", {}, 10),
 ]
 
 
