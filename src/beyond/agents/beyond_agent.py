@@ -9,8 +9,9 @@ goal_decoding``) into a global goal:
   occupied channel and the local planner follows the path, as for the frontier agent.
 - Polar: (rho, phi) from the agent, planned to with A* like a Cartesian goal (``polar_planning=
   "astar"``, the default), or handed to the local planner directly as the paper does
-  (``"direct"``: the planner then walks at walls between it and a goal it cannot see; on val,
-  0.30 success against 0.90 with A*, docs/models/beyond_policy.md).
+  (``"direct"``: with the previous policy head the planner walked at walls between it and goals
+  it could not see, 0.33 success against 0.78 with A*; with the path prior's nearby goals the two
+  are level, docs/models/beyond_policy.md).
 
 The goal is kept as an episodic point, so it stays where it was chosen when the map re-centres. A
 new decision comes every ``decision_interval`` steps (1 by default: the paper's every step, as the
