@@ -411,3 +411,6 @@ def test_waypoint_goals_move_along_the_path_and_keep_the_goals_metrics(scene_dir
     for bad in ({"waypoint_lookahead": -1.0}, {"waypoint_fraction": 1.5}, {"waypoint_lookahead": float("inf")}):
         with pytest.raises(ValueError, match="waypoint"):
             PointNavConfig(**bad)
+    for name in ("slack_reward", "success_reward"):  # (the waypoint keys once hid this check)
+        with pytest.raises(ValueError, match=name):
+            PointNavConfig(**{name: float("nan")})

@@ -70,6 +70,9 @@ class PointNavConfig:
             raise ValueError(f"waypoint_lookahead must be >= 0 metres, got {self.waypoint_lookahead}")
         if not 0.0 <= self.waypoint_fraction <= 1.0:
             raise ValueError(f"waypoint_fraction must be in [0, 1], got {self.waypoint_fraction}")
+        for name in ("slack_reward", "success_reward"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"{name} must be finite, got {getattr(self, name)}")
 
     def uses_waypoints(self, episode_id: str) -> bool:
         """Whether the episode's pointgoal reads waypoints (a fixed hash of its id: the same every
@@ -77,9 +80,6 @@ class PointNavConfig:
         if self.waypoint_lookahead <= 0 or self.waypoint_fraction <= 0:
             return False
         return zlib.crc32(episode_id.encode()) % 10_000 < self.waypoint_fraction * 10_000
-        for name in ("slack_reward", "success_reward"):
-            if not math.isfinite(getattr(self, name)):
-                raise ValueError(f"{name} must be finite, got {getattr(self, name)}")
 
 
 def make_pointnav_config(pointnav: PointNavConfig | dict | None) -> PointNavConfig:
