@@ -101,8 +101,9 @@ class AgentSpec(NamedTuple):
 def parse_spec(spec: str) -> AgentSpec:
     """The parts of an agent spec (``agent_spec``'s inverse, plus the BEyond ablations:
     ``+k<N>`` a decision every N steps instead of the default (every step, the paper's:
-    ``BeyondAgentConfig.decision_interval``), ``+nohandover`` no hand-over to a mapped target, and for beyond-polar ``+direct``, the polar goal handed to the local planner as
-    the paper does instead of planned to with A*; they come last, e.g.
+    ``BeyondAgentConfig.decision_interval``), ``+nohandover`` no hand-over to a mapped target,
+    and for beyond-polar ``+direct``, the polar goal handed to the local planner as the paper does
+    instead of planned to with A*; they come last, e.g.
     ``beyond+learned+k10+nohandover``)."""
     name, *mods = spec.split("+")
     interval, handover, direct = None, True, False

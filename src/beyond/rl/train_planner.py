@@ -173,16 +173,15 @@ def oracle_actions(envs) -> torch.Tensor:
 def initial_planner(config: PlannerTrainConfig) -> PlannerNet:
     """The run's starting network: fresh (the trainer seeds it), or ``init_weights`` loaded
     strictly, whose architecture must be the config's ``net``."""
-    model = PlannerNet(config.net)
-    if config.init_weights:
-        from beyond.policies.planner_weights import load_planner
+    if not config.init_weights:
+        return PlannerNet(config.net)
+    from beyond.policies.planner_weights import load_planner
 
-        start, _ = load_planner(config.init_weights)
-        if start.config != config.net:
-            raise ValueError(f"init_weights {config.init_weights}: its network {start.config} is not the "
-                             f"config's net {config.net}")
-        model.load_state_dict(start.state_dict())
-    return model
+    start, _ = load_planner(config.init_weights)
+    if start.config != config.net:
+        raise ValueError(f"init_weights {config.init_weights}: its network {start.config} is not the "
+                         f"config's net {config.net}")
+    return start
 
 
 def planner_task(config: PlannerTrainConfig, datasets=None) -> TrainTask:

@@ -212,6 +212,20 @@ def load_checkpoint(out: Path, task: TrainTask, rank: Rank, model, optimizer, st
 
 
 # ---- the run ------------------------------------------------------------------------------------------
+def keep_if_best(task: TrainTask, model, out: Path, ev: dict, best: dict, update: int, frames: int) -> dict:
+    """The run's best after validation ``ev`` at ``update``: if ``ev`` beats ``best`` by success,
+    then SPL (SPEC.md 6.9), then SoftSPL (the tie-break while no episode succeeds), ``model`` is
+    written to ``best.pt`` and the new record returned; else ``best`` unchanged."""
+    key = (ev["success"], ev["spl"], ev.get("softspl", 0.0))
+    if key <= (best.get("success", -1.0), best.get("spl", -1.0), best.get("softspl", -1.0)):
+        return best
+    best = {"success": ev["success"], "spl": ev["spl"], "softspl": ev.get("softspl", 0.0), "update": update,
+            "frames": frames}
+    task.save_weights(model, out / "best.pt", {"selection": "val success, then SPL, then SoftSPL", **best,
+                                               "config": task.config_dict})
+    return best
+
+
 class _Evaluator(torch.nn.Module):
     """The PPO update's forward pass as a module, so DistributedDataParallel can wrap it."""
 
@@ -272,10 +286,7 @@ def train(task: TrainTask, config, out: str | Path, device: str = "cpu", progres
                        disable=not progress)
         if rank.is_main and task.evaluate_initial and start == 0 and not best:
             ev = task.evaluate(model)
-            best = {"success": ev["success"], "spl": ev["spl"], "softspl": ev.get("softspl", 0.0), "update": 0,
-                    "frames": 0}
-            task.save_weights(model, out / "best.pt", {"selection": "val success, then SPL, then SoftSPL",
-                                                       **best, "config": task.config_dict})
+            best = keep_if_best(task, model, out, ev, best, 0, 0)
             metrics_file.write(json.dumps({"update": 0, "frames": 0, "sim_steps": 0,
                                           **{f"val/{k}": v for k, v in ev.items()}}) + "\n")
             metrics_file.flush()
@@ -317,13 +328,7 @@ def train(task: TrainTask, config, out: str | Path, device: str = "cpu", progres
             if rank.is_main and ((update + 1) % config.eval_every == 0 or last):
                 ev = task.evaluate(model)
                 record |= {f"val/{k}": v for k, v in ev.items()}
-                # success, then SPL (SPEC.md 6.9), then SoftSPL: the tie-break while no episode succeeds
-                key = (ev["success"], ev["spl"], ev.get("softspl", 0.0))
-                if key > (best.get("success", -1.0), best.get("spl", -1.0), best.get("softspl", -1.0)):
-                    best = {"success": ev["success"], "spl": ev["spl"], "softspl": ev.get("softspl", 0.0),
-                            "update": update + 1, "frames": frames}
-                    task.save_weights(model, out / "best.pt", {"selection": "val success, then SPL, then SoftSPL",
-                                                               **best, "config": task.config_dict})
+                best = keep_if_best(task, model, out, ev, best, update + 1, frames)
             if rank.is_main:
                 for k, v in record.items():
                     if k not in ("update", "frames"):

@@ -644,32 +644,27 @@ def _field_at(field, nav, ox, oz, res, sptr, sxy, x, z):
 
 
 @njit(cache=True)
-def _waypoint(field, nav, ox, oz, res, x, z, lookahead):
+def _waypoint(field, nav, ox, oz, res, x, z, distance, lookahead):
     """(found, wx, wz): the farthest cell in line of sight (``_segment_clear``) from (x, z) on the
     steepest-descent walk of ``field`` (8 neighbours) from the reached cell nearest (x, z), up to
-    the cell where the field is ``lookahead`` below the distance at (x, z); found = False if no
-    reached cell is near."""
+    the cell where the field is ``lookahead`` below ``distance`` (that of (x, z)); found = False if
+    no reached cell is within _FALLBACK_CELLS."""
     nx, nz = field.shape
     ci = int(np.floor((x - ox) / res))
     cj = int(np.floor((z - oz) / res))
-    # the walk starts at the nearest reached cell; it ends where the field is lookahead below the
-    # agent's own distance (the min of field + offset over those cells)
-    bi, bj, near, here = -1, -1, np.inf, np.inf
+    bi, bj, near = -1, -1, np.inf
     for i in range(max(ci - _FALLBACK_CELLS, 0), min(ci + _FALLBACK_CELLS + 1, nx)):
         for j in range(max(cj - _FALLBACK_CELLS, 0), min(cj + _FALLBACK_CELLS + 1, nz)):
-            f = field[i, j]
-            if f < np.inf:
-                off = np.sqrt((ox + (i + 0.5) * res - x) ** 2 + (oz + (j + 0.5) * res - z) ** 2)
-                here = min(here, f + off)
+            if field[i, j] < np.inf:
+                off = (ox + (i + 0.5) * res - x) ** 2 + (oz + (j + 0.5) * res - z) ** 2
                 if off < near:
                     bi, bj, near = i, j, off
     if bi < 0:
         return False, x, z
-    stop = here - lookahead
+    stop = distance - lookahead
     max_len = int(4.0 * lookahead / res) + 8
     pi = np.empty(max_len, dtype=np.int64)
     pj = np.empty(max_len, dtype=np.int64)
-    n = 0
     i, j = bi, bj
     pi[0], pj[0] = i, j
     n = 1
@@ -945,7 +940,7 @@ class DistanceField:
             return float(self.sources[k, 0]), float(self.sources[k, 1])
         g = self.navgrid
         found, wx, wz = _waypoint(self.field, g.navigable, g.origin[0], g.origin[1], g.resolution, float(x), float(z),
-                                  float(lookahead))
+                                  d, float(lookahead))
         return (float(wx), float(wz)) if found else None
 
     def distances(self, points) -> np.ndarray:
