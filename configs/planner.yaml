@@ -7,7 +7,7 @@ train:
   sync_frac: 0.6             # DD-PPO straggler pre-emption
   width: 80                  # training frames (the network's input size; the agent's 640x480 are pooled to it)
   height: 60
-  regime: local              # local: geodesic 0.5-5 m (what A* hands the planner); standard: 1-30 m
+  regime: local              # local: geodesic 0.5-5 m (what A* hands the planner); standard: 1-30 m; mixed: half each
   train_scenes: 200
   episodes_per_scene: 80
   val_first_scene: 0         # checkpoint selection on val scenes 0-9; headline figures on val 20+

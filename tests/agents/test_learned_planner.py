@@ -56,6 +56,10 @@ def test_learned_planner_controller_gives_navigation_actions_and_keeps_its_memor
     rng = np.random.default_rng(0)
     obs = {"rgb": rng.integers(0, 256, (480, 640, 3), dtype=np.uint8),
            "depth": rng.random((480, 640, 1), dtype=np.float32)}
+    # the agent's look-around turns before the first call: the network starts as in training,
+    # with a fresh memory and no previous action
+    planner.executed(2)
+    assert int(planner.prev_action) == 0
     a = planner.act([2.0, 0.1], obs)
     assert a in NAVIGATION_ACTIONS and int(planner.prev_action) == a + 1 and float(planner.mask) == 1.0
     h = planner.hidden.clone()

@@ -93,3 +93,16 @@ def test_fine_tuning_starts_from_the_given_weights_strictly(tmp_path, one_torch_
         replace(TINY, init_weights=str(tmp_path / "missing.pt"))
     with pytest.raises(ValueError, match="waypoint_fraction"):
         replace(TINY, waypoint_lookahead=2.0, waypoint_fraction=2.0)
+
+
+def test_mixed_regime_trains_on_both_ranges_and_validates_on_both():
+    cfg = replace(TINY, regime="mixed", episodes_per_scene=16, val_episodes=4)
+    train, val = train_datasets(cfg)
+    geo = [e.info["geodesic_distance"] for e in train.episodes]
+    assert len(train.episodes) == 2 * 16 and [e.episode_id for e in train.episodes] == [str(i) for i in range(32)]
+    # the first half of each scene's share is local (0.5-5 m), the other half reaches past 5 m
+    assert max(geo[:16]) <= 5.0 and max(geo[16:]) > 5.0 and min(geo[16:]) >= 1.0
+    vgeo = [e.info["geodesic_distance"] for e in val.episodes[:cfg.val_episodes]]
+    assert len(val.episodes) == 4 and max(vgeo[0::2]) <= 5.0 and [e.episode_id for e in val.episodes] == list("0123")
+    with pytest.raises(ValueError, match="mixed regime"):
+        replace(TINY, regime="mixed", val_episodes=1)

@@ -73,6 +73,11 @@ class LearnedPlanner:
     def executed(self, action: int) -> None:
         """The action the agent actually took this step (its own look-ups, recoveries and re-plans
         included): the network's previous-action input, as in training. Actions outside the
-        planner's four count as none."""
+        planner's four count as none, and so does everything before the planner's first call of
+        the episode: training episodes start with a fresh memory and no previous action, and a
+        fresh memory after the agent's look-around turns otherwise reads as a state never seen
+        in training (the fine-tuned planner then walks forward whatever the goal's bearing)."""
+        if float(self.mask) == 0.0:
+            return
         a = int(action)
         self.prev_action = torch.tensor([a + 1 if a in NAVIGATION_ACTIONS else 0], device=self.device)

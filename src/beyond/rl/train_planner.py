@@ -23,6 +23,9 @@ from beyond.rl.trainer import TrainTask, check_run_config, train
 from beyond.sim.pointnav_dataset import LOCAL, STANDARD
 
 REGIMES = {"local": LOCAL, "standard": STANDARD}  # geodesic start-to-goal ranges (metres)
+# Training only: half of each scene's episodes in the local range, half in the standard one (a
+# fine-tune on the standard regime alone lost the local regime's SPL).
+MIXED = "mixed"
 
 
 @dataclass(frozen=True)
@@ -60,8 +63,10 @@ class PlannerTrainConfig:
     net: PlannerNetConfig = PlannerNetConfig()
 
     def __post_init__(self):
-        if self.regime not in REGIMES:
-            raise ValueError(f"regime must be one of {', '.join(REGIMES)}, got {self.regime!r}")
+        if self.regime not in (*REGIMES, MIXED):
+            raise ValueError(f"regime must be one of {', '.join((*REGIMES, MIXED))}, got {self.regime!r}")
+        if self.regime == MIXED and (self.episodes_per_scene < 2 or self.val_episodes < 2 * self.val_scenes):
+            raise ValueError("the mixed regime needs episodes_per_scene >= 2 and val_episodes >= 2 * val_scenes")
         check_run_config(self)
         self.pointnav()  # checks the waypoint keys
         if self.init_weights and not Path(self.init_weights).is_file():
@@ -136,19 +141,29 @@ def evaluate_planner(model: PlannerNet, dataset, env_config, episodes: int | Non
 # ---- the run ------------------------------------------------------------------------------------------
 def train_datasets(config: PlannerTrainConfig):
     """The training episodes (train split) and the selection episodes (val scenes
-    ``val_first_scene..``), generated deterministically from the config."""
-    from beyond.sim.pointnav_dataset import generate_pointnav_dataset
+    ``val_first_scene..``), generated deterministically from the config; in the mixed regime,
+    each scene's local episodes then its standard ones."""
+    from beyond.sim.pointnav_dataset import concat_pointnav_datasets, generate_pointnav_dataset
 
-    lo, hi = REGIMES[config.regime]
-    # Eight starts per goal: a reset's geodesic field is searched once per goal (most of its cost).
-    train = generate_pointnav_dataset("train", config.train_scenes, episodes_per_scene=config.episodes_per_scene,
-                                      min_geodesic=lo, max_geodesic=hi, seed=config.seed, progress=False,
-                                      episodes_per_goal=8)
+    def make(lo_hi, per_scene, val_per_scene):
+        lo, hi = lo_hi
+        # Eight starts per goal: a reset's geodesic field is searched once per goal (most of its cost).
+        train = generate_pointnav_dataset("train", config.train_scenes, episodes_per_scene=per_scene,
+                                          min_geodesic=lo, max_geodesic=hi, seed=config.seed, progress=False,
+                                          episodes_per_goal=8)
+        val = generate_pointnav_dataset("val", config.val_scenes, first_scene=config.val_first_scene,
+                                        episodes_per_scene=val_per_scene, min_geodesic=lo, max_geodesic=hi,
+                                        seed=config.seed, progress=False)
+        return train, val
+
     per_scene = math.ceil(config.val_episodes / config.val_scenes)
-    val = generate_pointnav_dataset("val", config.val_scenes, first_scene=config.val_first_scene,
-                                    episodes_per_scene=per_scene, min_geodesic=lo, max_geodesic=hi, seed=config.seed,
-                                    progress=False)
-    return train, val
+    if config.regime != MIXED:
+        return make(REGIMES[config.regime], config.episodes_per_scene, per_scene)
+    local = make(LOCAL, config.episodes_per_scene // 2, math.ceil(per_scene / 2))
+    standard = make(STANDARD, config.episodes_per_scene - config.episodes_per_scene // 2, per_scene // 2 or 1)
+    # The validation takes the first val_episodes: interleave the two so that it sees both.
+    return (concat_pointnav_datasets([local[0], standard[0]]),
+            concat_pointnav_datasets([local[1], standard[1]], interleave=True))
 
 
 def env_config_for(config: PlannerTrainConfig):

@@ -326,3 +326,16 @@ def generate_pointnav_dataset(split: str, num_scenes: int, first_scene: int = 0,
         warnings.warn(f"fewer than {episodes_per_scene} episodes in range [{min_geodesic}, {max_geodesic}] m for "
                       f"{len(short)} scene(s): {', '.join(short[:5])}", stacklevel=2)
     return PointNavDataset(tuple(episodes))
+
+
+def concat_pointnav_datasets(datasets, interleave: bool = False) -> PointNavDataset:
+    """One dataset of the episodes of ``datasets``, one after the other (or alternating, one of
+    each in turn while they last, with ``interleave``), their ids renumbered 0, 1, ... (ids key
+    the moving-goal choice and the results, so they must stay unique)."""
+    lists = [list(d.episodes) for d in datasets]
+    if interleave:
+        order = [e for i in range(max(map(len, lists), default=0)) for lst in lists if i < len(lst) for e in [lst[i]]]
+    else:
+        order = [e for lst in lists for e in lst]
+    return PointNavDataset(tuple(PointNavEpisode(str(i), e.scene_id, e.start_position, e.start_rotation, e.goals,
+                                                 e.info) for i, e in enumerate(order)))
