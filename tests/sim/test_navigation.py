@@ -469,3 +469,21 @@ def test_distance_is_finite_half_a_metre_into_a_gap_the_grid_does_not_resolve():
     f = g.distance_field(np.array([[5.0, 1.0]]))
     d = f.distance(x, z)
     assert math.isfinite(d) and math.dist((x, z), (5.0, 1.0)) <= d < 5.5
+
+
+def test_distance_is_finite_in_a_long_passage_with_no_navigable_cell_at_all():
+    """A val episode's agent walked 0.7 m along a passage between furniture and the outer wall
+    that holds no navigable cell centre along its length: beyond the short fallback's reach, yet
+    no cell around it is navigable, so the nearest reached cell within 2 m gives its distance; a
+    point beside navigable cells the field does not reach (a closed room) stays inf."""
+    g = NavGrid.build(single_room_scene(6, 4.0, objects=[("sofa", (1.0, 0.0, 2.0), (4.4, 0.8, 3.579))]))
+    x, z = 2.7, 3.579 + R + 0.0055  # 1.7 m from either end of the 0.371 m passage
+    assert g.is_navigable(x, z)
+    i, j = g.world_to_cell(x, z)
+    assert not g.navigable[i - 20:i + 21, j - 3:j + 4].any()  # nothing navigable within 1 m along it
+    f = g.distance_field(np.array([[5.0, 1.0]]))
+    d = f.distance(x, z)
+    assert math.isfinite(d) and math.dist((x, z), (5.0, 1.0)) <= d < 7.0
+    closed = NavGrid.build(two_closed_rooms_scene())
+    left = closed.cell_to_world(*closed.world_to_cell(2.0, 2.0))
+    assert math.isinf(closed.distance_field([left]).distance(6.0, 2.0))

@@ -588,6 +588,11 @@ def _segment_clear(nav, ox, oz, res, x, z, ex, ez):
 # less than a cell, where no cell centre is navigable: a held-out episode's agent squeezed 0.5 m into
 # a 0.371 m gap between a sofa and a wall (1.1 cm to spare) and read inf at 0.3 m.
 _FALLBACK_CELLS = 12
+# 2 m at 5 cm, for a point with no navigable cell at all in the 5x5 cells around it: a corridor
+# between a wall and furniture a little wider than the agent can hold no navigable cell centre
+# along its whole length (a val episode's agent stood 0.7 m from the nearest reached cell). A
+# point beside navigable cells that the field does not reach (a closed room) stays inf.
+_FALLBACK_CELLS_UNRESOLVED = 40
 
 
 @njit(cache=True)
@@ -595,7 +600,8 @@ def _field_at(field, nav, ox, oz, res, sptr, sxy, x, z):
     """Distance at a continuous point: min of field[c] + |p - centre(c)| over the cells c of the 4x4
     block around p and of |p - s| over the sources s in the 5x5 cells around p's cell (cells and
     sources beyond the 2x2 nearest centres only with a clear segment); if none, the nearest
-    reached cell within _FALLBACK_CELLS; inf if none there either (off the grid, unreachable)."""
+    reached cell within _FALLBACK_CELLS (_FALLBACK_CELLS_UNRESOLVED where no cell of the 5x5
+    around the point is navigable); inf if none there either (off the grid, unreachable)."""
     nx, nz = field.shape
     u = (x - ox) / res - 0.5
     v = (z - oz) / res - 0.5
@@ -630,16 +636,28 @@ def _field_at(field, nav, ox, oz, res, sptr, sxy, x, z):
     if best == np.inf:
         # The agent's swept-disc physics can leave it where the grid's conservative cells are not
         # navigable (squeezed between chair legs): it did walk there, so measure from the nearest
-        # reached cell within FALLBACK_CELLS (straight-line to it), not inf.
-        for i in range(max(ci - _FALLBACK_CELLS, 0), min(ci + _FALLBACK_CELLS + 1, nx)):
-            cx = ox + (i + 0.5) * res
-            for j in range(max(cj - _FALLBACK_CELLS, 0), min(cj + _FALLBACK_CELLS + 1, nz)):
-                f = field[i, j]
-                if f < best:
-                    cz = oz + (j + 0.5) * res
-                    cand = f + np.sqrt((cx - x) ** 2 + (cz - z) ** 2)
-                    if cand < best:
-                        best = cand
+        # reached cell within FALLBACK_CELLS (straight-line to it), not inf; farther where no cell
+        # around the point is navigable (a passage the grid does not resolve at all).
+        best = _nearest_reached(field, ox, oz, res, x, z, ci, cj, _FALLBACK_CELLS)
+        if best == np.inf and not nav[max(ci - 2, 0):max(min(ci + 3, nx), 0), max(cj - 2, 0):max(min(cj + 3, nz), 0)].any():
+            best = _nearest_reached(field, ox, oz, res, x, z, ci, cj, _FALLBACK_CELLS_UNRESOLVED)
+    return best
+
+
+@njit(cache=True)
+def _nearest_reached(field, ox, oz, res, x, z, ci, cj, cells):
+    """min of field[c] + |p - centre(c)| over the cells c within ``cells`` of p's cell (ci, cj)."""
+    nx, nz = field.shape
+    best = np.inf
+    for i in range(max(ci - cells, 0), min(ci + cells + 1, nx)):
+        cx = ox + (i + 0.5) * res
+        for j in range(max(cj - cells, 0), min(cj + cells + 1, nz)):
+            f = field[i, j]
+            if f < best:
+                cz = oz + (j + 0.5) * res
+                cand = f + np.sqrt((cx - x) ** 2 + (cz - z) ** 2)
+                if cand < best:
+                    best = cand
     return best
 
 
