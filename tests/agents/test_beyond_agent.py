@@ -163,3 +163,40 @@ def test_bench_agent_accounts_for_its_stages():
     assert stages["map"] > 0 and stages["policy"] > 0 and stages["astar"] > 0 and stages["planner"] > 0
     assert sum(stages.values()) <= r["ms_per_step"] and r["other_ms_per_step"] >= 0
     assert r["steps_per_s"] == pytest.approx(1e3 / r["ms_per_step"])
+
+
+def test_the_surroundings_of_a_goal_it_cannot_reach_count_as_explored(open_room):
+    """At the end of a path that stops 1.5 m short of the policy's goal: after give_up_steps
+    steps there the cells round the goal count as explored in the policy's input (no frontier
+    there), not in the map's own explored plane; a step off the path's end restarts the count."""
+    from beyond.policies.global_policy import EXPLORED_CHANNEL, policy_input
+
+    agent = build_beyond_agent(CFG, BeyondAgentConfig(target_handover=False, give_up_steps=4), "gt", "greedy", None)
+    env = ObjectNavEnv(CFG, dataset=open_room(), scene_dir=open_room.scene_dir)
+    agent.reset()
+    obs, _ = env.reset()
+    step = agent.perceive(obs)
+    r, c = agent.map.agent_cell()
+    goal = (r - 30, c)  # 1.5 m ahead
+    agent.goal_selector.goal_point = agent.map.cell_to_episodic(*goal)
+    agent.global_goal = goal
+    agent.path = np.array([(r - 1, c), (r, c)])  # A* stopped where the agent stands
+    for _ in range(3):
+        agent._count_unreachable_goal(step)
+    agent.path = np.array([(r, c), (r - 10, c)])  # a way on: the count starts again
+    agent._count_unreachable_goal(step)
+    agent.path = np.array([(r, c)])
+    for _ in range(3):
+        agent._count_unreachable_goal(step)
+    assert agent.give_ups == 0 and agent.given_up is None
+    agent._count_unreachable_goal(step)
+    assert agent.give_ups == 1
+    mask = agent._aligned_given_up()
+    assert mask[goal] and mask[r - 30 + 11, c] and not mask[r - 30 + 13, c] and not mask[r, c]  # 0.6 m round it
+    plain = policy_input(agent.map, 0, agent.policy_config)[EXPLORED_CHANNEL]
+    given = agent.policy_observation(0)["map"][EXPLORED_CHANNEL]
+    assert (given >= plain).all() and (given > plain).any()
+    agent.map._shift(7, -5)  # the mask moves with the map's contents
+    assert agent._aligned_given_up()[goal[0] + 7, goal[1] - 5]
+    with pytest.raises(ValueError, match="give_up_steps"):
+        BeyondAgentConfig(give_up_steps=0)

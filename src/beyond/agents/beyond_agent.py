@@ -35,7 +35,7 @@ import torch
 from beyond.agents.frontier import FrontierGoalSelector
 from beyond.agents.modular import GoalSelector, ModularAgent, ModularAgentConfig, Step
 from beyond.agents.stop_rule import StopRuleConfig
-from beyond.mapping.semantic_map import MapConfig, SemanticMap
+from beyond.mapping.semantic_map import MapConfig, SemanticMap, shift_cells
 from beyond.perception.base import Perception
 from beyond.policies.goal_decoding import DECODINGS, decode_cartesian, decode_polar
 from beyond.sim.actions import STOP, TURN_LEFT
@@ -59,6 +59,12 @@ class BeyondAgentConfig:
     max_rho: float = 6.4  # polar: metres for y[0] = 1 (half the 12.8 m crop: the edge of what it sees)
     polar_planning: str = "astar"  # astar: A* to the polar goal; direct: to the local planner (the paper)
     goal_reached: float = 0.5  # metres: a goal this close asks for the next decision early
+    # At the reachable cell nearest a goal it cannot reach (a frontier past a gap narrower than
+    # the planner's inflation) for give_up_steps steps, the agent counts the cells within
+    # give_up_radius of that goal as explored in the policy's input: the frontier there goes, and
+    # the prior moves on (on val, without it, the agent bumped there for 350 steps).
+    give_up_steps: int = 8
+    give_up_radius: float = 0.6
     deterministic: bool = True  # the Gaussian's mean (evaluation); False samples
 
     def __post_init__(self):
@@ -72,6 +78,10 @@ class BeyondAgentConfig:
             raise ValueError(f"beyond.decision_interval must be an integer >= 1, got {self.decision_interval!r}")
         if not (self.max_rho > 0 and self.goal_reached > 0):
             raise ValueError("beyond.max_rho and beyond.goal_reached must be > 0")
+        if isinstance(self.give_up_steps, bool) or not isinstance(self.give_up_steps, int) \
+                or self.give_up_steps < 1 or not self.give_up_radius > 0:
+            raise ValueError(f"beyond.give_up_steps must be an integer >= 1 and beyond.give_up_radius > 0, "
+                             f"got {self.give_up_steps!r}, {self.give_up_radius!r}")
 
 
 class PolicyGoalSelector(GoalSelector):
@@ -141,6 +151,10 @@ class BeyondAgent(ModularAgent):
         self.goal_done = True
         self.decisions = 0
         self.goal_output = None  # the policy's last y in [0, 1]^2
+        self.given_up = None  # map-aligned bool mask (see BeyondAgentConfig.give_up_steps)
+        self._given_up_origin = None
+        self._steps_short_of_goal = 0
+        self.give_ups = 0
         if self.policy is not None:
             self.hidden = self.policy.initial_hidden(1)
             self.mask = torch.zeros(1)
@@ -165,7 +179,7 @@ class BeyondAgent(ModularAgent):
         int64, ``compass`` (1,) float32 (``beyond.policies.global_policy.policy_input``)."""
         from beyond.policies.global_policy import policy_input
 
-        return {"map": policy_input(self.map, target, self.policy_config),
+        return {"map": policy_input(self.map, target, self.policy_config, self._aligned_given_up()),
                 "objectgoal": np.array([target], dtype=np.int64),
                 "compass": np.array([self.map.pose[2]], dtype=np.float32)}
 
@@ -213,10 +227,47 @@ class BeyondAgent(ModularAgent):
             return self._to_polar_goal(step)
         action = self._plan_and_control(step)
         if not self.handing_over:
+            self._count_unreachable_goal(step)
             at_path_end = self.path is not None and len(self.path) < 2
             if at_path_end or self._goal_distance(step) < b.goal_reached:
                 self.goal_done = True
         return action
+
+    def _aligned_given_up(self) -> np.ndarray | None:
+        """The given-up mask, shifted with the map when it has re-centred (None before any)."""
+        if self.given_up is None:
+            return None
+        dr = self.map.origin[0] - self._given_up_origin[0]
+        dc = self.map.origin[1] - self._given_up_origin[1]
+        if dr or dc:
+            shift_cells(self.given_up[None], dr, dc)
+            self._given_up_origin = self.map.origin
+        return self.given_up
+
+    def _count_unreachable_goal(self, step: Step) -> None:
+        """Counts the steps spent at the end of a path that stops short of the policy's goal, and
+        past ``give_up_steps`` marks the goal's surroundings as given up."""
+        b = self.beyond
+        a = self.map.agent_cell()
+        at_end = self.path is not None and (len(self.path) < 2 or max(
+            abs(int(self.path[-1][0]) - a[0]), abs(int(self.path[-1][1]) - a[1])) <= 2)
+        if not (at_end and self._goal_distance(step) > b.goal_reached and self.global_goal is not None):
+            self._steps_short_of_goal = 0
+            return
+        self._steps_short_of_goal += 1
+        if self._steps_short_of_goal < b.give_up_steps:
+            return
+        self._steps_short_of_goal = 0
+        self.give_ups += 1
+        n = self.map.config.size
+        if self._aligned_given_up() is None:
+            self.given_up = np.zeros((n, n), dtype=bool)
+            self._given_up_origin = self.map.origin
+        g = int(math.ceil(b.give_up_radius / self.map.config.resolution))
+        r, c = self.global_goal
+        r0, r1, c0, c1 = max(r - g, 0), min(r + g + 1, n), max(c - g, 0), min(c + g + 1, n)
+        rr, cc = np.ogrid[r0:r1, c0:c1]
+        self.given_up[r0:r1, c0:c1] |= (rr - r) ** 2 + (cc - c) ** 2 <= g * g
 
     def _goal_distance(self, step: Step) -> float:
         g = self.goal_selector.goal_point

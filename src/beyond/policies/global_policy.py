@@ -190,18 +190,21 @@ def path_plane(occupied: np.ndarray) -> np.ndarray:
     return np.where(steps < 0, UNREACHABLE, np.minimum(steps, UNREACHABLE - 1)).astype(np.uint8)
 
 
-def policy_input(semantic_map, target: int, config: GlobalPolicyConfig) -> np.ndarray:
+def policy_input(semantic_map, target: int, config: GlobalPolicyConfig, given_up=None) -> np.ndarray:
     """uint8 (INPUT_CHANNELS, crop // pool, crop // pool): the agent-centred crop of the map's 25
     channels and its ``explored`` plane, max-pooled by ``pool`` (0/1 presence), the pooled channel
     of ``target`` (a task id), the frontier of the pooled planes and the path distance over them.
-    What rollouts store and the network takes as ``map``."""
+    ``given_up``: an optional map-sized bool mask of cells the agent counts as explored besides
+    (the surroundings of goals it could not reach: no frontier there). What rollouts store and the
+    network takes as ``map``."""
     if semantic_map.config.crop != config.crop:
         raise ValueError(f"the map's crop is {semantic_map.config.crop} cells, the policy's config.crop is "
                          f"{config.crop}: they must be equal")
     m = config.input_side
     out = np.empty((INPUT_CHANNELS, m, m), dtype=np.uint8)
     _pool_presence(semantic_map.crop(), config.pool, out[:NUM_CHANNELS])
-    explored = semantic_map.crop_array(semantic_map.explored[None])
+    seen = semantic_map.explored if given_up is None else semantic_map.explored | given_up
+    explored = semantic_map.crop_array(seen[None])
     _pool_presence(explored, config.pool, out[EXPLORED_CHANNEL:TARGET_CHANNEL])
     out[TARGET_CHANNEL] = out[category_channel(target)]
     radius = int(round(SEEN_RADIUS / (semantic_map.config.resolution * config.pool)))
