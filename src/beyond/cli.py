@@ -419,7 +419,8 @@ def cmd_eval_planner(args) -> int:
     pointnav = PointNavConfig(waypoint_lookahead=args.waypoint)
     result = evaluate_planner(model, dataset, env_cfg, args.episodes, progress=not args.quiet, pointnav=pointnav)
     result.update(regime=args.regime, waypoint=args.waypoint, split=args.split,
-                  scenes=[args.first_scene, args.first_scene + args.scenes - 1], resolution=[env_cfg.sensor.width, env_cfg.sensor.height], weights=str(args.weights or "shipped"))
+                  scenes=[args.first_scene, args.first_scene + args.scenes - 1],
+                  resolution=[env_cfg.sensor.width, env_cfg.sensor.height], weights=str(args.weights or "shipped"))
     print(json.dumps(result))
     return 0
 

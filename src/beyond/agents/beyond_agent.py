@@ -35,7 +35,7 @@ import torch
 from beyond.agents.frontier import FrontierGoalSelector
 from beyond.agents.modular import GoalSelector, ModularAgent, ModularAgentConfig, Step
 from beyond.agents.stop_rule import StopRuleConfig
-from beyond.mapping.semantic_map import MapConfig, SemanticMap, shift_cells
+from beyond.mapping.semantic_map import MapConfig, SemanticMap, mark_disk, shift_cells
 from beyond.perception.base import Perception
 from beyond.policies.goal_decoding import DECODINGS, decode_cartesian, decode_polar
 from beyond.sim.actions import STOP, TURN_LEFT
@@ -263,11 +263,7 @@ class BeyondAgent(ModularAgent):
         if self._aligned_given_up() is None:
             self.given_up = np.zeros((n, n), dtype=bool)
             self._given_up_origin = self.map.origin
-        g = int(math.ceil(b.give_up_radius / self.map.config.resolution))
-        r, c = self.global_goal
-        r0, r1, c0, c1 = max(r - g, 0), min(r + g + 1, n), max(c - g, 0), min(c + g + 1, n)
-        rr, cc = np.ogrid[r0:r1, c0:c1]
-        self.given_up[r0:r1, c0:c1] |= (rr - r) ** 2 + (cc - c) ** 2 <= g * g
+        mark_disk(self.given_up, self.global_goal, int(math.ceil(b.give_up_radius / self.map.config.resolution)))
 
     def _goal_distance(self, step: Step) -> float:
         g = self.goal_selector.goal_point

@@ -9,7 +9,7 @@ from numba import njit
 from beyond.agents.modular import GoalSelector, ModularAgent, ModularAgentConfig
 from beyond.agents.stop_rule import StopRuleConfig
 from beyond.mapping.frontier import SEEN_RADIUS, frontier_cells
-from beyond.mapping.semantic_map import OCCUPIED, MapConfig, SemanticMap, category_channel, shift_cells
+from beyond.mapping.semantic_map import OCCUPIED, MapConfig, SemanticMap, category_channel, mark_disk, shift_cells
 from beyond.perception.base import Perception
 from beyond.perception.ground_truth import GroundTruthPerception
 from beyond.sim.config import SensorConfig, TaskConfig
@@ -82,12 +82,7 @@ class FrontierGoalSelector(GoalSelector):
             self._origin = semantic_map.origin
 
     def _mark_near_trajectory(self, semantic_map: SemanticMap, start) -> None:
-        n = semantic_map.config.size
-        k = int(np.ceil(self.seen_radius / semantic_map.config.resolution))
-        r0, r1 = max(start[0] - k, 0), min(start[0] + k + 1, n)
-        c0, c1 = max(start[1] - k, 0), min(start[1] + k + 1, n)
-        rr, cc = np.ogrid[r0:r1, c0:c1]
-        self._near[r0:r1, c0:c1] |= (rr - start[0]) ** 2 + (cc - start[1]) ** 2 <= k * k
+        mark_disk(self._near, start, int(np.ceil(self.seen_radius / semantic_map.config.resolution)))
 
     def update(self, semantic_map: SemanticMap, target: int) -> None:
         """Marks the trajectory's surroundings as seen and picks this step's mapped target (the
@@ -118,11 +113,7 @@ class FrontierGoalSelector(GoalSelector):
                 self._target_goal = goal
                 break
             self._steps_at_target = 0
-            g = int(np.ceil(self.give_up_radius / res))
-            r0, r1 = max(goal[0] - g, 0), min(goal[0] + g + 1, grid.shape[1])
-            c0, c1 = max(goal[1] - g, 0), min(goal[1] + g + 1, grid.shape[2])
-            rr, cc = np.ogrid[r0:r1, c0:c1]
-            self._rejected[r0:r1, c0:c1] |= (rr - goal[0]) ** 2 + (cc - goal[1]) ** 2 <= g * g
+            mark_disk(self._rejected, goal, int(np.ceil(self.give_up_radius / res)))
 
     def no_goal(self) -> None:
         """Nothing left to explore and every mapped target set aside: the give-ups were premature

@@ -299,6 +299,17 @@ def camera_rays(v, u, shape, hfov_deg: float, pitch: float = 0.0):
     return math.cos(pitch) - y_c * math.sin(pitch), x_c
 
 
+def mark_disk(mask: np.ndarray, centre, radius_cells: int) -> None:
+    """In place: sets the cells of the 2-D ``mask`` within ``radius_cells`` of the cell ``centre``
+    (clipped at the edges)."""
+    r, c = int(centre[0]), int(centre[1])
+    n_r, n_c = mask.shape
+    r0, r1 = max(r - radius_cells, 0), min(r + radius_cells + 1, n_r)
+    c0, c1 = max(c - radius_cells, 0), min(c + radius_cells + 1, n_c)
+    rr, cc = np.ogrid[r0:r1, c0:c1]
+    mask[r0:r1, c0:c1] |= (rr - r) ** 2 + (cc - c) ** 2 <= radius_cells * radius_cells
+
+
 def shift_cells(a: np.ndarray, dr: int, dc: int) -> None:
     """In place: ``a[..., r + dr, c + dc] = a[..., r, c]`` over the last two axes, zeros where
     nothing moves in. Layers kept beside the map follow its shifts with this."""

@@ -334,7 +334,7 @@ def concat_pointnav_datasets(datasets, interleave: bool = False) -> PointNavData
     the moving-goal choice and the results, so they must stay unique)."""
     lists = [list(d.episodes) for d in datasets]
     if interleave:
-        order = [e for i in range(max(map(len, lists), default=0)) for lst in lists if i < len(lst) for e in [lst[i]]]
+        order = [lst[i] for i in range(max(map(len, lists), default=0)) for lst in lists if i < len(lst)]
     else:
         order = [e for lst in lists for e in lst]
     return PointNavDataset(tuple(PointNavEpisode(str(i), e.scene_id, e.start_position, e.start_rotation, e.goals,
