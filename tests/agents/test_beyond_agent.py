@@ -165,17 +165,22 @@ def test_bench_agent_accounts_for_its_stages():
     assert r["steps_per_s"] == pytest.approx(1e3 / r["ms_per_step"])
 
 
+def _perceived(open_room, config):
+    """A policy-less BEyond agent that has perceived the open room's first frame, and that step."""
+    agent = build_beyond_agent(CFG, config, "gt", "greedy", None)
+    env = ObjectNavEnv(CFG, dataset=open_room(), scene_dir=open_room.scene_dir)
+    agent.reset()
+    obs, _ = env.reset()
+    return agent, agent.perceive(obs)
+
+
 def test_the_surroundings_of_a_goal_it_cannot_reach_count_as_explored(open_room):
     """At the end of a path that stops 1.5 m short of the policy's goal: after give_up_steps
     steps there the cells round the goal count as explored in the policy's input (no frontier
     there), not in the map's own explored plane; a step off the path's end restarts the count."""
     from beyond.policies.global_policy import EXPLORED_CHANNEL, policy_input
 
-    agent = build_beyond_agent(CFG, BeyondAgentConfig(target_handover=False, give_up_steps=4), "gt", "greedy", None)
-    env = ObjectNavEnv(CFG, dataset=open_room(), scene_dir=open_room.scene_dir)
-    agent.reset()
-    obs, _ = env.reset()
-    step = agent.perceive(obs)
+    agent, step = _perceived(open_room, BeyondAgentConfig(target_handover=False, give_up_steps=4))
     r, c = agent.map.agent_cell()
     goal = (r - 30, c)  # 1.5 m ahead
     agent.goal_selector.goal_point = agent.map.cell_to_episodic(*goal)
@@ -200,3 +205,87 @@ def test_the_surroundings_of_a_goal_it_cannot_reach_count_as_explored(open_room)
     assert agent._aligned_given_up()[goal[0] + 7, goal[1] - 5]
     with pytest.raises(ValueError, match="give_up_steps"):
         BeyondAgentConfig(give_up_steps=0)
+
+
+def _flipping_run(open_room, config, steps=90):
+    """The agent in the open room driven by decisions that flip between 3 m ahead and 3 m behind
+    (in the room's frame) every time it asks; returns the agent and its furthest distance from
+    the start."""
+    agent = build_beyond_agent(CFG, config, "gt", "greedy", None)
+    env = ObjectNavEnv(CFG, dataset=open_room(start_xz=(6.0, 6.0)), scene_dir=open_room.scene_dir)
+    agent.reset()
+    obs, _ = env.reset()
+    start = np.asarray(obs["gps"], dtype=np.float64)
+    flips, furthest = 0, 0.0
+    for _ in range(steps):
+        step = agent.perceive(obs)
+        if agent.wants_decision and not agent.in_look_around():
+            ahead = 3.0 if flips % 2 == 0 else -3.0
+            agent.goal_selector.goal_point = (float(start[0] + ahead), float(start[1]))
+            agent.decided_at, agent.goal_done = agent.steps, False
+            agent.decisions += 1
+            flips += 1
+        obs, _, term, trunc, _ = env.step(agent.act_perceived(step)["action"])
+        furthest = max(furthest, float(np.hypot(*(np.asarray(obs["gps"]) - start))))
+        if term or trunc:
+            break
+    return agent, furthest
+
+
+def test_a_stall_between_flipping_goals_commits_to_one(open_room):
+    """Decisions flipping between two goals on opposite sides keep the agent turning on the spot;
+    with the stall rule it keeps one goal for commit_steps and gets away from the start."""
+    stuck, stuck_far = _flipping_run(open_room, BeyondAgentConfig(target_handover=False, stall_steps=0))
+    assert stuck.stalls == 0 and stuck_far < 0.75  # every decision turns it round
+    agent, far = _flipping_run(open_room, BeyondAgentConfig(target_handover=False, stall_steps=20,
+                                                            commit_steps=20))
+    assert agent.stalls >= 1 and far > 2.0
+    assert agent.decisions < stuck.decisions
+    for bad in ({"stall_steps": -1}, {"commit_steps": 1.5}, {"stall_distance": 0.0}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            BeyondAgentConfig(**bad)
+
+
+def test_a_near_goal_the_path_stops_short_of_is_given_up_too(open_room):
+    """A goal 0.4 m away (within goal_reached) that the path ends 0.3 m short of counts toward
+    the give-up; one the path reaches does not."""
+    agent, step = _perceived(open_room, BeyondAgentConfig(target_handover=False, give_up_steps=3))
+    r, c = agent.map.agent_cell()
+    reached = (r - 8, c)  # 0.4 m ahead, the path's end
+    agent.goal_selector.goal_point = agent.map.cell_to_episodic(*reached)
+    agent.global_goal = reached
+    agent.path = np.array([(r, c), (r - 2, c)])  # ends 2 cells on: the agent is at its end...
+    agent.global_goal = (r - 2, c)  # ... and so is the goal: reached
+    for _ in range(5):
+        agent._count_unreachable_goal(step)
+    assert agent.give_ups == 0
+    agent.global_goal = reached  # 0.3 m past the path's end, 0.4 m from the agent
+    for _ in range(3):
+        agent._count_unreachable_goal(step)
+    assert agent.give_ups == 1 and agent._aligned_given_up()[reached]
+    with pytest.raises(ValueError, match="give_up_gap"):
+        BeyondAgentConfig(give_up_gap=0.0)
+
+
+@pytest.mark.parametrize("fallback", [False, True])
+def test_a_decision_at_the_agents_feet_goes_to_the_nearest_frontier(open_room, fallback):
+    """A policy whose goal is always the agent's own cell (the crop's centre): A* plans to where
+    the agent stands; with the frontier fallback it plans to frontier cells metres away."""
+    agent = build_beyond_agent(CFG, BeyondAgentConfig(target_handover=False, frontier_fallback=fallback), "gt",
+                               "greedy", policy(goal=[0.0, 0.0]))
+    env = ObjectNavEnv(CFG, dataset=open_room(start_xz=(9.0, 9.0)), scene_dir=open_room.scene_dir)
+    agent.reset()
+    obs, _ = env.reset()
+    goal_distances = []  # cells from the agent to the goal A* planned to, on navigation steps
+    for _ in range(40):
+        obs, _, term, trunc, _ = env.step(agent.act(obs)["action"])
+        if agent.last_behaviour == "navigate" and agent.global_goal is not None:
+            a = agent.map.agent_cell()
+            goal_distances.append(math.hypot(agent.global_goal[0] - a[0], agent.global_goal[1] - a[1]))
+        if term or trunc:
+            break
+    assert len(goal_distances) >= 20
+    if fallback:
+        assert agent.frontier_fallbacks == len(goal_distances) and min(goal_distances) > 10
+    else:
+        assert agent.frontier_fallbacks == 0 and max(goal_distances) <= 8

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -65,6 +66,24 @@ class BeyondAgentConfig:
     # the prior moves on (on val, without it, the agent bumped there for 350 steps).
     give_up_steps: int = 8
     give_up_radius: float = 0.6
+    # ... also when the goal is within goal_reached but the path ends more than give_up_gap
+    # metres from it (a frontier beside furniture: each decision picks it again from where the
+    # agent stands, and the agent turns on the spot between neighbouring cells of it).
+    give_up_gap: float = 0.2
+    # An agent that has not moved stall_distance metres in stall_steps navigation steps (a
+    # decision every step flipping between two goals on opposite sides, the agent turning to each
+    # in turn) keeps its next goal for commit_steps steps, or until it is reached or its path ends.
+    # Off (0) by default: on val 0-9 with learned labels, 30 steps cost beyond-polar 3 episodes
+    # (0.840 / 0.458 against 0.870 / 0.472) and beyond one (docs/models/beyond_policy.md).
+    stall_steps: int = 0
+    stall_distance: float = 0.75
+    commit_steps: int = 20
+    # A decision within goal_reached of the agent says "nothing here to go to" (with no frontier
+    # in reach the prior's best cell is the agent's own, and the agent turned on the spot there
+    # for 150 steps on a val episode): that decision goes to the frontier agent's goal instead,
+    # the nearest frontier by path, or, with none, to the agent's no-goal handling (collision
+    # marks cleared, a turn).
+    frontier_fallback: bool = True
     deterministic: bool = True  # the Gaussian's mean (evaluation); False samples
 
     def __post_init__(self):
@@ -76,12 +95,18 @@ class BeyondAgentConfig:
         if isinstance(self.decision_interval, bool) or not isinstance(self.decision_interval, int) \
                 or self.decision_interval < 1:
             raise ValueError(f"beyond.decision_interval must be an integer >= 1, got {self.decision_interval!r}")
-        if not (self.max_rho > 0 and self.goal_reached > 0):
-            raise ValueError("beyond.max_rho and beyond.goal_reached must be > 0")
+        if not (self.max_rho > 0 and self.goal_reached > 0 and self.give_up_gap > 0):
+            raise ValueError("beyond.max_rho, beyond.goal_reached and beyond.give_up_gap must be > 0")
         if isinstance(self.give_up_steps, bool) or not isinstance(self.give_up_steps, int) \
                 or self.give_up_steps < 1 or not self.give_up_radius > 0:
             raise ValueError(f"beyond.give_up_steps must be an integer >= 1 and beyond.give_up_radius > 0, "
                              f"got {self.give_up_steps!r}, {self.give_up_radius!r}")
+        for name in ("stall_steps", "commit_steps"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(f"beyond.{name} must be an integer >= 0 (0: off), got {value!r}")
+        if not self.stall_distance > 0:
+            raise ValueError(f"beyond.stall_distance must be > 0, got {self.stall_distance!r}")
 
 
 class PolicyGoalSelector(GoalSelector):
@@ -96,6 +121,7 @@ class PolicyGoalSelector(GoalSelector):
     def reset(self) -> None:
         self.frontier.reset()
         self.goal_point: tuple[float, float] | None = None
+        self.use_frontier = False  # this decision's goal is the frontier selector's (BeyondAgentConfig.frontier_fallback)
 
     def update(self, semantic_map: SemanticMap, target: int) -> None:
         self.frontier.update(semantic_map, target)
@@ -107,11 +133,16 @@ class PolicyGoalSelector(GoalSelector):
     def select(self, semantic_map: SemanticMap, target: int, obstacles: np.ndarray):
         if self.handing_over:
             return self.frontier.mapped_target
+        if self.use_frontier:
+            return self.frontier.select(semantic_map, target, obstacles)
         if self.goal_point is None:
             return None
         n = semantic_map.config.size
         row, col = semantic_map.episodic_to_cell(*self.goal_point)
         return min(max(row, 0), n - 1), min(max(col, 0), n - 1)
+
+    def no_goal(self) -> None:
+        self.frontier.no_goal()
 
 
 class BeyondAgent(ModularAgent):
@@ -155,6 +186,10 @@ class BeyondAgent(ModularAgent):
         self._given_up_origin = None
         self._steps_short_of_goal = 0
         self.give_ups = 0
+        self._stall_positions: deque[np.ndarray] = deque(maxlen=max(self.beyond.stall_steps, 1))
+        self._committed_until = -1  # the step up to which the current goal is kept (after a stall)
+        self.stalls = 0
+        self.frontier_fallbacks = 0
         if self.policy is not None:
             self.hidden = self.policy.initial_hidden(1)
             self.mask = torch.zeros(1)
@@ -162,9 +197,12 @@ class BeyondAgent(ModularAgent):
     # ---- decisions ------------------------------------------------------------------------------
     @property
     def wants_decision(self) -> bool:
-        """No goal yet, the goal reached, or ``decision_interval`` steps since the last decision."""
-        return (self.decided_at is None or self.goal_done
-                or self.steps - self.decided_at >= self.beyond.decision_interval)
+        """No goal yet, the goal reached, or ``decision_interval`` steps since the last decision
+        (and no commitment after a stall holds the goal)."""
+        if self.decided_at is None or self.goal_done:
+            return True
+        return (self.steps - self.decided_at >= self.beyond.decision_interval
+                and self.steps >= self._committed_until)
 
     @property
     def handing_over(self) -> bool:
@@ -198,6 +236,10 @@ class BeyondAgent(ModularAgent):
         self.decided_at = self.steps
         self.goal_done = False
         self.decisions += 1
+        # A goal at the agent's own feet: this decision goes to the nearest frontier instead.
+        near = math.hypot(point[0] - gps[0], point[1] - gps[1]) < self.beyond.goal_reached
+        self.goal_selector.use_frontier = self.beyond.frontier_fallback and bool(near)
+        self.frontier_fallbacks += int(self.goal_selector.use_frontier)
 
     def _decide(self, step: Step) -> None:
         t0 = time.perf_counter()
@@ -228,6 +270,7 @@ class BeyondAgent(ModularAgent):
         action = self._plan_and_control(step)
         if not self.handing_over:
             self._count_unreachable_goal(step)
+            self._check_stall(step)
             at_path_end = self.path is not None and len(self.path) < 2
             if at_path_end or self._goal_distance(step) < b.goal_reached:
                 self.goal_done = True
@@ -245,13 +288,19 @@ class BeyondAgent(ModularAgent):
         return self.given_up
 
     def _count_unreachable_goal(self, step: Step) -> None:
-        """Counts the steps spent at the end of a path that stops short of the policy's goal, and
+        """Counts the steps spent at the end of a path that stops short of the policy's goal (farther
+        than ``goal_reached`` from the agent, or ``give_up_gap`` from the path's end), and
         past ``give_up_steps`` marks the goal's surroundings as given up."""
         b = self.beyond
         a = self.map.agent_cell()
         at_end = self.path is not None and (len(self.path) < 2 or max(
             abs(int(self.path[-1][0]) - a[0]), abs(int(self.path[-1][1]) - a[1])) <= 2)
-        if not (at_end and self._goal_distance(step) > b.goal_reached and self.global_goal is not None):
+        short = False
+        if at_end and self.global_goal is not None:
+            end = self.path[-1] if len(self.path) else a
+            gap = math.hypot(int(end[0]) - self.global_goal[0], int(end[1]) - self.global_goal[1])
+            short = self._goal_distance(step) > b.goal_reached or gap * self.map.config.resolution > b.give_up_gap
+        if not short:
             self._steps_short_of_goal = 0
             return
         self._steps_short_of_goal += 1
@@ -264,6 +313,24 @@ class BeyondAgent(ModularAgent):
             self.given_up = np.zeros((n, n), dtype=bool)
             self._given_up_origin = self.map.origin
         mark_disk(self.given_up, self.global_goal, int(math.ceil(b.give_up_radius / self.map.config.resolution)))
+
+    def _check_stall(self, step: Step) -> None:
+        """After ``stall_steps`` navigation steps within ``stall_distance`` of where they began,
+        the goal decided next is kept for ``commit_steps`` steps (``wants_decision``)."""
+        b = self.beyond
+        if b.stall_steps == 0 or b.commit_steps == 0:
+            return
+        window = self._stall_positions
+        window.append(np.asarray(step.gps, dtype=np.float64))
+        if len(window) < b.stall_steps:
+            return
+        first = window[0]
+        if max(float(np.hypot(*(p - first))) for p in window) >= b.stall_distance:
+            return
+        window.clear()
+        self.stalls += 1
+        # The current goal is kept from here if it still stands, else the next one from its decision.
+        self._committed_until = self.steps + b.commit_steps
 
     def _goal_distance(self, step: Step) -> float:
         g = self.goal_selector.goal_point
