@@ -6,6 +6,8 @@ frames, ground-truth segmentation; each variant is the shipped policy (or the un
 setting changed. One JSON line per variant on stdout and appended to ``--out``.
 
     python scripts/policy_ablations.py --prior runs/prior --out runs/ablations.jsonl
+    python scripts/policy_ablations.py --prior runs/prior --out runs/ablations.jsonl --only none \
+        --weights "polar no agreement=polar:runs/policy_polar-noagree-v7/best.pt"
 """
 
 import argparse
@@ -50,7 +52,17 @@ def main() -> None:
     ap.add_argument("--out", required=True, help="JSON lines file, appended to")
     ap.add_argument("--only", action="append", metavar="VARIANT",
                     help="run only these variants (repeatable; names as in VARIANTS, or frontier, frontier+planner)")
+    ap.add_argument("--weights", action="append", default=[], metavar="NAME=DECODING:PATH",
+                    help="also evaluate these policy weights with the default settings, a decision every step "
+                         "(e.g. a run trained without the oracle-agreement term)")
     args = ap.parse_args()
+    extra = []
+    for item in args.weights:
+        name, sep, rest = item.partition("=")
+        decoding, sep2, path = rest.partition(":")
+        if not (sep and sep2 and name and decoding in ("cartesian", "polar") and path):
+            ap.error(f"--weights wants NAME=cartesian|polar:PATH, got {item!r}")
+        extra.append((name, decoding, load_global_policy(path, decoding=decoding)[0]))
     wanted = lambda name: args.only is None or name in args.only  # noqa: E731
     val = generate_dataset(EpisodeConfig(split="val", num_scenes=10, first_scene=10, episodes_per_scene=4, seed=0),
                            progress=False)
@@ -75,6 +87,8 @@ def main() -> None:
             if not wanted(name):
                 continue
             record(name, evaluate_policy(nets[which][d], val, replace(base[d], **changes), None, decision_interval=k))
+        for name, d, net in extra:
+            record(name, evaluate_policy(net, val, base[d], None, decision_interval=1))
         env_cfg = env_config_for(base["cartesian"])
         env = ObjectNavEnv(replace(env_cfg, sensor=replace(env_cfg.sensor, semantic_category=True)), dataset=val)
         for agent in ("frontier", "frontier+planner"):
