@@ -80,7 +80,7 @@ class BeyondAgentConfig:
     commit_steps: int = 20
     # A decision within goal_reached of the agent says "nothing here to go to" (with no frontier
     # in reach the prior's best cell is the agent's own, and the agent turned on the spot there
-    # for 150 steps on a val episode): that decision goes to the frontier agent's goal instead,
+    # for 150 steps on held-out episode 10): that decision goes to the frontier agent's goal instead,
     # the nearest frontier by path, or, with none, to the agent's no-goal handling (collision
     # marks cleared, a turn).
     frontier_fallback: bool = True
