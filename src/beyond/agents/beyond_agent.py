@@ -121,7 +121,8 @@ class PolicyGoalSelector(GoalSelector):
     def reset(self) -> None:
         self.frontier.reset()
         self.goal_point: tuple[float, float] | None = None
-        self.use_frontier = False  # this decision's goal is the frontier selector's (BeyondAgentConfig.frontier_fallback)
+        # this decision's goal is the frontier selector's (BeyondAgentConfig.frontier_fallback)
+        self.use_frontier = False
 
     def update(self, semantic_map: SemanticMap, target: int) -> None:
         self.frontier.update(semantic_map, target)
