@@ -21,6 +21,7 @@ import torch
 from beyond.agents.factory import build_agent
 from beyond.config import load_config
 from beyond.policies.global_policy import GlobalPolicyNet
+from beyond.policies.goal_decoding import DECODINGS
 from beyond.policies.global_policy_weights import load_global_policy, save_global_policy
 from beyond.rl.train_policy import PolicyTrainConfig, env_config_for, evaluate_policy
 from beyond.rl.trainer import mean_episode_metrics
@@ -60,8 +61,8 @@ def main() -> None:
     for item in args.weights:
         name, sep, rest = item.partition("=")
         decoding, sep2, path = rest.partition(":")
-        if not (sep and sep2 and name and decoding in ("cartesian", "polar") and path):
-            ap.error(f"--weights wants NAME=cartesian|polar:PATH, got {item!r}")
+        if not (sep and sep2 and name and decoding in DECODINGS and path):
+            ap.error(f"--weights wants NAME={'|'.join(DECODINGS)}:PATH, got {item!r}")
         extra.append((name, decoding, load_global_policy(path, decoding=decoding)[0]))
     wanted = lambda name: args.only is None or name in args.only  # noqa: E731
     val = generate_dataset(EpisodeConfig(split="val", num_scenes=10, first_scene=10, episodes_per_scene=4, seed=0),

@@ -294,13 +294,13 @@ class BeyondAgent(ModularAgent):
         past ``give_up_steps`` marks the goal's surroundings as given up."""
         b = self.beyond
         a = self.map.agent_cell()
-        at_end = self.path is not None and (len(self.path) < 2 or max(
-            abs(int(self.path[-1][0]) - a[0]), abs(int(self.path[-1][1]) - a[1])) <= 2)
         short = False
-        if at_end and self.global_goal is not None:
-            end = self.path[-1] if len(self.path) else a
-            gap = math.hypot(int(end[0]) - self.global_goal[0], int(end[1]) - self.global_goal[1])
-            short = self._goal_distance(step) > b.goal_reached or gap * self.map.config.resolution > b.give_up_gap
+        if self.path is not None and self.global_goal is not None:
+            end = (int(self.path[-1][0]), int(self.path[-1][1])) if len(self.path) else a
+            at_end = len(self.path) < 2 or max(abs(end[0] - a[0]), abs(end[1] - a[1])) <= 2
+            gap = math.hypot(end[0] - self.global_goal[0], end[1] - self.global_goal[1])
+            short = at_end and (self._goal_distance(step) > b.goal_reached
+                                or gap * self.map.config.resolution > b.give_up_gap)
         if not short:
             self._steps_short_of_goal = 0
             return
