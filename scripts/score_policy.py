@@ -9,14 +9,13 @@ for the packaged weights of the decoding:
 
 import argparse
 import json
-from pathlib import Path
 
+from beyond.cli import DEFAULT_POLICY_CONFIG
 from beyond.config import load_config
 from beyond.policies.global_policy_weights import load_global_policy
 from beyond.policies.goal_decoding import DECODINGS
-from beyond.rl.train_policy import PolicyTrainConfig, datasets_for, evaluate_policy
-
-CONFIG = Path(__file__).resolve().parents[1] / "configs" / "policy.yaml"
+from beyond.rl.train_policy import PolicyTrainConfig, evaluate_policy
+from beyond.sim.episodes import selection_val_dataset
 
 
 def main() -> None:
@@ -25,9 +24,10 @@ def main() -> None:
     ap.add_argument("episodes", type=int, help="validation episodes (the training's val_episodes)")
     ap.add_argument("weights", nargs="+", help="weights files, or 'shipped'")
     args = ap.parse_args()
-    config = load_config(PolicyTrainConfig, CONFIG, [f"train.decoding={args.decoding}",
-                                                      f"train.val_episodes={args.episodes}"])
-    _, val = datasets_for(config)
+    config = load_config(PolicyTrainConfig, DEFAULT_POLICY_CONFIG,
+                         [f"train.decoding={args.decoding}", f"train.val_episodes={args.episodes}"])
+    # the training's selection episodes alone (datasets_for would also generate the train split)
+    val = selection_val_dataset(config.val_first_scene, config.val_scenes, config.val_episodes, config.seed)
     for path in args.weights:
         model = load_global_policy(None if path == "shipped" else path, decoding=args.decoding)[0]
         print(json.dumps({"weights": path, **evaluate_policy(model, val, config, args.episodes)}), flush=True)

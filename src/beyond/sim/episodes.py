@@ -87,11 +87,15 @@ def generate_dataset(config: EpisodeConfig, seeds=None, progress: bool = True) -
 def train_and_val_datasets(train_scenes: int, episodes_per_scene: int, val_first_scene: int, val_scenes: int,
                            val_episodes: int, seed: int = 0) -> tuple[ObjectNavDataset, ObjectNavDataset]:
     """A trainer's ObjectNav episodes: ``episodes_per_scene`` in each of the first ``train_scenes``
-    train scenes, and ``val_episodes`` (rounded up to whole scenes) over ``val_scenes`` val scenes
-    from ``val_first_scene`` for checkpoint selection; deterministic in ``seed``."""
+    train scenes, and the selection episodes of ``selection_val_dataset``; deterministic in ``seed``."""
     train = generate_dataset(EpisodeConfig(split="train", num_scenes=train_scenes,
                                            episodes_per_scene=episodes_per_scene, seed=seed), progress=False)
+    return train, selection_val_dataset(val_first_scene, val_scenes, val_episodes, seed)
+
+
+def selection_val_dataset(val_first_scene: int, val_scenes: int, val_episodes: int, seed: int = 0) -> ObjectNavDataset:
+    """A trainer's checkpoint-selection episodes: ``val_episodes`` (rounded up to whole scenes) over
+    ``val_scenes`` val scenes from ``val_first_scene``."""
     per_scene = math.ceil(val_episodes / val_scenes)
-    val = generate_dataset(EpisodeConfig(split="val", num_scenes=val_scenes, first_scene=val_first_scene,
-                                         episodes_per_scene=per_scene, seed=seed), progress=False)
-    return train, val
+    return generate_dataset(EpisodeConfig(split="val", num_scenes=val_scenes, first_scene=val_first_scene,
+                                          episodes_per_scene=per_scene, seed=seed), progress=False)
