@@ -28,8 +28,24 @@ env:
     max_geodesic: 30.0
     categories: []
     seed: 0
-# The parts of the agents that map (frontier, beyond): beyond eval --perception / --local-planner
-# or --set agent.local_planner=learned override them.
+# The agents' options (beyond eval, show, bench): every key can be overridden on the command line,
+# e.g. --set agent.global_policy.weights=runs/policy_polar/best.pt. Agent-name suffixes set some
+# of them (beyond+learned+k10: perception.kind=learned, decision_interval=10); an agent ignores the
+# keys of parts it does not have. Non-shipped weights are named in the results file
+# (beyond-polar@policy-1a2b3c4d.jsonl) and every weights file's SHA-256 is in its header.
 agent:
-  perception: gt             # gt: the simulator's labels; learned: the shipped segmentation network
-  local_planner: default     # default: each agent's own (frontier greedy, beyond learned); greedy; learned
+  perception:
+    kind: gt                 # gt: the simulator's labels; learned: a segmentation network (suffix +learned)
+    weights: shipped         # learned: shipped, or a weights file (beyond train-seg: runs/seg/model.pt)
+  local_planner:
+    kind: default            # default: the agent's own (frontier greedy, beyond learned); greedy; learned
+    weights: shipped         # learned: shipped, or a weights file (beyond train-planner: runs/planner/best.pt)
+  global_policy:             # the BEyond agents (beyond: Cartesian, beyond-polar: polar)
+    weights: shipped         # shipped; prior (the untrained network: nearest frontier by path); or a
+                             #   weights file of the agent's decoding (beyond train-policy: runs/policy_polar/best.pt)
+  ddppo:
+    weights: shipped         # shipped, or a weights file (beyond train-ddppo: runs/ddppo/best.pt)
+  decision_interval: 1       # BEyond: simulator steps between two decisions (the paper's 1; suffix +k<N>)
+  target_handover: true      # BEyond: a mapped target takes over from the policy's goal (false: +nohandover)
+  polar_planning: astar      # beyond-polar: A* to the polar goal; direct: the goal to the local planner (+direct)
+  deterministic: true        # BEyond: the Gaussian's mean; false samples it, seeded per episode (+sample)

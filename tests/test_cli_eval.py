@@ -90,7 +90,7 @@ def test_eval_generated_episodes_and_show(tmp_path, capsys):
     lines[2] = json.dumps(tampered)
     results.write_text("\n".join(lines) + "\n")
     code, _, err = run(capsys, "show", results, "--episode", record["episode_id"], "--out", tmp_path / "s2")
-    assert code == 2 and "differs from the record" in err and "success" in err
+    assert code == 2 and "replay of episode" in err and "the record 3" in err
 
     code, _, err = run(capsys, "show", results, "--episode", "no-such", "--out", tmp_path / "s3")
     assert code == 2 and "no episode 'no-such'" in err
@@ -190,19 +190,24 @@ def test_generate_rejects_zero_instead_of_using_the_default(tmp_path, capsys, fl
     assert not (tmp_path / "val.json.gz").exists()
 
 
-def test_agent_parts_come_from_the_config_and_the_flags_override_them(tmp_path, capsys):
-    from beyond.cli import _agent_parts, build_parser
+def test_agent_options_come_from_the_config_and_the_flags_override_them(tmp_path, capsys):
+    from beyond.cli import _agent_config, build_parser
 
-    def parts(*argv):
-        return _agent_parts(build_parser().parse_args(["eval", "--agent", "frontier", *argv]))
+    def config(*argv):
+        return _agent_config(build_parser().parse_args(["eval", "--agent", "frontier", *argv]))
 
-    assert (parts().perception, parts().local_planner) == ("gt", "default")  # configs/objectnav.yaml
-    p = parts("--set", "agent.local_planner=learned", "--set", "sensor.width=64")
-    assert p.local_planner == "learned" and p.perception == "gt"
-    assert parts("--set", "agent.local_planner=learned", "--local-planner", "greedy").local_planner == "greedy"
+    assert (config().perception.kind, config().local_planner.kind) == ("gt", "default")  # configs/objectnav.yaml
+    c = config("--set", "agent.local_planner.kind=learned", "--set", "sensor.width=64")
+    assert c.local_planner.kind == "learned" and c.perception.kind == "gt"
+    assert config("--set", "agent.local_planner.kind=learned", "--local-planner", "greedy").local_planner.kind == "greedy"
+    assert config("--set", "agent.global_policy.weights=prior").global_policy.weights == "prior"
     cfg = tmp_path / "c.yaml"
-    cfg.write_text("env: {}\nagent:\n  perception: learned\n")
-    assert parts("--config", str(cfg)).perception == "learned"
+    cfg.write_text("env: {}\nagent:\n  perception:\n    kind: learned\n  decision_interval: 4\n")
+    assert config("--config", str(cfg)).perception.kind == "learned" and config("--config", str(cfg)).decision_interval == 4
     code, _, err = run(capsys, "eval", "--agent", "frontier", "--episodes", "1", "--out", tmp_path,
-                       "--set", "agent.local_planner=fast", "--quiet")
-    assert code == 2 and "agent.local_planner must be one of default, greedy, learned, got 'fast'" in err
+                       "--set", "agent.local_planner.kind=fast", "--quiet")
+    assert code == 2 and "agent.local_planner.kind must be one of default, greedy, learned, got 'fast'" in err
+    code, _, err = run(capsys, "eval", "--agent", "beyond", "--episodes", "1", "--out", tmp_path,
+                       "--set", f"agent.global_policy.weights={tmp_path / 'none.pt'}", "--quiet")
+    assert code == 2 and "agent.global_policy.weights" in err and "none.pt does not exist" in err
+    assert not list(tmp_path.glob("*.jsonl"))  # nothing started

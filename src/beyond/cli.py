@@ -24,16 +24,13 @@ def _config_path(args, default: Path = DEFAULT_CONFIG):
     return args.config if args.config else (default if default.is_file() else None)
 
 
-def _agent_parts(args):
-    """The config's ``agent:`` section with its ``--set agent.*`` overrides, then the flags."""
-    from beyond.agents.factory import AgentPartsConfig
+def _agent_config(args):
+    """The config's ``agent:`` section with its ``--set agent.*`` overrides, then the flags
+    ``--perception`` / ``--local-planner`` where the command has them."""
+    from beyond.agents.factory import AgentConfig
 
-    parts = load_config(AgentPartsConfig, _config_path(args), [o for o in args.set or [] if o.startswith("agent.")])
-    if args.perception is not None:
-        parts = replace(parts, perception=args.perception)
-    if args.local_planner is not None:
-        parts = replace(parts, local_planner=args.local_planner)
-    return parts
+    config = load_config(AgentConfig, _config_path(args), [o for o in args.set or [] if o.startswith("agent.")])
+    return config.with_kinds(getattr(args, "perception", None), getattr(args, "local_planner", None))
 
 
 def _add_config_args(p):
@@ -165,21 +162,24 @@ def cmd_oracle(args) -> int:
 def cmd_eval(args) -> int:
     import time
 
-    from beyond.agents.factory import agent_spec, build_agent
+    from beyond.agents.factory import agent_label, build_agent
     from beyond.console import print_table
     from beyond.eval.results import render_table, results_json, summarize
     from beyond.eval.runner import eval_dataset, evaluate, parse_shard
 
-    parts = _agent_parts(args)
-    agents = [agent_spec(name, parts.perception, parts.local_planner) for name in args.agent]
-    if len(set(agents)) != len(agents):
-        raise ValueError(f"an agent is named twice in --agent {' --agent '.join(agents)}")
+    agent_config = _agent_config(args)
+    labels = {agent_label(name, agent_config): name for name in args.agent}
+    if len(labels) != len(args.agent):
+        raise ValueError(f"an agent is named twice in --agent {' --agent '.join(args.agent)} (with this config "
+                         f"they are {', '.join(agent_label(n, agent_config) for n in args.agent)})")
     if args.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
+    if args.video_episodes is not None and args.video is None:
+        raise ValueError("--video-episodes needs --video DIR")
     shard = parse_shard(args.shard)
     cfg = _env_config(args)
-    for name in agents:
-        build_agent(name, args.seed, cfg)  # unknown names: ValueError, exit 2, before any work
+    for name in labels.values():
+        build_agent(name, args.seed, cfg, agent_config)  # unknown names, bad weights: exit 2, before any work
     dataset, indices, identity = eval_dataset(cfg, args.split, args.episodes, args.dataset)
     if args.episodes is not None and len(indices) < args.episodes:
         print(f"beyond eval: the dataset holds {len(indices)} episodes, fewer than --episodes {args.episodes}: "
@@ -187,16 +187,17 @@ def cmd_eval(args) -> int:
     out_dir = Path(args.out)
     suffix = f".shard-{shard[0]}-of-{shard[1]}" if shard else ""
     summaries = {}
-    for name in agents:
-        path = out_dir / f"{name}{suffix}.jsonl"
+    for label, name in labels.items():
+        path = out_dir / f"{label}{suffix}.jsonl"
         t0 = time.perf_counter()
         res = evaluate(name, dataset, cfg, path, indices=indices, identity=identity, shard=shard,
-                       workers=args.workers, seed=args.seed, video_dir=args.video, progress=not args.quiet)
-        s = summarize(res.records, agent=name)
+                       workers=args.workers, seed=args.seed, video_dir=args.video, progress=not args.quiet,
+                       agent_config=agent_config, video_episodes=args.video_episodes)
+        s = summarize(res.records, agent=label)
         s.update(results=str(path), evaluated=len(res.evaluated), skipped=res.skipped, replayed=len(res.replayed),
                  wall_s=round(time.perf_counter() - t0, 3),
                  mean_episode_s=(sum(r["time_s"] for r in res.records) / len(res.records)) if res.records else None)
-        summaries[name] = s
+        summaries[label] = s
     source = args.dataset or f"generated {identity['split']} episodes"
     if args.json:
         print(json.dumps(results_json(summaries, dataset=source, episodes=len(indices),
@@ -210,13 +211,41 @@ def cmd_eval(args) -> int:
     return 0
 
 
+# ---- beyond compare -----------------------------------------------------------------------------
+def cmd_compare(args) -> int:
+    from beyond.console import print_table
+    from beyond.eval.results import compare, render_comparison
+    from beyond.eval.runner import read_results
+
+    named, envs = {}, {}
+    for path in args.results:
+        header, records = read_results(path)
+        if header is None:
+            raise ValueError(f"{path} holds no results")
+        name = str(header.get("agent", Path(path).stem))
+        if name in named:
+            name = f"{name} ({path})"
+        named[name] = records
+        envs[name] = header.get("env")
+    comparison = compare(named)
+    if len({json.dumps(e, sort_keys=True) for e in envs.values()}) > 1:
+        comparison["note"] = "the files were evaluated with different sensor or task settings"
+    if args.json:
+        print(json.dumps(comparison))
+    else:
+        print_table(render_comparison(comparison, title="ObjectNav, paired on shared episodes"))
+        if "note" in comparison:
+            print(f"note: {comparison['note']}")
+    return 0
+
+
 # ---- beyond show --------------------------------------------------------------------------------
 def cmd_show(args) -> int:
     import math
 
     import imageio.v3 as iio
 
-    from beyond.eval.runner import dataset_from_header, env_config_from_header, read_results
+    from beyond.eval.runner import dataset_from_header, env_config_from_header, read_results, replay_episode
     from beyond.eval.video import EpisodeFrames
     from beyond.sim.env import ObjectNavEnv
 
@@ -231,47 +260,55 @@ def cmd_show(args) -> int:
         raise ValueError(f"{args.results} has no episode {args.episode!r} (episodes: {ids})")
     rec = matches[0]
     dataset, _ = dataset_from_header(header, args.dataset)
-    env = ObjectNavEnv(env_config_from_header(header, semantic_category=True), dataset=dataset)
-    obs, info = env.reset(options={"episode_index": int(rec["episode_index"])})
-    if info["episode_id"] != rec["episode_id"]:
-        raise ValueError(f"episode index {rec['episode_index']} is {info['episode_id']!r} in the dataset, "
-                         f"not {rec['episode_id']!r}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    frames = EpisodeFrames(env)
-    written = []
+    written, last = [], len(rec["actions"])
+    state = {}
 
-    def write(t, o):
-        path = out / f"frame_{t:04d}.png"
-        iio.imwrite(path, frames.frame(o))
-        written.append(path.name)
-
-    write(0, obs)
-    actions = rec["actions"]
-    done = False
-    for t, a in enumerate(actions, 1):
-        if done:
-            raise ValueError(f"replay of episode {rec['episode_id']} ended after {t - 1} of {len(actions)} actions "
-                             f"(non-deterministic simulation or a different config)")
-        obs, _, term, trunc, info = env.step(int(a))
-        done = term or trunc
-        if t % args.every == 0 or t == len(actions):
-            write(t, obs)
+    def on_step(t, obs, debug_state, info, env):
+        if "frames" not in state:
+            state["frames"] = EpisodeFrames(env)
+        frames = state["frames"]
+        if t % args.every == 0 or t == last:
+            path = out / f"frame_{t:04d}.png"
+            iio.imwrite(path, frames.frame(obs, debug_state, info))
+            written.append(path.name)
         else:
             s = env.task.agent_state
             frames.canvas.draw(s.position[0], s.position[2], s.yaw)  # keep the trail complete
-    traj = frames.trajectory_image()
+        state["info"] = info
+
+    if "agent_config" in header:
+        # The agent itself, rebuilt from the header: its own map, path and the policy's decisions.
+        info = replay_episode(header, rec, dataset, on_step)
+    else:  # a results file of an older format: the recorded actions on the floor plan
+        env = ObjectNavEnv(env_config_from_header(header, semantic_category=True), dataset=dataset)
+        obs, info = env.reset(options={"episode_index": int(rec["episode_index"])})
+        if info["episode_id"] != rec["episode_id"]:
+            raise ValueError(f"episode index {rec['episode_index']} is {info['episode_id']!r} in the dataset, "
+                             f"not {rec['episode_id']!r}")
+        on_step(0, obs, None, info, env)
+        done = False
+        for t, a in enumerate(rec["actions"], 1):
+            if done:
+                raise ValueError(f"replay of episode {rec['episode_id']} ended after {t - 1} of {last} actions "
+                                 f"(non-deterministic simulation or a different config)")
+            obs, _, term, trunc, info = env.step(int(a))
+            done = term or trunc
+            on_step(t, obs, None, info, env)
+        if not done:
+            raise ValueError(f"replay of episode {rec['episode_id']} did not end with the recorded actions")
+    traj = state["frames"].trajectory_image()
     k = max(1, 480 // max(traj.shape[:2]))  # integer upscaling: at least ~480 px on the long side
     iio.imwrite(out / "trajectory.png", traj.repeat(k, axis=0).repeat(k, axis=1))
     metrics = {k: info[k] for k in ("success", "spl", "softspl", "distance_to_goal", "num_steps", "num_collisions")}
     diffs = [f"{k}: recorded {rec[k]!r}, replayed {v!r}" for k, v in metrics.items()
              if not math.isclose(float(v), float(rec[k]), rel_tol=1e-9, abs_tol=1e-9)]
-    if diffs or not done:
-        if not done:
-            diffs.append("the episode did not end with the recorded actions")
+    if diffs:
         raise ValueError(f"replay of episode {rec['episode_id']} differs from the record (non-determinism?): "
                          + "; ".join(diffs))
     print(json.dumps({"out": str(out), "episode_id": rec["episode_id"], "agent": header.get("agent"),
+                      "replayed": "agent" if "agent_config" in header else "actions",
                       "frames": written, "trajectory": "trajectory.png", "metrics": metrics}))
     return 0
 
@@ -412,7 +449,9 @@ def cmd_eval_planner(args) -> int:
     dataset = generate_pointnav_dataset(args.split, args.scenes, first_scene=args.first_scene,
                                         episodes_per_scene=per_scene, min_geodesic=lo, max_geodesic=hi,
                                         seed=args.seed, progress=False)
-    model, card = load_planner(args.weights or SHIPPED_PLANNER)
+    configured = _agent_config(args).local_planner.weights
+    weights = args.weights or (None if configured == "shipped" else configured)
+    model, card = load_planner(weights or SHIPPED_PLANNER)
     env_cfg = _env_config(args)
     from beyond.sim.pointnav import PointNavConfig
 
@@ -420,7 +459,7 @@ def cmd_eval_planner(args) -> int:
     result = evaluate_planner(model, dataset, env_cfg, args.episodes, progress=not args.quiet, pointnav=pointnav)
     result.update(regime=args.regime, waypoint=args.waypoint, split=args.split,
                   scenes=[args.first_scene, args.first_scene + args.scenes - 1],
-                  resolution=[env_cfg.sensor.width, env_cfg.sensor.height], weights=str(args.weights or "shipped"))
+                  resolution=[env_cfg.sensor.width, env_cfg.sensor.height], weights=str(weights or "shipped"))
     print(json.dumps(result))
     return 0
 
@@ -439,6 +478,10 @@ def cmd_plot_training(args) -> int:
 
 
 def cmd_bench(args) -> int:
+    from beyond.console import cpu_model
+
+    config = _agent_config(args)
+    weights = lambda value: None if value == "shipped" else value  # noqa: E731
     if args.target == "sim":
         from beyond.sim.bench import bench_sim
 
@@ -450,7 +493,7 @@ def cmd_bench(args) -> int:
     elif args.target == "seg":
         from beyond.perception.bench import bench_seg
 
-        result = bench_seg(repeats=10 if args.quick else 50)
+        result = bench_seg(repeats=10 if args.quick else 50, weights=weights(config.perception.weights))
     elif args.target == "plan":
         from beyond.planning.bench import bench_plan
 
@@ -458,17 +501,20 @@ def cmd_bench(args) -> int:
     elif args.target == "planner":
         from beyond.policies.bench import bench_planner
 
-        result = bench_planner(repeats=20 if args.quick else 200)
+        result = bench_planner(repeats=20 if args.quick else 200, weights=weights(config.local_planner.weights))
     elif args.target == "agent":
         from beyond.agents.bench import bench_agent
 
-        result = bench_agent(steps=40 if args.quick else 300, decoding=args.decoding)
+        result = bench_agent(steps=40 if args.quick else 300, decoding=args.decoding,
+                             config=config.with_kinds(args.perception or "learned", args.local_planner))
     elif args.target == "policy":
         from beyond.policies.bench import bench_policy
 
-        result = bench_policy(repeats=20 if args.quick else 200, decoding=args.decoding)
+        result = bench_policy(repeats=20 if args.quick else 200, decoding=args.decoding,
+                              weights=weights(config.global_policy.weights))
     else:  # pragma: no cover - argparse restricts choices
         raise ValueError(args.target)
+    result["cpu"] = cpu_model()
     print(json.dumps(result, indent=None if args.json else 2))
     return 0
 
@@ -579,7 +625,8 @@ def build_parser() -> argparse.ArgumentParser:
         s.set_defaults(func=func)
 
     s = sub.add_parser("eval-planner", help="PointNav figures of the local planner (success, SPL) on generated episodes")
-    s.add_argument("--weights", help="planner weights (default: the shipped ones)")
+    s.add_argument("--weights", help="planner weights, e.g. runs/planner/best.pt (default: the config's "
+                                     "agent.local_planner.weights, the shipped ones)")
     s.add_argument("--regime", choices=["local", "standard"], default="local",
                    help="geodesic range: local 0.5-5 m (what A* hands the planner) or standard 1-30 m")
     s.add_argument("--split", choices=["train", "val", "test"], default="val")
@@ -611,21 +658,27 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--quick", action="store_true", help="fewer repeats (for tests)")
     s.add_argument("--decoding", choices=["cartesian", "polar"], default="cartesian",
                    help="the global policy's decoding (policy, agent; default cartesian)")
+    s.add_argument("--perception", choices=["gt", "learned"],
+                   help="agent: agent.perception.kind (default learned, the deployed agent's)")
+    s.add_argument("--local-planner", choices=["greedy", "learned"], dest="local_planner",
+                   help="agent: agent.local_planner.kind (default: the config's, the learned planner)")
+    _add_config_args(s)  # weights: --set agent.global_policy.weights=FILE (policy, agent), agent.perception.weights
     s.set_defaults(func=cmd_bench)
 
     s = sub.add_parser("eval", help="evaluate agents on episodes (resumable, parallel): success, SPL, SoftSPL, DTG")
     s.add_argument("--agent", action="append", required=True,
-                   help="agent to evaluate: random, oracle, frontier, ddppo, beyond or beyond-polar (repeatable; "
-                        "all on the same episodes)")
+                   help="agent to evaluate: random, oracle, frontier, ddppo, beyond or beyond-polar, with optional "
+                        "suffixes for config keys (+learned, +planner, +greedy, +k<N>, +nohandover, +direct, "
+                        "+sample; repeatable; all on the same episodes). Its options and weights are the config's "
+                        "agent: section (--set agent.global_policy.weights=runs/policy_polar/best.pt); results go to "
+                        "<out>/<label>.jsonl, the label naming the suffixes and any weights that are not the "
+                        "shipped ones (beyond-polar+learned@policy-1a2b3c4d)")
     s.add_argument("--perception", choices=["gt", "learned"],
-                   help="segmentation of the agents that map categories: the simulator's ground truth (gt) or the "
-                        "shipped network (learned); results go to <agent>+learned.jsonl (default: the config's "
-                        "agent.perception, gt)")
+                   help="agent.perception.kind: segmentation of the agents that map categories, the simulator's "
+                        "ground truth (gt) or the network of agent.perception.weights (learned)")
     s.add_argument("--local-planner", choices=["greedy", "learned"], dest="local_planner",
-                   help="local controller of the agents that plan on a map: the greedy turn-then-step controller "
-                        "or the shipped learned planner (default: the config's agent.local_planner, 'default': "
-                        "greedy for frontier, learned for beyond); a non-default one is named in the results, "
-                        "frontier+planner.jsonl, beyond+greedy.jsonl")
+                   help="agent.local_planner.kind: the greedy turn-then-step controller or the learned planner "
+                        "of agent.local_planner.weights (default 'default': greedy for frontier, learned for beyond)")
     s.add_argument("--split", choices=["train", "val", "test"],
                    help="split of the generated episodes (default: the config's); with --dataset, a check")
     s.add_argument("--episodes", type=int, help="only the first N episodes")
@@ -634,13 +687,23 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--shard", help="i/n: only the episodes k with k %% n == i")
     s.add_argument("--out", default="runs/eval", help="directory of the results, <agent>.jsonl (default runs/eval)")
     s.add_argument("--video", metavar="DIR", help="also write one MP4 per episode to DIR/<agent>/<episode_id>.mp4")
+    s.add_argument("--video-episodes", type=int, dest="video_episodes", metavar="K",
+                   help="with --video: videos of the first K episodes only (default: every episode)")
     s.add_argument("--seed", type=int, default=0, help="base seed of the agents' random numbers (default 0)")
     s.add_argument("--json", action="store_true", help="print one JSON object: summaries and ranking")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_config_args(s)
     s.set_defaults(func=cmd_eval)
 
-    s = sub.add_parser("show", help="replay one recorded episode: PNG frames and its trajectory")
+    s = sub.add_parser("compare", help="results files side by side on their shared episodes, with paired "
+                                       "differences against the first")
+    s.add_argument("results", nargs="+", help="results files written by beyond eval (<agent>.jsonl); the first is "
+                                              "the baseline")
+    s.add_argument("--json", action="store_true", help="print one JSON object")
+    s.set_defaults(func=cmd_compare)
+
+    s = sub.add_parser("show", help="replay one recorded episode with its agent: PNG frames (the agent's map, the "
+                                    "policy's goals) and its trajectory")
     s.add_argument("results", help="results file written by beyond eval (<agent>.jsonl)")
     s.add_argument("--episode", required=True, help="episode id")
     s.add_argument("--out", required=True, help="output directory for frame_NNNN.png and trajectory.png")

@@ -43,3 +43,17 @@ def announce_compilation(stream=None) -> bool:
     print("beyond: compiling the simulator's kernels on this first run (about 20 s; cached afterwards)",
           file=stream or sys.stderr, flush=True)
     return True
+
+
+def cpu_model() -> str:
+    """The CPU's model name (benchmarks print it beside their figures: machines differ)."""
+    import platform
+
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.lower().startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine() or "unknown"

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from beyond.agents.beyond_agent import BeyondAgent, BeyondAgentConfig
-from beyond.agents.factory import agent_spec, build_agent, build_beyond_agent, format_spec, parse_spec
+from beyond.agents.factory import build_agent, build_beyond_agent
 from beyond.policies.global_policy import GlobalPolicyConfig, GlobalPolicyNet
 from beyond.sim.actions import STOP
 from beyond.sim.config import EnvConfig, SensorConfig
@@ -120,27 +120,6 @@ def test_handover_goes_to_the_mapped_target_and_stops_there(open_room):
     agent = build_beyond_agent(CFG, BeyondAgentConfig(target_handover=True), "gt", "greedy", policy())
     actions, info = run(agent, open_room, steps=200, start=(4.0, 4.0))
     assert info["success"] == 1.0 and actions[-1] == STOP
-
-
-def test_specs_name_the_parts_of_both_agent_families():
-    assert agent_spec("beyond") == "beyond" and agent_spec("beyond", "gt", "learned") == "beyond"
-    assert agent_spec("beyond-polar", "learned", "greedy") == "beyond-polar+learned+greedy"
-    assert agent_spec("frontier", "gt", "default") == "frontier"
-    assert agent_spec("frontier+planner", "learned") == "frontier+learned+planner"  # the flags add to a spec
-    assert agent_spec("frontier+planner", "gt", "greedy") == "frontier"
-    assert agent_spec("beyond+k10", "learned", "greedy") == "beyond+learned+greedy+k10"
-    for spec in ("beyond-polar+learned+greedy+k4+nohandover", "frontier+learned+planner", "beyond+nohandover",
-                 "beyond-polar+k10+direct"):
-        assert format_spec(parse_spec(spec)) == spec
-    assert parse_spec("beyond+learned") == ("beyond", "learned", "learned", None, True, False)
-    assert parse_spec("frontier+planner") == ("frontier", "gt", "learned", None, True, False)
-    assert parse_spec("beyond-polar+greedy+k10+nohandover") == ("beyond-polar", "gt", "greedy", 10, False, False)
-    assert parse_spec("beyond-polar+direct").polar_direct is True
-    assert parse_spec("beyond+nohandover").target_handover is False
-    for bad in ("beyond+planner", "frontier+greedy", "beyond+greedy+learned", "ddppo+greedy", "beyond+k0",
-                "beyond+k3+k4", "frontier+k10", "beyond+k10+learned", "beyond+direct", "beyond-polar+direct+direct"):
-        with pytest.raises(ValueError, match="unknown agent"):
-            parse_spec(bad)
 
 
 def test_beyond_without_shipped_weights_says_how_to_train_them(monkeypatch, tmp_path):

@@ -4,7 +4,6 @@ never reaches the environment; only the shared stop rule ends an episode."""
 import numpy as np
 import torch
 
-from beyond.agents.factory import agent_spec, build_agent
 from beyond.agents.frontier import FrontierAgent
 from beyond.policies.local_planner import LearnedPlanner
 from beyond.policies.planner_net import PlannerNet, PlannerNetConfig
@@ -78,19 +77,6 @@ def test_learned_planner_controller_gives_navigation_actions_and_keeps_its_memor
             assert "local goal" in str(e)
         else:
             raise AssertionError("a bad local goal must be an error")
-
-
-def test_agent_specs_name_the_parts():
-    assert agent_spec("frontier", "gt", "learned") == "frontier+planner"
-    assert agent_spec("frontier", "learned", "learned") == "frontier+learned+planner"
-    assert agent_spec("oracle", "learned", "learned") == "oracle"
-    for bad in ("frontier+planner+learned", "frontier+planner+planner", "oracle+planner", "frontier+fast"):
-        try:
-            build_agent(bad)
-        except ValueError as e:
-            assert "unknown agent" in str(e)
-        else:
-            raise AssertionError(bad)
 
 
 def test_a_planner_that_makes_no_progress_hands_over_to_the_greedy_controller(open_room):

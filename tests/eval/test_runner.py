@@ -95,8 +95,9 @@ class SpyAgent(GroundTruthAgent):
 
 def test_habitat_loop_order_and_sensor_visibility(dataset, tmp_path, monkeypatch):
     SpyAgent.log = []
-    monkeypatch.setattr(runner_mod, "build_agent", lambda name, seed=0, env=None: SpyAgent(seed, {"semantic_category"}))
-    res = run("spy", dataset, tmp_path / "spy.jsonl", indices=[1, 2], video_dir=tmp_path / "v")
+    spy = lambda name, seed=0, env=None, config=None: SpyAgent(seed, {"semantic_category"})  # noqa: E731
+    monkeypatch.setattr(runner_mod, "build_agent", spy)
+    res = run("random", dataset, tmp_path / "spy.jsonl", indices=[1, 2], video_dir=tmp_path / "v")
     log = SpyAgent.log  # the validation and probe builds are never reset
     # per episode: a fresh agent (seeded from the episode), reset before env.reset, bind after it, then act
     assert log == [("reset", episode_seed(0, 1), None), ("bind", "1", 0),
@@ -104,7 +105,7 @@ def test_habitat_loop_order_and_sensor_visibility(dataset, tmp_path, monkeypatch
                    ("reset", episode_seed(0, 2), None), ("bind", "2", 0),
                    ("act", ["compass", "depth", "gps", "objectgoal", "rgb", "semantic_category"])]
     # the video needs the `semantic` sensor, which the agent never sees; results record STOP
-    assert (tmp_path / "v" / "spy" / "1.mp4").is_file()
+    assert (tmp_path / "v" / "random" / "1.mp4").is_file()
     assert [r["actions"] for r in res.records] == [[0], [0]]
 
 

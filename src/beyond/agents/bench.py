@@ -18,11 +18,11 @@ STAGES = ("segmentation", "map", "stop_rule", "goal_selection", "policy", "astar
 
 
 def bench_agent(steps: int = 300, decoding: str = "cartesian", perception: str = "learned",
-                local_planner: str = "learned", decision_interval: int = 1, weights: str | None = None) -> dict:
-    from beyond.agents.beyond_agent import BeyondAgentConfig
-    from beyond.agents.factory import build_beyond_agent
-    from beyond.policies.global_policy import GlobalPolicyConfig, GlobalPolicyNet
-    from beyond.policies.global_policy_weights import SHIPPED_POLICY, load_global_policy
+                local_planner: str = "learned", decision_interval: int = 1, config=None) -> dict:
+    """The BEyond agent of ``decoding`` with ``config`` (an ``AgentConfig``: its weights and
+    options; default: the shipped weights with ``perception``, ``local_planner`` and
+    ``decision_interval``)."""
+    from beyond.agents.factory import AgentConfig, agent_record, build_agent
     from beyond.sim.config import EnvConfig, EpisodeConfig
     from beyond.sim.env import ObjectNavEnv
     from beyond.sim.episodes import generate_dataset
@@ -30,13 +30,12 @@ def bench_agent(steps: int = 300, decoding: str = "cartesian", perception: str =
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        path = weights if weights is not None else (SHIPPED_POLICY[decoding] if SHIPPED_POLICY[decoding].is_file()
-                                                    else None)
-        policy = load_global_policy(path, decoding=decoding)[0] if path else GlobalPolicyNet(
-            GlobalPolicyConfig(decoding=decoding)).eval()
+        if config is None:
+            config = AgentConfig(decision_interval=decision_interval).with_kinds(perception, local_planner)
+        name = "beyond" if decoding == "cartesian" else "beyond-polar"
+        record = agent_record(name, config)
         env_cfg = EnvConfig()
-        agent = build_beyond_agent(env_cfg, BeyondAgentConfig(decoding=decoding, decision_interval=decision_interval),
-                                   perception, local_planner, policy)
+        agent = build_agent(name, 0, env_cfg, config)
         dataset = generate_dataset(EpisodeConfig(split="val", num_scenes=2, episodes_per_scene=3), progress=False)
         sensors = {"semantic_category": True} if "semantic_category" in agent.required_sensors else {}
         env = ObjectNavEnv(replace(env_cfg, sensor=replace(env_cfg.sensor, **sensors)), dataset=dataset)
@@ -60,8 +59,11 @@ def bench_agent(steps: int = 300, decoding: str = "cartesian", perception: str =
         ms = {k: 1e3 * agent.stage_seconds.get(k, 0.0) / steps for k in STAGES}
         return {"steps_per_s": steps / agent_seconds, "ms_per_step": 1e3 * agent_seconds / steps,
                 "stages_ms_per_step": ms, "other_ms_per_step": 1e3 * agent_seconds / steps - sum(ms.values()),
-                "steps": steps, "decoding": decoding, "perception": perception, "local_planner": local_planner,
-                "decision_interval": decision_interval, "resolution": [env_cfg.sensor.width, env_cfg.sensor.height],
-                "policy_weights": str(path) if path else "untrained", "threads": 1}
+                "steps": steps, "decoding": decoding, "agent": record["label"],
+                "perception": record["config"]["perception"]["kind"],
+                "local_planner": record["config"]["local_planner"]["kind"],
+                "decision_interval": record["config"]["decision_interval"],
+                "resolution": [env_cfg.sensor.width, env_cfg.sensor.height],
+                "weights": {part: w["weights"] for part, w in record["weights"].items()}, "threads": 1}
     finally:
         torch.set_num_threads(threads)

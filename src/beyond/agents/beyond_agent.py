@@ -152,10 +152,11 @@ class BeyondAgent(ModularAgent):
     def __init__(self, policy=None, perception: Perception | None = None, *, sensor: SensorConfig = SensorConfig(),
                  task: TaskConfig = TaskConfig(), beyond: BeyondAgentConfig = BeyondAgentConfig(),
                  config: ModularAgentConfig = ModularAgentConfig(), stop_config: StopRuleConfig = StopRuleConfig(),
-                 map_config: MapConfig = MapConfig(), controller=None):
+                 map_config: MapConfig = MapConfig(), controller=None, seed: int = 0):
         from beyond.perception.ground_truth import GroundTruthPerception
 
         self.beyond = beyond
+        self.seed = int(seed)  # the Gaussian's samples when not deterministic
         self.policy = policy
         if policy is not None:
             pc = policy.config
@@ -191,6 +192,11 @@ class BeyondAgent(ModularAgent):
         self._committed_until = -1  # the step up to which the current goal is kept (after a stall)
         self.stalls = 0
         self.frontier_fallbacks = 0
+        # What the policy decided, for pictures (episodic points, so they stay put when the map
+        # re-centres): every decision's goal and step, and the last decision's Gaussian.
+        self.goal_history: list[tuple[float, float, int]] = []
+        self.gaussian: dict | None = None
+        self.generator = torch.Generator().manual_seed(self.seed)
         if self.policy is not None:
             self.hidden = self.policy.initial_hidden(1)
             self.mask = torch.zeros(1)
@@ -222,17 +228,29 @@ class BeyondAgent(ModularAgent):
                 "objectgoal": np.array([target], dtype=np.int64),
                 "compass": np.array([self.map.pose[2]], dtype=np.float32)}
 
+    def output_point(self, y) -> tuple[float, float]:
+        """The episodic point of policy output ``y`` in [0, 1]^2 from the current pose, not rounded
+        to a cell (for pictures; ``set_goal`` rounds a Cartesian goal to its cell)."""
+        y = np.asarray(y, dtype=np.float64).reshape(2)
+        if self.beyond.decoding == "cartesian":
+            crop = self.map.config.crop
+            r0, c0 = self.map.agent_cell()
+            point = self.map.cell_to_episodic(r0 - crop // 2 + y[0] * (crop - 1), c0 - crop // 2 + y[1] * (crop - 1))
+        else:
+            rho, phi = decode_polar(y, self.beyond.max_rho)
+            point = polar_to_episodic(self.map.pose[:2], self.map.pose[2], rho, phi)
+        return float(point[0]), float(point[1])
+
     def set_goal(self, y) -> None:
         """Decodes the policy's output ``y`` in [0, 1]^2 into the goal (an episodic point)."""
         gps = self.map.pose[:2]
-        compass = self.map.pose[2]
         if self.beyond.decoding == "cartesian":
             cell = decode_cartesian(y, self.map.agent_cell(), self.map.config.crop, self.map.config.size)
             point = self.map.cell_to_episodic(*cell)
         else:
-            rho, phi = decode_polar(y, self.beyond.max_rho)
-            point = polar_to_episodic(gps, compass, rho, phi)
+            point = self.output_point(y)
         self.goal_selector.goal_point = (float(point[0]), float(point[1]))
+        self.goal_history.append((float(point[0]), float(point[1]), self.steps))
         self.goal_output = np.asarray(y, dtype=np.float64).reshape(2).copy()
         self.decided_at = self.steps
         self.goal_done = False
@@ -249,13 +267,23 @@ class BeyondAgent(ModularAgent):
                 "compass": torch.from_numpy(obs["compass"])}
         try:
             with torch.inference_mode():
-                action, _, _, self.hidden = self.policy.sample(tens, self.hidden, self.mask,
-                                                               deterministic=self.beyond.deterministic)
+                action, _, _, self.hidden, mean = self.policy.sample_with_mean(
+                    tens, self.hidden, self.mask, generator=self.generator, deterministic=self.beyond.deterministic)
         except FloatingPointError as e:
             raise FloatingPointError(f"global policy at step {self.steps} (decision {self.decisions + 1}): {e}") from None
         self.mask = torch.ones(1)
+        self.gaussian = self._gaussian_points(mean[0].double().numpy(), torch.exp(self.policy.log_std.detach()).double().numpy())
         self.set_goal(torch.sigmoid(action[0]).double().numpy())
         self.stage_seconds["policy"] += time.perf_counter() - t0
+
+    def _gaussian_points(self, mean: np.ndarray, std: np.ndarray, n: int = 32) -> dict:
+        """The Gaussian's mean and its 1-sigma ellipse (``n`` points) in pre-sigmoid space, each
+        pushed through the sigmoid and the decoding to an episodic point."""
+        t = np.linspace(0.0, 2.0 * math.pi, n, endpoint=False)
+        ring = mean[None] + std[None] * np.stack([np.cos(t), np.sin(t)], axis=1)
+        sig = lambda u: 1.0 / (1.0 + np.exp(-u))  # noqa: E731
+        return {"mean": self.output_point(sig(mean)), "contour": [self.output_point(sig(u)) for u in ring],
+                "std": [float(v) for v in std]}
 
     # ---- navigation -----------------------------------------------------------------------------
     def _navigate(self, step: Step) -> int:
@@ -356,5 +384,16 @@ class BeyondAgent(ModularAgent):
         return action
 
     def debug_state(self) -> dict:
+        """The modular agent's state, plus what the policy decided, in map cells: ``goal_history``
+        [(row, col, age in steps)] of every decision, oldest first, ``policy_goal`` (the current
+        decision's goal) and ``gaussian`` {"mean": (row, col), "contour": [(row, col)]} (the last
+        decision's 1-sigma ellipse)."""
+        cell = lambda p: tuple(int(v) for v in self.map.episodic_to_cell(p[0], p[1]))  # noqa: E731
+        history = [(*cell(h), self.steps - h[2]) for h in self.goal_history]
+        gaussian = None
+        if self.gaussian is not None:
+            gaussian = {"mean": cell(self.gaussian["mean"]), "contour": [cell(p) for p in self.gaussian["contour"]]}
+        point = self.goal_selector.goal_point
         return {**super().debug_state(), "decisions": self.decisions, "handing_over": self.handing_over,
-                "goal_output": self.goal_output}
+                "goal_output": self.goal_output, "goal_history": history, "gaussian": gaussian,
+                "policy_goal": None if point is None else cell(point)}

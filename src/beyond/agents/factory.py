@@ -1,34 +1,331 @@
-"""Agents by name, for the evaluation runner and the command line.
+"""Agents by name and config, for the evaluation runner, the tools and the command line.
+
+An agent is a base name (``AGENT_NAMES``) and an ``AgentConfig`` (the ``agent:`` section of
+``configs/objectnav.yaml``: which perception, local planner and weights, and the BEyond agents'
+options). Short suffixes on the name set config keys, for results that read at a glance:
+``+learned`` perception.kind=learned; ``+planner`` / ``+greedy`` local_planner.kind (the other one
+than the agent's own); ``+k<N>`` decision_interval=N; ``+nohandover`` target_handover=false;
+``+direct`` (beyond-polar) polar_planning=direct; ``+sample`` deterministic=false. ``agent_label``
+is the canonical short name of an agent and its config: the suffixes, then ``@<part>-<hash>`` for
+every weights file that is not the shipped one (``@policy-prior`` for the untrained policy), so two
+weights files of one agent never share a results file.
 
 An explicit if/elif on purpose: every agent the tools can build is listed here, in one place.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import hashlib
+import os
+from dataclasses import asdict, dataclass, field, replace
 from functools import lru_cache
+from pathlib import Path
 from typing import NamedTuple
 
 from beyond.agents.base import Agent
 from beyond.sim.config import EnvConfig
 
 AGENT_NAMES = ("random", "oracle", "frontier", "ddppo", "beyond", "beyond-polar")
+BEYOND_AGENTS = {"beyond": "cartesian", "beyond-polar": "polar"}  # name -> the policy's decoding
 PERCEPTIONS = ("gt", "learned")
 LOCAL_PLANNERS = ("greedy", "learned")
 LOCAL_PLANNER_CHOICES = ("default", *LOCAL_PLANNERS)  # default: the agent's own (PERCEIVING_AGENTS)
+POLAR_PLANNING = ("astar", "direct")
 # Agents built of the modular parts, and the local planner each has unless told otherwise: the
 # frontier agent the greedy controller, the BEyond agents the learned planner (the paper's).
 PERCEIVING_AGENTS = {"frontier": "greedy", "beyond": "learned", "beyond-polar": "learned"}
-# Spec modifiers, in this order: "+learned" learned segmentation; "+planner" the learned local
-# planner for an agent whose default is greedy, "+greedy" the greedy controller for one whose
-# default is the learned planner (e.g. "frontier+learned+planner", "beyond+greedy").
-MODIFIERS = ("learned", "planner", "greedy")
+SHIPPED, PRIOR = "shipped", "prior"
 LEARNED_STOP_MIN_PIXELS = 1000  # at 640x480; chosen on the segmentation val frames (model card)
 # The learned planner's local goal, metres along the A* path (the greedy controller's is
 # ModularAgentConfig.local_goal_distance); chosen on val scenes 0-9 (docs/models/local_planner.md).
 LEARNED_PLANNER_LOCAL_GOAL = 2.5
 
 
+def _check_weights(value, key: str, allowed=(SHIPPED,)) -> None:
+    if not isinstance(value, str) or not value.strip() or (value == PRIOR and PRIOR not in allowed):
+        raise ValueError(f"{key} must be {' or '.join(repr(a) for a in allowed)} or a weights file path, got {value!r}"
+                         + (" (the prior is the global policy's)" if value == PRIOR else ""))
+
+
+@dataclass(frozen=True)
+class PerceptionConfig:
+    """``agent.perception``: per-pixel goal categories."""
+
+    kind: str = "gt"  # gt: the simulator's labels; learned: a segmentation network
+    weights: str = SHIPPED  # learned: "shipped" or a weights file (beyond train-seg's model.pt)
+
+    def __post_init__(self):
+        if self.kind not in PERCEPTIONS:
+            raise ValueError(f"agent.perception.kind must be one of {', '.join(PERCEPTIONS)}, got {self.kind!r}")
+        _check_weights(self.weights, "agent.perception.weights")
+
+
+@dataclass(frozen=True)
+class LocalPlannerConfig:
+    """``agent.local_planner``: what follows the A* path."""
+
+    # default: the agent's own (frontier greedy, beyond learned); greedy: the turn-then-step
+    # controller; learned: a DD-PPO PointNav network
+    kind: str = "default"
+    weights: str = SHIPPED  # learned: "shipped" or a weights file (beyond train-planner's best.pt)
+
+    def __post_init__(self):
+        if self.kind not in LOCAL_PLANNER_CHOICES:
+            raise ValueError(f"agent.local_planner.kind must be one of {', '.join(LOCAL_PLANNER_CHOICES)}, "
+                             f"got {self.kind!r}")
+        _check_weights(self.weights, "agent.local_planner.weights")
+
+
+@dataclass(frozen=True)
+class GlobalPolicyWeightsConfig:
+    """``agent.global_policy``: the BEyond agents' policy."""
+
+    # "shipped"; "prior": the untrained network of the shipped architecture (its spatial head's
+    # built-in nearest-frontier-by-path rule); or a weights file of the agent's decoding
+    weights: str = SHIPPED
+
+    def __post_init__(self):
+        _check_weights(self.weights, "agent.global_policy.weights", (SHIPPED, PRIOR))
+
+
+@dataclass(frozen=True)
+class DDPPOWeightsConfig:
+    """``agent.ddppo``: the end-to-end baseline's network."""
+
+    weights: str = SHIPPED  # "shipped" or a weights file (beyond train-ddppo's best.pt)
+
+    def __post_init__(self):
+        _check_weights(self.weights, "agent.ddppo.weights")
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """Every option of the agents (the ``agent:`` section of ``configs/objectnav.yaml``, where each
+    key is documented). Options an agent does not have are ignored by it (``resolve_agent`` resets
+    them, so they never change its results file or header)."""
+
+    SECTION = "agent"
+    perception: PerceptionConfig = field(default_factory=PerceptionConfig)
+    local_planner: LocalPlannerConfig = field(default_factory=LocalPlannerConfig)
+    global_policy: GlobalPolicyWeightsConfig = field(default_factory=GlobalPolicyWeightsConfig)
+    ddppo: DDPPOWeightsConfig = field(default_factory=DDPPOWeightsConfig)
+    decision_interval: int = 1  # BEyond: simulator steps between two decisions (the paper's 1)
+    target_handover: bool = True  # BEyond: a mapped target takes over from the policy's goal
+    polar_planning: str = "astar"  # beyond-polar: astar, or direct (the polar goal to the planner: the paper's)
+    deterministic: bool = True  # BEyond: the Gaussian's mean; false samples it (seeded per episode)
+
+    def __post_init__(self):
+        if isinstance(self.decision_interval, bool) or not isinstance(self.decision_interval, int) \
+                or self.decision_interval < 1:
+            raise ValueError(f"agent.decision_interval must be an integer >= 1, got {self.decision_interval!r}")
+        if self.polar_planning not in POLAR_PLANNING:
+            raise ValueError(f"agent.polar_planning must be one of {', '.join(POLAR_PLANNING)}, "
+                             f"got {self.polar_planning!r}")
+        for name, cls in (("perception", PerceptionConfig), ("local_planner", LocalPlannerConfig),
+                          ("global_policy", GlobalPolicyWeightsConfig), ("ddppo", DDPPOWeightsConfig)):
+            if not isinstance(getattr(self, name), cls):
+                raise TypeError(f"agent.{name} must be a {cls.__name__}, got {type(getattr(self, name)).__name__}")
+
+    def with_kinds(self, perception: str | None = None, local_planner: str | None = None) -> "AgentConfig":
+        """This config with ``perception.kind`` / ``local_planner.kind`` replaced where given
+        (``beyond eval --perception / --local-planner``)."""
+        out = self
+        if perception is not None:
+            out = replace(out, perception=replace(out.perception, kind=perception))
+        if local_planner is not None:
+            out = replace(out, local_planner=replace(out.local_planner, kind=local_planner))
+        return out
+
+
+# ---- names ------------------------------------------------------------------------------------
+class ResolvedAgent(NamedTuple):
+    name: str  # one of AGENT_NAMES
+    config: AgentConfig  # the agent's own options: kinds concrete, options it lacks at their defaults
+
+
+def _suffix_error(spec: str, name: str, what: str) -> ValueError:
+    return ValueError(
+        f"unknown agent {spec!r}: {what}. Suffixes: '+learned' (learned segmentation) for "
+        f"{', '.join(PERCEIVING_AGENTS)}; '+planner' (the learned local planner) for frontier, '+greedy' (the "
+        f"greedy controller) for beyond and beyond-polar; '+k<N>' (a decision every N steps), '+nohandover' and "
+        f"'+sample' for beyond and beyond-polar; '+direct' for beyond-polar; each at most once "
+        f"(agents: {', '.join(AGENT_NAMES)})")
+
+
+def resolve_agent(spec: str, config: AgentConfig | None = None) -> ResolvedAgent:
+    """The base name of ``spec`` (a name of ``AGENT_NAMES`` with optional suffixes, see the module
+    docstring) and the agent's effective config: ``config`` with the suffixes applied, the
+    "default" local planner made the agent's own, a weights path of a shipped file read as
+    "shipped", and every option the agent does not have reset to its default."""
+    config = AgentConfig() if config is None else config
+    if not isinstance(config, AgentConfig):
+        raise TypeError(f"config must be an AgentConfig, got {type(config).__name__}")
+    name, *mods = str(spec).split("+")
+    if name not in AGENT_NAMES:
+        raise ValueError(f"unknown agent {spec!r}; expected one of {', '.join(AGENT_NAMES)} (with suffixes for "
+                         f"{', '.join(PERCEIVING_AGENTS)})")
+    c = config
+    if len(set(mods)) < len(mods):
+        raise _suffix_error(spec, name, "a suffix is given twice")
+    intervals = [m for m in mods if m[:1] == "k" and m[1:].isdigit()]
+    if len(intervals) > 1:
+        raise _suffix_error(spec, name, "'+k<N>' is given twice")
+    for m in mods:
+        beyond = name in BEYOND_AGENTS
+        if name not in PERCEIVING_AGENTS:
+            raise _suffix_error(spec, name, f"{name} takes no suffixes")
+        if m == "learned":
+            c = c.with_kinds(perception="learned")
+        elif m in ("planner", "greedy") and PERCEIVING_AGENTS[name] != ("learned" if m == "planner" else "greedy"):
+            c = c.with_kinds(local_planner="learned" if m == "planner" else "greedy")
+        elif beyond and m == "nohandover":
+            c = replace(c, target_handover=False)
+        elif beyond and m == "sample":
+            c = replace(c, deterministic=False)
+        elif name == "beyond-polar" and m == "direct":
+            c = replace(c, polar_planning="direct")
+        elif beyond and m in intervals and int(m[1:]) >= 1:
+            c = replace(c, decision_interval=int(m[1:]))
+        else:
+            raise _suffix_error(spec, name, f"{m!r} does not apply to {name}")
+    return ResolvedAgent(name, _own_options(name, c))
+
+
+def _own_options(name: str, c: AgentConfig) -> AgentConfig:
+    default = AgentConfig()
+    if name == "ddppo":
+        return replace(default, ddppo=DDPPOWeightsConfig(_shipped_or(c.ddppo.weights, "ddppo", name)))
+    if name not in PERCEIVING_AGENTS:
+        return default
+    kind = c.local_planner.kind if c.local_planner.kind != "default" else PERCEIVING_AGENTS[name]
+    perception = PerceptionConfig(c.perception.kind, SHIPPED if c.perception.kind == "gt"
+                                  else _shipped_or(c.perception.weights, "seg", name))
+    planner = LocalPlannerConfig(kind, SHIPPED if kind == "greedy" else _shipped_or(c.local_planner.weights,
+                                                                                     "planner", name))
+    out = replace(default, perception=perception, local_planner=planner)
+    if name in BEYOND_AGENTS:
+        out = replace(out, global_policy=GlobalPolicyWeightsConfig(_shipped_or(c.global_policy.weights, "policy", name)),
+                      decision_interval=c.decision_interval, target_handover=c.target_handover,
+                      deterministic=c.deterministic,
+                      polar_planning=c.polar_planning if name == "beyond-polar" else default.polar_planning)
+    return out
+
+
+def shipped_weights_path(part: str, name: str) -> Path:
+    """The packaged weights file of ``part`` (seg, planner, policy, ddppo) for agent ``name``."""
+    if part == "seg":
+        from beyond.perception.seg_weights import SHIPPED_WEIGHTS
+
+        return SHIPPED_WEIGHTS
+    if part == "planner":
+        from beyond.policies.planner_weights import SHIPPED_PLANNER
+
+        return SHIPPED_PLANNER
+    if part == "ddppo":
+        from beyond.policies.planner_weights import SHIPPED_OBJECTNAV
+
+        return SHIPPED_OBJECTNAV
+    if part == "policy":
+        from beyond.policies.global_policy_weights import SHIPPED_POLICY
+
+        return SHIPPED_POLICY[BEYOND_AGENTS[name]]
+    raise ValueError(f"unknown weights part {part!r}")
+
+
+WEIGHTS_KEYS = {"seg": "agent.perception.weights", "planner": "agent.local_planner.weights",
+                "policy": "agent.global_policy.weights", "ddppo": "agent.ddppo.weights"}
+
+
+def _shipped_or(weights: str, part: str, name: str) -> str:
+    """``weights``, or "shipped" when it names the shipped file itself."""
+    if weights in (SHIPPED, PRIOR):
+        return weights
+    try:
+        if Path(weights).resolve() == shipped_weights_path(part, name).resolve():
+            return SHIPPED
+    except OSError:
+        pass
+    return weights
+
+
+def used_weights(resolved: ResolvedAgent) -> dict[str, str]:
+    """{part: weights} of the learned parts the agent runs (seg, planner, policy, ddppo)."""
+    name, c = resolved
+    out = {}
+    if name in BEYOND_AGENTS:
+        out["policy"] = c.global_policy.weights
+    if name in PERCEIVING_AGENTS and c.perception.kind == "learned":
+        out["seg"] = c.perception.weights
+    if name in PERCEIVING_AGENTS and c.local_planner.kind == "learned":
+        out["planner"] = c.local_planner.weights
+    if name == "ddppo":
+        out["ddppo"] = c.ddppo.weights
+    return out
+
+
+def weights_file(weights: str, part: str, name: str) -> Path | None:
+    """The file behind a weights value (None for the prior); a missing file is an error naming its key."""
+    if weights == PRIOR:
+        return None
+    path = shipped_weights_path(part, name) if weights == SHIPPED else Path(weights)
+    if not path.is_file():
+        what = "the shipped weights" if weights == SHIPPED else "the weights file"
+        raise FileNotFoundError(f"{WEIGHTS_KEYS[part]}: {what} {path} does not exist")
+    return path
+
+
+@lru_cache(maxsize=32)
+def _sha256(path: str, size: int, mtime_ns: int) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def file_sha256(path: str | Path) -> str:
+    """SHA-256 of a file (cached per path, size and modification time)."""
+    st = os.stat(path)
+    return _sha256(str(Path(path).resolve()), st.st_size, st.st_mtime_ns)
+
+
+def agent_label(spec: str, config: AgentConfig | None = None) -> str:
+    """The canonical short name of an agent and its config (the results file's name, see the
+    module docstring): e.g. ``beyond-polar+learned+k10@policy-1a2b3c4d``."""
+    resolved = resolve_agent(spec, config)
+    name, c = resolved
+    out = name
+    if name in PERCEIVING_AGENTS:
+        out += "+learned" if c.perception.kind == "learned" else ""
+        if c.local_planner.kind != PERCEIVING_AGENTS[name]:
+            out += "+planner" if c.local_planner.kind == "learned" else "+greedy"
+    if name in BEYOND_AGENTS:
+        out += f"+k{c.decision_interval}" if c.decision_interval != AgentConfig.decision_interval else ""
+        out += "" if c.target_handover else "+nohandover"
+        out += "+direct" if c.polar_planning == "direct" else ""
+        out += "" if c.deterministic else "+sample"
+    for part, weights in used_weights(resolved).items():
+        if weights == PRIOR:
+            out += f"@{part}-prior"
+        elif weights != SHIPPED:
+            out += f"@{part}-{file_sha256(weights_file(weights, part, name))[:8]}"
+    return out
+
+
+def agent_record(spec: str, config: AgentConfig | None = None) -> dict:
+    """What identifies an agent in a results header: its label, base name, effective config and,
+    for each learned part, the weights (value, absolute path, SHA-256)."""
+    resolved = resolve_agent(spec, config)
+    weights = {}
+    for part, value in used_weights(resolved).items():
+        path = weights_file(value, part, resolved.name)
+        weights[part] = {"weights": value, "path": None if path is None else str(path.resolve()),
+                         "sha256": None if path is None else file_sha256(path)}
+    return {"label": agent_label(spec, config), "name": resolved.name, "config": asdict(resolved.config),
+            "weights": weights}
+
+
+# ---- building ---------------------------------------------------------------------------------
 def learned_map_config():
     """The map of agents with learned segmentation."""
     from beyond.mapping.semantic_map import MapConfig
@@ -39,106 +336,15 @@ def learned_map_config():
     return MapConfig(label_votes=True, max_height=MapConfig.obstacle_max_height)
 
 
-@dataclass(frozen=True)
-class AgentPartsConfig:
-    """The parts of the agents that map (the ``agent:`` section of ``configs/objectnav.yaml``;
-    ``beyond eval --perception / --local-planner`` override it)."""
-
-    SECTION = "agent"
-    perception: str = "gt"  # gt: the simulator's labels; learned: the shipped segmentation network
-    # default: each agent's own (frontier greedy, beyond learned); greedy: turn-then-step
-    # controller; learned: the shipped DD-PPO planner
-    local_planner: str = "default"
-
-    def __post_init__(self):
-        if self.perception not in PERCEPTIONS:
-            raise ValueError(f"agent.perception must be one of {', '.join(PERCEPTIONS)}, got {self.perception!r}")
-        if self.local_planner not in LOCAL_PLANNER_CHOICES:
-            raise ValueError(f"agent.local_planner must be one of {', '.join(LOCAL_PLANNER_CHOICES)}, "
-                             f"got {self.local_planner!r}")
+def _loaded(part: str, weights: str, load):
+    """``load()``, with a weights error named by its config key."""
+    try:
+        return load()
+    except (ValueError, FileNotFoundError) as e:
+        raise type(e)(f"{WEIGHTS_KEYS[part]}: {e}") from None
 
 
-def agent_spec(name: str, perception: str = "gt", local_planner: str = "default") -> str:
-    """The agent spec of ``name`` (a bare name or a spec with modifiers) with learned segmentation
-    if ``perception`` is "learned" and the local planner ``local_planner`` ("default": the spec's
-    own, "greedy" or "learned"); agents without those parts (random, the oracle, ddppo) are
-    returned as they are."""
-    if perception not in PERCEPTIONS:
-        raise ValueError(f"unknown perception {perception!r}; expected one of {', '.join(PERCEPTIONS)}")
-    if local_planner not in LOCAL_PLANNER_CHOICES:
-        raise ValueError(f"unknown local planner {local_planner!r}; expected one of "
-                         f"{', '.join(LOCAL_PLANNER_CHOICES)}")
-    spec = parse_spec(name)
-    if spec.name not in PERCEIVING_AGENTS:
-        return name
-    if perception == "learned":
-        spec = spec._replace(perception="learned")
-    if local_planner != "default":
-        spec = spec._replace(local_planner=local_planner)
-    return format_spec(spec)
-
-
-def format_spec(spec: "AgentSpec") -> str:
-    """The spec string of ``spec`` (``parse_spec``'s inverse)."""
-    out = spec.name + ("+learned" if spec.perception == "learned" else "")
-    if spec.local_planner != PERCEIVING_AGENTS.get(spec.name, spec.local_planner):
-        out += "+planner" if spec.local_planner == "learned" else "+greedy"
-    if spec.decision_interval is not None:
-        out += f"+k{spec.decision_interval}"
-    out += "" if spec.target_handover else "+nohandover"
-    return out + ("+direct" if spec.polar_direct else "")
-
-
-class AgentSpec(NamedTuple):
-    name: str
-    perception: str
-    local_planner: str
-    decision_interval: int | None = None  # BEyond ablations: "+k<N>" a decision every N steps
-    target_handover: bool = True  # "+nohandover": the policy's goal even with the target mapped
-    polar_direct: bool = False  # "+direct" (beyond-polar): the polar goal to the local planner, no A*
-
-
-def parse_spec(spec: str) -> AgentSpec:
-    """The parts of an agent spec (``agent_spec``'s inverse, plus the BEyond ablations:
-    ``+k<N>`` a decision every N steps instead of the default (every step, the paper's:
-    ``BeyondAgentConfig.decision_interval``), ``+nohandover`` no hand-over to a mapped target,
-    and for beyond-polar ``+direct``, the polar goal handed to the local planner as the paper does
-    instead of planned to with A*; they come last, e.g.
-    ``beyond+learned+k10+nohandover``)."""
-    name, *mods = spec.split("+")
-    interval, handover, direct = None, True, False
-    flags = ("nohandover", "direct") if name == "beyond-polar" else ("nohandover",)
-    if name in ("beyond", "beyond-polar"):
-        while mods and (mods[-1] in flags or (mods[-1][:1] == "k" and mods[-1][1:].isdigit())):
-            last = mods.pop()
-            if last == "nohandover" and handover:
-                handover = False
-            elif last == "direct" and not direct:
-                direct = True
-            elif last not in flags and interval is None and int(last[1:]) >= 1:
-                interval = int(last[1:])
-            else:
-                raise ValueError(f"unknown agent {spec!r}: {last!r} given twice or out of range")
-    if mods:
-        swap = "planner" if PERCEIVING_AGENTS.get(name) == "greedy" else "greedy"
-        allowed = ("learned", swap)
-        if (name not in PERCEIVING_AGENTS or any(m not in allowed for m in mods) or len(set(mods)) < len(mods)
-                or mods != sorted(mods, key=MODIFIERS.index)):
-            raise ValueError(f"unknown agent {spec!r}; '+learned' (learned segmentation) and then '+planner' "
-                             f"(the learned local planner, for frontier) or '+greedy' (the greedy controller, for "
-                             f"beyond and beyond-polar) apply to {', '.join(PERCEIVING_AGENTS)}; beyond and "
-                             f"beyond-polar take '+k<N>' (a decision every N steps) and '+nohandover' last, "
-                             f"beyond-polar also '+direct' (no A* to its goal)")
-    perception = "learned" if "learned" in mods else "gt"
-    planner = PERCEIVING_AGENTS.get(name, "greedy")
-    if "planner" in mods:
-        planner = "learned"
-    if "greedy" in mods:
-        planner = "greedy"
-    return AgentSpec(name, perception, planner, interval, handover, direct)
-
-
-def build_perception(perception: str):
+def build_perception(perception: str, weights: str = SHIPPED):
     if perception == "gt":
         from beyond.perception.ground_truth import GroundTruthPerception
 
@@ -146,47 +352,54 @@ def build_perception(perception: str):
     if perception == "learned":
         from beyond.perception.learned import LearnedPerception
 
-        return LearnedPerception()
+        return _loaded("seg", weights, lambda: LearnedPerception(None if weights == SHIPPED else weights))
     raise ValueError(f"unknown perception {perception!r}; expected one of {', '.join(PERCEPTIONS)}")
 
 
-@lru_cache(maxsize=2)
-def cached_global_policy(decoding: str):
-    """The shipped global policy of ``decoding``, loaded once per process (agents are built per
-    episode; inference only, so they share it)."""
-    from beyond.policies.global_policy_weights import load_global_policy
+@lru_cache(maxsize=4)
+def cached_global_policy(decoding: str, weights: str = SHIPPED):
+    """The global policy of ``decoding`` in ``weights`` ("shipped", "prior" or a file), loaded
+    once per process (agents are built per episode; inference only, so they share it)."""
+    from beyond.policies.global_policy_weights import load_global_policy, untrained_global_policy
 
-    return load_global_policy(None, decoding=decoding)
+    if weights == PRIOR:
+        return untrained_global_policy(decoding)
+    return _loaded("policy", weights, lambda: load_global_policy(None if weights == SHIPPED else weights,
+                                                                 decoding=decoding)[0])
 
 
 def build_beyond_agent(env: EnvConfig, beyond=None, perception: str = "gt", local_planner: str = "learned",
-                       policy=None):
+                       policy=None, *, perception_weights: str = SHIPPED, planner_weights: str = SHIPPED,
+                       seed: int = 0):
     """The BEyond agent (``beyond.agents.beyond_agent``) with ``perception`` ("gt" or "learned") and
-    ``local_planner`` ("learned": the shipped planner with its 2.5 m local goal, or "greedy"), driven
-    by ``policy`` (a ``GlobalPolicyNet``), or by a training environment when None. The evaluation
+    ``local_planner`` ("learned": a planner with its 2.5 m local goal, or "greedy"), driven by
+    ``policy`` (a ``GlobalPolicyNet``), or by a training environment when None. The evaluation
     and the training environment both build it here, so they run the same agent."""
     from beyond.agents.beyond_agent import BeyondAgent, BeyondAgentConfig
 
-    return BeyondAgent(policy, sensor=env.sensor, task=env.task, beyond=beyond or BeyondAgentConfig(),
-                       **modular_parts(perception, local_planner))
+    return BeyondAgent(policy, sensor=env.sensor, task=env.task, beyond=beyond or BeyondAgentConfig(), seed=seed,
+                       **modular_parts(perception, local_planner, perception_weights, planner_weights))
 
 
-def modular_parts(perception: str, local_planner: str) -> dict:
+def modular_parts(perception: str, local_planner: str, perception_weights: str = SHIPPED,
+                  planner_weights: str = SHIPPED) -> dict:
     """The constructor arguments of a modular agent (frontier, BEyond) for ``perception`` and
-    ``local_planner``: learned labels make mistakes that ground truth does not, so a stop needs a
-    larger confident target (``StopRuleConfig.min_pixels``) and the other views of the same place
-    must agree with it (the map's label votes); the learned planner follows a local goal further
-    along the path than the greedy controller."""
+    ``local_planner`` (and their weights): learned labels make mistakes that ground truth does
+    not, so a stop needs a larger confident target (``StopRuleConfig.min_pixels``) and the other
+    views of the same place must agree with it (the map's label votes); the learned planner follows
+    a local goal further along the path than the greedy controller."""
     from beyond.agents.modular import ModularAgentConfig
     from beyond.agents.stop_rule import StopRuleConfig
 
     if local_planner not in LOCAL_PLANNERS:
         raise ValueError(f"unknown local planner {local_planner!r}; expected one of {', '.join(LOCAL_PLANNERS)}")
-    parts = {"perception": build_perception(perception), "controller": None, "config": ModularAgentConfig()}
+    parts = {"perception": build_perception(perception, perception_weights), "controller": None,
+             "config": ModularAgentConfig()}
     if local_planner == "learned":
         from beyond.policies.local_planner import LearnedPlanner
 
-        parts["controller"] = LearnedPlanner()
+        w = planner_weights
+        parts["controller"] = _loaded("planner", w, lambda: LearnedPlanner(None if w == SHIPPED else w))
         parts["config"] = ModularAgentConfig(local_goal_distance=LEARNED_PLANNER_LOCAL_GOAL)
     if perception == "learned":
         parts["stop_config"] = StopRuleConfig(min_pixels=LEARNED_STOP_MIN_PIXELS)
@@ -194,17 +407,14 @@ def modular_parts(perception: str, local_planner: str) -> dict:
     return parts
 
 
-def build_agent(name: str, seed: int = 0, env: EnvConfig = EnvConfig()) -> Agent:
-    """A fresh agent called ``name``: one of ``AGENT_NAMES``, or for an agent of
-    ``PERCEIVING_AGENTS`` a spec with modifiers (``agent_spec``): ``"<agent>+learned"`` (learned
-    segmentation instead of ground-truth labels), ``"frontier+planner"`` (the learned local planner
-    instead of the greedy controller), ``"beyond+greedy"`` (the other way round), or both, as
-    ``"frontier+learned+planner"``.
+def build_agent(spec: str, seed: int = 0, env: EnvConfig = EnvConfig(), config: AgentConfig | None = None) -> Agent:
+    """A fresh agent: ``spec`` is a name of ``AGENT_NAMES`` with optional suffixes (module
+    docstring), ``config`` the agents' options (``AgentConfig``; the suffixes win over it).
     ``seed`` seeds agents that draw random numbers (the others ignore it); ``env`` is the
     environment's config: the agents' camera geometry and step sizes are its sensor's and task's."""
-    name, perception, local_planner, decision_interval, handover, polar_direct = parse_spec(name)
     if not isinstance(env, EnvConfig):
         raise TypeError(f"env must be an EnvConfig, got {type(env).__name__}")
+    name, c = resolve_agent(spec, config)
     if name == "random":
         from beyond.agents.random_agent import RandomAgent
 
@@ -216,18 +426,24 @@ def build_agent(name: str, seed: int = 0, env: EnvConfig = EnvConfig()) -> Agent
     elif name == "frontier":
         from beyond.agents.frontier import FrontierAgent
 
-        return FrontierAgent(sensor=env.sensor, task=env.task, **modular_parts(perception, local_planner))
-    elif name in ("beyond", "beyond-polar"):
+        return FrontierAgent(sensor=env.sensor, task=env.task,
+                             **modular_parts(c.perception.kind, c.local_planner.kind, c.perception.weights,
+                                             c.local_planner.weights))
+    elif name in BEYOND_AGENTS:
         from beyond.agents.beyond_agent import BeyondAgentConfig
 
-        decoding = "cartesian" if name == "beyond" else "polar"
-        policy, _ = cached_global_policy(decoding)
-        beyond = BeyondAgentConfig(decoding=decoding, target_handover=handover,
-                                   decision_interval=decision_interval or BeyondAgentConfig.decision_interval,
-                                   polar_planning="direct" if polar_direct else "astar")
-        return build_beyond_agent(env, beyond, perception, local_planner, policy)
+        decoding = BEYOND_AGENTS[name]
+        weights = c.global_policy.weights
+        policy = cached_global_policy(decoding, weights if weights in (SHIPPED, PRIOR) else str(Path(weights).resolve()))
+        beyond = BeyondAgentConfig(decoding=decoding, target_handover=c.target_handover,
+                                   decision_interval=c.decision_interval, polar_planning=c.polar_planning,
+                                   deterministic=c.deterministic)
+        return build_beyond_agent(env, beyond, c.perception.kind, c.local_planner.kind, policy,
+                                  perception_weights=c.perception.weights, planner_weights=c.local_planner.weights,
+                                  seed=seed)
     elif name == "ddppo":
         from beyond.agents.ddppo_agent import DDPPOAgent
 
-        return DDPPOAgent()
-    raise ValueError(f"unknown agent {name!r}; expected one of {', '.join(AGENT_NAMES)}")
+        w = c.ddppo.weights
+        return _loaded("ddppo", w, lambda: DDPPOAgent(None if w == SHIPPED else w))
+    raise ValueError(f"unknown agent {name!r}; expected one of {', '.join(AGENT_NAMES)}")  # pragma: no cover

@@ -207,3 +207,70 @@ def results_json(summaries, **extra) -> dict:
     named = _named(summaries)
     return {"agents": {k: dict(v) for k, v in named}, "ranking": leaderboard(summaries),
             "ci_method": CI_METHOD, **extra}
+
+
+# ---- paired comparisons -------------------------------------------------------------------------
+COMPARE_METRICS = ("success", "spl", "softspl", "distance_to_goal")
+
+
+def paired_difference(records: Iterable[Mapping], baseline: Iterable[Mapping], metric: str) -> dict:
+    """Mean and 95 % interval of ``metric``(records) - ``metric``(baseline) over the episodes both
+    hold (matched by ``episode_key``): the paired comparison, whose interval is narrower than the
+    difference of two unpaired intervals when the agents fail on the same hard episodes."""
+    base = {r["episode_key"]: float(r[metric]) for r in baseline}
+    return mean_ci(float(r[metric]) - base[r["episode_key"]] for r in sorted(records, key=lambda r: r["episode_key"])
+                   if r["episode_key"] in base)
+
+
+def compare(named_records: Mapping[str, list]) -> dict:
+    """The first entry of ``named_records`` (name -> episode records) against each of the others,
+    on the episodes they all hold: ``{"episodes", "agents": {name: summary}, "differences":
+    {name: {metric: mean_ci of name - first}}, "baseline"}``. Records need ``episode_key``
+    (results files of format version 2 or later); no shared episode is a ValueError."""
+    if len(named_records) < 1:
+        raise ValueError("nothing to compare")
+    keys = None
+    for name, recs in named_records.items():
+        missing = [r for r in recs if "episode_key" not in r]
+        if missing:
+            raise ValueError(f"{name}: records without episode_key (an old results file): cannot pair episodes")
+        ks = {r["episode_key"] for r in recs}
+        keys = ks if keys is None else keys & ks
+    if not keys:
+        raise ValueError("the results share no episode: evaluate the agents on the same dataset")
+    shared = {name: [r for r in recs if r["episode_key"] in keys] for name, recs in named_records.items()}
+    # one record per episode (a file holds each once; two shards of one agent could overlap)
+    shared = {name: list({r["episode_key"]: r for r in recs}.values()) for name, recs in shared.items()}
+    first = next(iter(shared))
+    return {"episodes": len(keys), "baseline": first,
+            "agents": {name: summarize(recs, agent=name) for name, recs in shared.items()},
+            "differences": {name: {m: paired_difference(recs, shared[first], m) for m in COMPARE_METRICS}
+                            for name, recs in shared.items() if name != first}}
+
+
+def format_difference(m: Mapping, digits: int = 3) -> str:
+    """``"+0.020 ± 0.031"`` (a signed paired difference)."""
+    if m["mean"] is None:
+        return "—"
+    ci = "n/a" if m["ci95"] is None else f"{m['ci95']:.{digits}f}"
+    return f"{m['mean']:+.{digits}f} ± {ci}"
+
+
+def render_comparison(comparison: Mapping, title: str | None = None):
+    """A rich ``Table``: each agent's Success, SPL, SoftSPL and distance to goal on the shared
+    episodes, and its paired differences in success and SPL against the first."""
+    from rich.table import Table
+
+    base = comparison["baseline"]
+    t = Table(title=title, caption=f"{comparison['episodes']} episodes held by every file; ± = 95% Student t "
+                                   f"interval; Δ = paired difference against {base}")
+    t.add_column("Agent")
+    for _, label in TABLE_METRICS:
+        t.add_column(label, justify="right")
+    t.add_column("Δ Success", justify="right")
+    t.add_column("Δ SPL", justify="right")
+    for name, s in comparison["agents"].items():
+        d = comparison["differences"].get(name)
+        t.add_row(name, *(format_metric(s["metrics"][k]) for k, _ in TABLE_METRICS),
+                  *((format_difference(d["success"]), format_difference(d["spl"])) if d else ("baseline", "baseline")))
+    return t

@@ -1,6 +1,7 @@
 """Evaluating agents on episode datasets, the Habitat way (SPEC.md section 4), resumably.
 
-For each episode index k: a fresh agent ``build_agent(name, episode_seed(seed, k), env_config)``,
+For each episode index k: a fresh agent ``build_agent(name, episode_seed(seed, k), env_config,
+agent_config)``,
 ``agent.reset()``, ``obs, info = env.reset(options={"episode_index": k})``, then for a
 ``GroundTruthAgent`` ``agent.bind_ground_truth(env.task)``, then
 ``obs, r, term, trunc, info = env.step(agent.act(obs)["action"])`` until ``term or trunc``.
@@ -12,15 +13,18 @@ whatever the number of workers, the shard or the order in which episodes run or 
 
 Results file (JSON lines, one object per line, flushed per line):
 
-- line 1, the header: ``{"kind": "header", "version": 1, "agent", "seed", "dataset": {"path",
-  "split", "generated", "num_episodes", "hash"}, "config": {"resolution", "hfov", "max_steps",
-  "success_distance"}, "env": {"sensor": {...}, "task": {...}}, "shard": [i, n] | null}``;
+- line 1, the header: ``{"kind": "header", "version": 3, "agent" (its label, ``agent_label``),
+  "agent_config": {"label", "name", "config" (the effective ``AgentConfig``), "weights": {part:
+  {"weights", "path", "sha256"}}}, "seed", "dataset": {"path", "split", "generated",
+  "num_episodes", "hash"}, "config": {"resolution", "hfov", "max_steps", "success_distance"},
+  "env": {"sensor": {...}, "task": {...}}, "shard": [i, n] | null}``;
 - then one record per finished episode, in completion order: ``{"kind": "episode",
   "episode_id", "episode_index", "episode_key", "scene_id", "object_category", "success", "spl", "softspl",
   "distance_to_goal", "num_steps", "num_collisions", "time_s", "agent_seed", "actions": [...]}``.
 
 Re-running the same evaluation on an existing file resumes it: the header must match (agent,
-seed, split, config, shard; otherwise a ``ValueError`` names what differs) and every record must be
+its config and the SHA-256 of its weights, not their paths; seed, split, config, shard; otherwise
+a ``ValueError`` names what differs) and every record must be
 of the dataset's episode at its index (``episode_key``); finished episodes are skipped and a torn
 last line (a crash mid-write) is dropped and redone. The episodes asked for may be fewer or more
 than before (``--episodes 5`` on a file of 100 resumes those 5); the header's dataset entry
@@ -40,12 +44,12 @@ from pathlib import Path
 import numpy as np
 
 from beyond.agents.base import GroundTruthAgent
-from beyond.agents.factory import build_agent
+from beyond.agents.factory import AgentConfig, agent_record, build_agent, resolve_agent
 from beyond.sim.config import EnvConfig
 from beyond.sim.dataset import ObjectNavDataset
 from beyond.sim.actions import parse_action
 
-FORMAT_VERSION = 2  # 2: records carry their episode_key
+FORMAT_VERSION = 3  # 2: records carry their episode_key; 3: the header carries the agent's config and weights
 STANDARD_SENSORS = frozenset({"rgb", "depth", "objectgoal", "gps", "compass"})
 OPTIONAL_SENSORS = ("semantic", "semantic_category")  # boolean switches of SensorConfig
 RECORD_METRICS = ("success", "spl", "softspl", "distance_to_goal")
@@ -115,10 +119,35 @@ def with_sensors(config: EnvConfig, sensors) -> EnvConfig:
     return replace(config, sensor=replace(config.sensor, **on)) if on else config
 
 
-def make_header(agent: str, seed: int, dataset: dict, config: EnvConfig, shard) -> dict:
-    return {"kind": "header", "version": FORMAT_VERSION, "agent": agent, "seed": int(seed), "dataset": dataset,
-            "config": env_summary(config), "env": env_dict(config),
+def make_header(agent: str, seed: int, dataset: dict, config: EnvConfig, shard,
+                agent_config: AgentConfig | None = None) -> dict:
+    record = agent_record(agent, agent_config)
+    return {"kind": "header", "version": FORMAT_VERSION, "agent": record["label"], "agent_config": record,
+            "seed": int(seed), "dataset": dataset, "config": env_summary(config), "env": env_dict(config),
             "shard": list(shard) if shard is not None else None}
+
+
+def agent_config_from_header(header: dict) -> tuple[str, AgentConfig]:
+    """(base name, AgentConfig) of the agent a results file was recorded with (for replays)."""
+    from beyond.config import from_dict
+
+    record = header.get("agent_config")
+    if not isinstance(record, dict) or "name" not in record or "config" not in record:
+        raise ValueError("the results header has no agent config (a file of format version < 3): its agent "
+                         "cannot be rebuilt")
+    return record["name"], from_dict(AgentConfig, dict(record["config"]), "agent")
+
+
+def _comparable_agent(record) -> dict | None:
+    """An agent record without what may change for the same agent (the weights' paths)."""
+    if not isinstance(record, dict):
+        return record
+    config = {k: v for k, v in (record.get("config") or {}).items()}
+    for key in ("perception", "local_planner", "global_policy", "ddppo"):
+        if isinstance(config.get(key), dict) and config[key].get("weights") not in ("shipped", "prior"):
+            config[key] = {**config[key], "weights": "<file>"}
+    weights = {part: (w.get("sha256") if isinstance(w, dict) else w) for part, w in (record.get("weights") or {}).items()}
+    return {"name": record.get("name"), "config": config, "weights_sha256": weights}
 
 
 def _diff(a, b, prefix=""):
@@ -140,6 +169,8 @@ def check_header(found: dict, expected: dict, path) -> None:
         problems.append(("version", found.get("version"), expected["version"]))
     for key in ("agent", "seed", "shard"):
         problems += _diff({key: found.get(key)}, {key: expected[key]})
+    problems += _diff({"agent_config": _comparable_agent(found.get("agent_config"))},
+                      {"agent_config": _comparable_agent(expected["agent_config"])})
     ds_found, ds_exp = found.get("dataset") or {}, expected["dataset"]
     # Not the path (a moved copy of the file is the same dataset), nor the episode count and hash:
     # a later evaluation may ask for fewer or more of the same episodes (check_records).
@@ -233,12 +264,15 @@ class EpisodeRunner:
     """An environment and the agent factory of one process (the parent or a pool worker)."""
 
     def __init__(self, agent: str, env_config: EnvConfig, dataset: ObjectNavDataset, seed: int = 0,
-                 video_dir: str | None = None, fps: int = 8):
+                 video_dir: str | None = None, fps: int = 8, agent_config: AgentConfig | None = None,
+                 video_label: str | None = None, video_episodes=None):
         from beyond.sim.env import ObjectNavEnv
 
-        self.agent_name, self.seed = agent, int(seed)
+        self.agent_name, self.agent_config = resolve_agent(agent, agent_config)
+        self.seed = int(seed)
+        self.video_label = video_label or self.agent_name  # the folder of its videos
         self.agent_env = env_config  # what the agents are built for (the optional sensor switches aside)
-        probe = build_agent(agent, seed, env_config)
+        probe = self.build(seed)
         self.agent_sensors = frozenset(probe.required_sensors)
         cfg = with_sensors(env_config, self.agent_sensors)
         if video_dir is not None:
@@ -246,27 +280,32 @@ class EpisodeRunner:
         self.visible = STANDARD_SENSORS | self.agent_sensors
         self.env = ObjectNavEnv(cfg, dataset=dataset)
         self.video_dir = Path(video_dir) if video_dir is not None else None
+        self.video_episodes = None if video_episodes is None else frozenset(int(k) for k in video_episodes)
         self.fps = fps
 
     def _agent_obs(self, obs: dict) -> dict:
         return {k: v for k, v in obs.items() if k in self.visible}
 
+    def build(self, seed: int):
+        """A fresh agent of this runner's name and config."""
+        return build_agent(self.agent_name, seed, self.agent_env, self.agent_config)
+
     def video_path(self, episode_id: str) -> Path:
-        return video_path(self.video_dir, self.agent_name, episode_id)
+        return video_path(self.video_dir, self.video_label, episode_id)
 
     def run(self, k: int) -> dict:
         from beyond.eval.video import EpisodeVideo, safe_debug_state
 
         env = self.env
         aseed = episode_seed(self.seed, k)
-        agent = build_agent(self.agent_name, aseed, self.agent_env)
+        agent = self.build(aseed)
         t0 = time.perf_counter()
         agent.reset()
         obs, info = env.reset(options={"episode_index": int(k)})
         if isinstance(agent, GroundTruthAgent):
             agent.bind_ground_truth(env.task)
         video = None
-        if self.video_dir is not None:
+        if self.video_dir is not None and (self.video_episodes is None or int(k) in self.video_episodes):
             # Written under a temporary name and renamed when complete: a video file that exists
             # is a whole episode (resumed evaluations rely on that to decide what to replay).
             final = self.video_path(info["episode_id"])
@@ -302,6 +341,52 @@ class EpisodeRunner:
         rec.update(num_steps=int(info["num_steps"]), num_collisions=int(info["num_collisions"]),
                    time_s=time.perf_counter() - t0, agent_seed=aseed, actions=actions)
         return rec
+
+
+def replay_episode(header: dict, record: dict, dataset: ObjectNavDataset, on_step) -> dict:
+    """Runs a recorded episode again with its agent, rebuilt from the header (its config, its
+    weights, the episode's seed) in the recorded environment with the ``semantic_category``
+    sensor on for pictures (hidden from agents that do not ask for it), calling
+    ``on_step(t, obs, debug_state, info, env)`` after the reset (t = 0) and after every step.
+    Returns the last info. A weights file whose SHA-256 differs from the header's, or an action
+    that differs from the record, is a ValueError."""
+    from beyond.eval.video import safe_debug_state
+    from beyond.sim.env import ObjectNavEnv
+
+    name, agent_config = agent_config_from_header(header)
+    found = {part: w.get("sha256") for part, w in (header["agent_config"].get("weights") or {}).items()}
+    now = {part: w["sha256"] for part, w in agent_record(name, agent_config)["weights"].items()}
+    if found != now:
+        raise ValueError(f"the agent's weights changed since the evaluation (SHA-256 {found} in the header, {now} "
+                         f"now): its episodes cannot be replayed")
+    env_config = env_config_from_header(header)
+    agent = build_agent(name, int(record["agent_seed"]), env_config, agent_config)
+    visible = STANDARD_SENSORS | frozenset(agent.required_sensors)
+    env = ObjectNavEnv(with_sensors(with_sensors(env_config, agent.required_sensors), {"semantic_category"}),
+                       dataset=dataset)
+    agent.reset()
+    obs, info = env.reset(options={"episode_index": int(record["episode_index"])})
+    if info["episode_id"] != record["episode_id"]:
+        raise ValueError(f"episode index {record['episode_index']} is {info['episode_id']!r} in the dataset, "
+                         f"not {record['episode_id']!r}")
+    if isinstance(agent, GroundTruthAgent):
+        agent.bind_ground_truth(env.task)
+    on_step(0, obs, safe_debug_state(agent), info, env)
+    actions, done = [], False
+    while not done:
+        action = parse_action(agent.act({k: v for k, v in obs.items() if k in visible})["action"])
+        t = len(actions)
+        if t >= len(record["actions"]) or action != int(record["actions"][t]):
+            was = record["actions"][t] if t < len(record["actions"]) else "the episode's end"
+            raise ValueError(f"replay of episode {record['episode_id']} took action {action} at step {t + 1}, the "
+                             f"record {was} (non-deterministic agent, or another config)")
+        obs, _, term, trunc, info = env.step(action)
+        actions.append(action)
+        done = term or trunc
+        on_step(len(actions), obs, safe_debug_state(agent), info, env)
+    check_replay(record, {**{m: info[m] for m in RECORD_METRICS}, "num_steps": info["num_steps"], "actions": actions,
+                          "episode_id": record["episode_id"], "episode_index": record["episode_index"]})
+    return info
 
 
 _WORKER: EpisodeRunner | None = None
@@ -361,18 +446,22 @@ def shard_indices(indices, shard) -> list[int]:
 def evaluate(agent: str, dataset: ObjectNavDataset, env_config: EnvConfig, out: str | Path, *,
              indices=None, identity: dict | None = None, shard=None, workers: int = 1, seed: int = 0,
              video_dir: str | None = None, max_episodes: int | None = None, progress: bool = True,
-             fps: int = 8) -> EvalResult:
-    """Evaluate ``agent`` (a factory name) on ``dataset`` episodes ``indices`` (default: all),
-    appending to the results file ``out`` and resuming it if it exists.
+             fps: int = 8, agent_config: AgentConfig | None = None, video_episodes: int | None = None) -> EvalResult:
+    """Evaluate ``agent`` (a name with optional suffixes) with ``agent_config`` (the agents'
+    options, ``AgentConfig``) on ``dataset`` episodes ``indices`` (default: all), appending to the
+    results file ``out`` and resuming it if it exists.
 
     ``shard`` (i, n) keeps the indices k with k % n == i; ``workers`` > 1 runs episodes in a
     process pool (spawn: each worker builds its own env and agents); ``max_episodes`` stops after
     that many newly evaluated episodes (an interruption on purpose, for tests and budgets).
-    With ``video_dir``, every episode asked for gets its video: an episode whose result was already
-    in the file and whose video is missing is run again (agents are seeded per episode, so the
-    replay is exact; a replay that differs from the record is a ValueError).
+    With ``video_dir``, every episode asked for (the first ``video_episodes`` of them, when given)
+    gets its video, in ``video_dir/<agent label>/``: an episode whose result was already in the
+    file and whose video is missing is run again (agents are seeded per episode, so the replay is
+    exact; a replay that differs from the record is a ValueError).
     """
-    build_agent(agent, seed, env_config)  # unknown names fail here, before any file is touched
+    build_agent(agent, seed, env_config, agent_config)  # unknown names, bad weights: fail before any file
+    if video_episodes is not None and video_episodes < 0:
+        raise ValueError(f"video_episodes must be >= 0, got {video_episodes}")
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     indices = list(range(len(dataset.episodes))) if indices is None else [int(k) for k in indices]
@@ -382,7 +471,10 @@ def evaluate(agent: str, dataset: ObjectNavDataset, env_config: EnvConfig, out: 
     if shard is not None:
         shard = parse_shard(shard) if isinstance(shard, str) else parse_shard(f"{shard[0]}/{shard[1]}")
     identity = identity or dataset_identity(dataset, indices)
-    header = make_header(agent, seed, identity, env_config, shard)
+    header = make_header(agent, seed, identity, env_config, shard, agent_config)
+    label = header["agent"]
+    filmed = shard_indices(indices, shard) if video_dir is not None else []
+    filmed = set(filmed if video_episodes is None else filmed[:video_episodes])
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
 
@@ -400,9 +492,8 @@ def evaluate(agent: str, dataset: ObjectNavDataset, env_config: EnvConfig, out: 
         if max_episodes is not None:
             todo = todo[:max(0, int(max_episodes))]
         recorded = {int(r["episode_index"]): r for r in records}
-        replays = [] if video_dir is None else [
-            k for k in shard_indices(indices, shard)
-            if k in recorded and not video_path(video_dir, agent, recorded[k]["episode_id"]).is_file()]
+        replays = [k for k in shard_indices(indices, shard) if k in filmed and k in recorded
+                   and not video_path(video_dir, label, recorded[k]["episode_id"]).is_file()]
         if found is None:
             f.seek(0)
             f.truncate()
@@ -410,9 +501,11 @@ def evaluate(agent: str, dataset: ObjectNavDataset, env_config: EnvConfig, out: 
         from tqdm import tqdm
 
         kwargs = {"agent": agent, "env_config": env_config, "dataset": dataset, "seed": seed,
-                  "video_dir": str(video_dir) if video_dir is not None else None, "fps": fps}
+                  "video_dir": str(video_dir) if video_dir is not None else None, "fps": fps,
+                  "agent_config": agent_config, "video_label": label,
+                  "video_episodes": sorted(filmed) if video_dir is not None else None}
         if replays:
-            bar = tqdm(total=len(replays), desc=f"videos of resumed {agent} episodes", unit="ep", disable=not progress)
+            bar = tqdm(total=len(replays), desc=f"videos of resumed {label} episodes", unit="ep", disable=not progress)
             try:
                 for rec in _results(kwargs, replays, workers):
                     check_replay(recorded[rec["episode_index"]], rec)
@@ -420,7 +513,7 @@ def evaluate(agent: str, dataset: ObjectNavDataset, env_config: EnvConfig, out: 
             finally:
                 bar.close()
         if todo:
-            bar = tqdm(total=len(todo), desc=f"eval {agent}", unit="ep", disable=not progress)
+            bar = tqdm(total=len(todo), desc=f"eval {label}", unit="ep", disable=not progress)
             try:
                 for rec in _results(kwargs, todo, workers):
                     _append(f, rec)
@@ -543,5 +636,5 @@ def dataset_from_header(header: dict, dataset_path: str | None = None) -> tuple[
 
 
 __all__ = ["EpisodeRunner", "EvalResult", "check_header", "dataset_from_header", "dataset_identity",
-           "env_config_from_header", "episode_seed", "eval_dataset", "evaluate", "make_header", "parse_shard",
-           "read_results", "shard_indices"]
+           "agent_config_from_header", "env_config_from_header", "episode_seed", "eval_dataset", "evaluate", "make_header", "parse_shard",
+           "read_results", "replay_episode", "shard_indices"]

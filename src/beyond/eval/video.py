@@ -15,7 +15,9 @@ heading: no category colour is near black (``category_colours`` are bright and s
 The map panel is the agent's own map when ``agent.debug_state()`` gives one (keys ``"map"``: a
 (25, S, S) array in the agent's map frame, channels as in SPEC.md section 5, start heading up;
 ``"agent_cell"`` (r, c); ``"global_goal"`` and ``"local_goal"`` (r, c) or None; ``"path"`` (N, 2)
-cells or None; ``"explored"`` (S, S); ``"heading"`` (rad, the compass by default)), else the
+cells or None; ``"explored"`` (S, S); ``"heading"`` (rad, the compass by default); for the BEyond
+agents ``"goal_history"`` [(r, c, age in steps)], drawn fading with age, and ``"gaussian"``
+{"mean": (r, c), "contour": [(r, c)]}, the policy's last Gaussian), else the
 ground-truth floor plan (``TopDownCanvas``) with the goal's view points. Every key is optional and
 malformed values are skipped, so a half-built debug state never stops a run.
 
@@ -55,6 +57,11 @@ GLOBAL_GOAL = (20, 170, 40)
 LOCAL_GOAL = (250, 150, 0)
 PATH = (0, 190, 200)
 TARGET = (255, 0, 255)
+# The BEyond policy's decisions: every decision's goal, fading with age, and the last decision's
+# Gaussian (its mean and 1-sigma ellipse, through the sigmoid and the decoding).
+POLICY_GOAL = (0, 110, 30)
+GAUSSIAN = (170, 0, 70)
+HISTORY_HALF_LIFE = 20.0  # steps: a goal decided this long ago is drawn at half strength
 # The ground-truth floor plan (``topdown_image``).
 GT_FLOOR = (235, 235, 235)
 GT_OBSTACLE = (90, 90, 90)
@@ -163,13 +170,16 @@ def _agent_map(state, target, crop, min_crop, margin, draw_agent):
         path_cells = [c for c in (_cell(rc, shape) for rc in p) if c is not None]
     goals = [(_cell(state[k], shape) if state.get(k) is not None else None, colour)
              for k, colour in (("local_goal", LOCAL_GOAL), ("global_goal", GLOBAL_GOAL))]
+    history = _goal_history(state.get("goal_history"), shape)
+    mean, contour = _gaussian(state.get("gaussian"), shape)
     agent = _cell(state["agent_cell"], shape) if state.get("agent_cell") is not None else None
     if agent is None and m.shape[0] > AGENT_CH and (m[AGENT_CH] > 0).any():
         agent = tuple(int(v) for v in np.argwhere(m[AGENT_CH] > 0)[0])
     content = np.any(m[:min(m.shape[0], AGENT_CH + 1)] > 0, axis=0)
     if explored is not None:
         content |= explored
-    for c in [*path_cells, *(g for g, _ in goals if g is not None), *([agent] if agent else [])]:
+    for c in [*path_cells, *(g for g, _ in goals if g is not None), *([agent] if agent else []),
+              *(h[:2] for h in history), *contour, *([mean] if mean else [])]:
         content[c] = True
     window = _window(content, min_crop, margin) if crop and content.any() else (0, 0, *shape)
     dot = max(1, max(window[2], window[3]) // 120)  # markers stay visible at PANEL pixels
@@ -196,8 +206,23 @@ def _agent_map(state, target, crop, min_crop, margin, draw_agent):
                 for dc in range(-dot, dot + 1):
                     grown |= np.roll(np.roll(tmask, dr, 0), dc, 1)
             img[grown] = TARGET
+    for r, c, age in history:  # oldest first: the newest on top
+        a = 0.15 + 0.85 * 0.5 ** (age / HISTORY_HALF_LIFE)
+        r0, r1, c0, c1 = max(r - dot, 0), r + dot + 1, max(c - dot, 0), c + dot + 1
+        img[r0:r1, c0:c1] = ((1 - a) * img[r0:r1, c0:c1] + a * np.array(POLICY_GOAL)).astype(np.uint8)
     for c in path_cells:
         _square(img, c, dot // 2, PATH)
+    if contour:
+        for a, b in zip(contour, contour[1:] + contour[:1]):
+            n = max(abs(a[0] - b[0]), abs(a[1] - b[1])) + 1
+            for t in np.linspace(0.0, 1.0, n):
+                _square(img, (int(round(a[0] + t * (b[0] - a[0]))), int(round(a[1] + t * (b[1] - a[1])))),
+                        dot // 2, GAUSSIAN)
+    if mean is not None:
+        for k in range(-2 * dot, 2 * dot + 1):  # a cross
+            for rc in ((mean[0] + k, mean[1]), (mean[0], mean[1] + k)):
+                if 0 <= rc[0] < shape[0] and 0 <= rc[1] < shape[1]:
+                    _square(img, rc, dot // 2, GAUSSIAN)
     for g, colour in goals:
         if g is not None:
             _square(img, g, 2 * dot, colour)
@@ -206,7 +231,37 @@ def _agent_map(state, target, crop, min_crop, margin, draw_agent):
         _square(img, agent, 2 * dot, AGENT)
     top, left, h, w = window
     return {"image": img[top:top + h, left:left + w], "present": present, "explored": explored is not None,
-            "agent": None if agent is None else (agent[0] - top, agent[1] - left)}
+            "agent": None if agent is None else (agent[0] - top, agent[1] - left),
+            "policy": bool(history) or mean is not None}
+
+
+def _goal_history(value, shape) -> list[tuple[int, int, float]]:
+    """Valid (row, col, age) entries of a ``goal_history`` inside the map (others skipped)."""
+    out = []
+    try:
+        items = list(value) if value is not None else []
+    except TypeError:
+        return out
+    for item in items:
+        try:
+            rc, age = _cell(item, shape), max(0.0, float(item[2]))
+        except (TypeError, ValueError, IndexError):
+            continue
+        if rc is not None and np.isfinite(age):
+            out.append((*rc, age))
+    return out
+
+
+def _gaussian(value, shape) -> tuple[tuple[int, int] | None, list[tuple[int, int]]]:
+    """(mean cell or None, contour cells inside the map) of a ``gaussian`` entry."""
+    if not isinstance(value, Mapping):
+        return None, []
+    mean = _cell(value["mean"], shape) if value.get("mean") is not None else None
+    try:
+        contour = [c for c in (_cell(p, shape) for p in value.get("contour") or []) if c is not None]
+    except TypeError:
+        contour = []
+    return mean, contour
 
 
 def _window(content: np.ndarray, min_size: int, margin: int) -> tuple[int, int, int, int]:
@@ -384,7 +439,8 @@ class EpisodeFrames:
             if drawn["agent"] is not None:
                 r, c = drawn["agent"]
                 agent = (c0 + (c + 0.5) * scale, r0 + (r + 0.5) * scale, h)
-            src = {"kind": "agent", "present": drawn["present"], "explored": drawn["explored"]}
+            src = {"kind": "agent", "present": drawn["present"], "explored": drawn["explored"],
+                   "policy": drawn["policy"]}
         else:
             panel, (scale, r0, c0) = _fit(canvas, size, size, BACKGROUND)
             r, c = self.canvas.cell_of(s.position[0], s.position[2])
@@ -535,6 +591,8 @@ class EpisodeFrames:
                        (f"target: {st['object_category']}", TARGET), ("obstacle", OBSTACLE), ("free", FREE)]
             if src["explored"]:
                 entries.append(("unexplored", UNKNOWN))
+            if src.get("policy"):
+                entries[4:4] = [("policy's goals (fading)", POLICY_GOAL), ("policy's Gaussian (1 sd)", GAUSSIAN)]
         else:
             entries = [("agent (arrow: heading)", None), ("trajectory", TRAIL_COLOUR),
                        ("goal view points", VIEW_POINT_COLOUR), ("obstacle", GT_OBSTACLE), ("floor", GT_FLOOR),

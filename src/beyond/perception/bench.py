@@ -28,14 +28,17 @@ def _median_ms(fn, repeats: int) -> float:
     return float(np.median(times) * 1e3)
 
 
-def bench_seg(repeats: int = 50, width: int = 640, height: int = 480, threads: int = 1) -> dict:
+def bench_seg(repeats: int = 50, width: int = 640, height: int = 480, threads: int = 1,
+              weights: str | None = None) -> dict:
     """Median milliseconds of ``LearnedPerception.labels`` (area-average, network, threshold,
     upsample) on a rendered val frame, of ``segment`` (two passes: the frame and its mirror) and
     of the network alone, with ``threads`` torch threads."""
     previous = torch.get_num_threads()
     torch.set_num_threads(threads)
     try:
-        if SHIPPED_WEIGHTS.is_file():
+        if weights is not None:
+            model, _ = load_weights(weights)
+        elif SHIPPED_WEIGHTS.is_file():
             model, _ = load_weights()
             weights = "shipped"
         else:

@@ -59,7 +59,11 @@ def bench_policy(repeats: int = 200, decoding: str = "cartesian", weights: str |
     try:
         map_cfg = MapConfig()
         shipped = weights is None and SHIPPED_POLICY[decoding].is_file()
-        if weights or shipped:
+        if weights == "prior":
+            from beyond.policies.global_policy_weights import untrained_global_policy
+
+            model = untrained_global_policy(decoding)
+        elif weights or shipped:
             model, _ = load_global_policy(weights, decoding=decoding, crop=map_cfg.crop)
         else:
             model = GlobalPolicyNet(GlobalPolicyConfig(decoding=decoding, crop=map_cfg.crop)).eval()

@@ -394,6 +394,13 @@ class GlobalPolicyNet(nn.Module):
                generator: torch.Generator | None = None, deterministic: bool = False):
         """(action u [B, 2] pre-sigmoid, Gaussian log-probability of u [B], value [B], new hidden
         [B, H]); deterministic: u = the mean."""
+        return self.sample_with_mean(obs, hidden, masks, generator, deterministic)[:4]
+
+    @torch.no_grad()
+    def sample_with_mean(self, obs: dict, hidden: torch.Tensor, masks: torch.Tensor,
+                         generator: torch.Generator | None = None, deterministic: bool = False):
+        """``sample``'s four values and the Gaussian's mean [B, 2] (pre-sigmoid), for an agent
+        that shows what it decided (its standard deviation is ``exp(log_std)``)."""
         mean, value, h = self(obs, hidden, masks)
         for name, t in (("actor mean", mean), ("value", value), ("log_std", self.log_std)):
             if not torch.isfinite(t).all():
@@ -403,7 +410,7 @@ class GlobalPolicyNet(nn.Module):
         else:
             noise = torch.randn(mean.shape, generator=generator, dtype=mean.dtype, device=mean.device)
             u = mean + torch.exp(self.log_std) * noise
-        return u, gaussian_log_prob(u, mean, self.log_std), value, h
+        return u, gaussian_log_prob(u, mean, self.log_std), value, h, mean
 
     def evaluate_actions(self, obs: dict, hidden: torch.Tensor, masks: torch.Tensor, actions: torch.Tensor):
         """For PPO: observations of a (T, n) sequence flattened to [T*n, ...], the hidden state

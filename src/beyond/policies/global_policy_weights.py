@@ -43,3 +43,21 @@ def load_global_policy(path: str | Path | None, decoding: str | None = None,
     model = GlobalPolicyNet(config)
     load_state_strict(model, obj.get("state_dict"), str(path))
     return model.eval(), dict(obj.get("card") or {})
+
+
+def untrained_global_policy(decoding: str, seed: int = 0) -> GlobalPolicyNet:
+    """The shipped architecture of ``decoding``, freshly initialised from ``seed`` (the
+    ``prior`` weights of ``agent.global_policy.weights``): its spatial head's built-in rule, the
+    nearest frontier by path, with the learned parts at their initial values. The same network
+    whatever the caller's random state."""
+    import torch
+
+    if decoding not in DECODINGS:
+        raise ValueError(f"decoding must be one of {DECODINGS}, got {decoding!r}")
+    path = SHIPPED_POLICY[decoding]
+    obj = read_weights_file(path, GLOBAL_POLICY_FORMAT, "global-policy weights")
+    config = config_from_dict(GlobalPolicyConfig, obj.get("model_config"), str(path), "global policy")
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        model = GlobalPolicyNet(config)
+    return model.eval()
