@@ -268,3 +268,35 @@ def test_a_decision_at_the_agents_feet_goes_to_the_nearest_frontier(open_room, f
         assert agent.frontier_fallbacks == len(goal_distances) and min(goal_distances) > 10
     else:
         assert agent.frontier_fallbacks == 0 and max(goal_distances) <= 8
+
+
+@pytest.mark.parametrize("decoding", ["cartesian", "polar"])
+def test_debug_state_shows_every_decision_and_the_gaussian(open_room, decoding):
+    net = policy(decoding, goal=[0.8, -0.4])
+    agent = build_beyond_agent(CFG, BeyondAgentConfig(decoding=decoding, target_handover=False), "gt", "greedy", net)
+    run(agent, open_room, steps=20)
+    state = agent.debug_state()
+    history = state["goal_history"]
+    assert len(history) == agent.decisions >= 5
+    assert [age for _, _, age in history] == sorted((age for _, _, age in history), reverse=True)  # oldest first
+    assert history[-1][2] <= 1
+    g = state["gaussian"]
+    assert len(g["contour"]) == 32
+    # a deterministic policy's goal is the Gaussian's mean (to the cell: Cartesian goals are rounded)
+    assert max(abs(a - b) for a, b in zip(g["mean"], state["policy_goal"])) <= 1
+    # the 1-sigma ellipse surrounds the mean: its cells lie on both sides of it on both axes
+    rows, cols = zip(*g["contour"])
+    assert min(rows) < g["mean"][0] < max(rows) and min(cols) < g["mean"][1] < max(cols)
+
+
+def test_sampled_goals_follow_the_agent_seed(open_room):
+    def goals(seed):
+        agent = build_beyond_agent(CFG, BeyondAgentConfig(target_handover=False, deterministic=False), "gt", "greedy",
+                                   policy(), seed=seed)
+        run(agent, open_room, steps=16)
+        return [tuple(round(v, 9) for v in h[:2]) for h in agent.goal_history]
+
+    torch.manual_seed(1)
+    a = goals(3)
+    torch.manual_seed(2)  # the global random state does not matter
+    assert goals(3) == a and goals(4) != a

@@ -119,3 +119,25 @@ def test_results_json_is_serialisable():
     assert obj["agents"]["oracle"]["metrics"]["spl"]["mean"] == 0.5
     assert obj["agents"]["oracle"]["metrics"]["spl"]["ci95"] is None
     assert obj["episodes"] == 2 and "Student t" in obj["ci_method"]
+
+
+def test_paired_difference_hand_computed():
+    from beyond.eval.results import compare, paired_difference
+
+    base = [{"episode_key": k, "spl": v, "success": 1.0, "softspl": v, "distance_to_goal": 0.0}
+            for k, v in zip("abcd", (0.5, 0.2, 0.9, 0.4))]
+    other = [{"episode_key": k, "spl": v, "success": s, "softspl": v, "distance_to_goal": 1.0}
+             for k, v, s in zip("dcbe", (0.6, 0.8, 0.5, 0.0), (1.0, 1.0, 0.0, 0.0))]  # e: not in base
+    d = paired_difference(other, base, "spl")
+    diffs = [0.2, -0.1, 0.3]  # d, c, b
+    mean = sum(diffs) / 3
+    std = math.sqrt(sum((x - mean) ** 2 for x in diffs) / 2)
+    assert d["n"] == 3 and math.isclose(d["mean"], mean) and math.isclose(d["ci95"], 4.302652729911275 * std / math.sqrt(3))
+    c = compare({"base": base, "other": other})
+    assert c["episodes"] == 3 and c["baseline"] == "base"
+    assert c["agents"]["base"]["episodes"] == 3  # only the shared episodes
+    assert math.isclose(c["differences"]["other"]["success"]["mean"], -1 / 3)
+    with pytest.raises(ValueError, match="share no episode"):
+        compare({"base": base[:1], "other": other[:1]})
+    with pytest.raises(ValueError, match="episode_key"):
+        compare({"base": [{"spl": 1.0}]})

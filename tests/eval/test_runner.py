@@ -306,3 +306,55 @@ def test_identity_hash_depends_on_episodes(dataset):
     assert a == dataset_identity(dataset, [0, 1, 2])
     assert a["hash"] != dataset_identity(dataset, [0, 1])["hash"]
     assert a["hash"] != dataset_identity(dataset, [0, 2, 1])["hash"]
+
+
+# ---- the agent's config and weights ---------------------------------------------------------------
+TINY = replace(SMALL, task=replace(SMALL.task, max_steps=16))  # past the 12-step look around: decisions
+
+
+def test_header_records_the_agent_config_and_its_weights(dataset, tmp_path):
+    import shutil
+
+    from beyond.agents.factory import AgentConfig, GlobalPolicyWeightsConfig, file_sha256
+    from beyond.policies.global_policy_weights import SHIPPED_POLICY
+
+    mine = tmp_path / "mine.pt"
+    shutil.copy(SHIPPED_POLICY["polar"], mine)
+    config = AgentConfig(global_policy=GlobalPolicyWeightsConfig(str(mine)), decision_interval=2)
+    path = tmp_path / "a.jsonl"
+    res = evaluate("beyond-polar+greedy", dataset, TINY, path, indices=[0], agent_config=config, progress=False)
+    header = res.header
+    assert header["agent"].startswith("beyond-polar+greedy+k2@policy-")
+    assert header["agent_config"]["config"]["decision_interval"] == 2
+    assert header["agent_config"]["weights"]["policy"]["sha256"] == file_sha256(mine)
+    assert header["agent_config"]["weights"]["policy"]["path"] == str(mine.resolve())
+    assert runner_mod.agent_config_from_header(header) == ("beyond-polar", runner_mod.resolve_agent(
+        "beyond-polar+greedy", config).config)
+    # the same weights moved elsewhere resume the file; other weights under the same name do not
+    moved = tmp_path / "moved.pt"
+    shutil.move(mine, moved)
+    again = evaluate("beyond-polar+greedy", dataset, TINY, path, indices=[0, 1], progress=False,
+                     agent_config=replace(config, global_policy=GlobalPolicyWeightsConfig(str(moved))))
+    assert again.skipped == 1 and again.evaluated == [1]
+    other = tmp_path / "other.pt"
+    torch_obj = __import__("torch").load(moved, weights_only=True)
+    __import__("torch").save({**torch_obj, "card": {"changed": True}}, other)
+    with pytest.raises(ValueError, match="agent_config"):
+        evaluate("beyond-polar+greedy", dataset, TINY, path, indices=[0], progress=False,
+                 agent_config=replace(config, global_policy=GlobalPolicyWeightsConfig(str(other))))
+
+
+def test_video_episodes_films_only_the_first_ones(dataset, tmp_path):
+    res = run("random", dataset, tmp_path / "r.jsonl", video_dir=tmp_path / "v", video_episodes=1)
+    assert len(res.records) == 3
+    assert sorted(p.name for p in (tmp_path / "v" / "random").glob("*.mp4")) == [f"{res.records[0]['episode_id']}.mp4"]
+    # a resume asking for more videos replays the missing ones, checked against their records
+    again = run("random", dataset, tmp_path / "r.jsonl", video_dir=tmp_path / "v", video_episodes=2)
+    assert again.evaluated == [] and again.replayed == [1]
+    assert len(list((tmp_path / "v" / "random").glob("*.mp4"))) == 2
+
+
+def test_a_sampling_beyond_agent_is_deterministic_given_its_seed(dataset, tmp_path):
+    a = run("beyond+greedy+sample", dataset, tmp_path / "a.jsonl", indices=[0, 1])
+    b = run("beyond+greedy+sample", dataset, tmp_path / "b.jsonl", indices=[0, 1], workers=2)
+    assert strip(a.records) == strip(b.records)

@@ -170,3 +170,35 @@ def test_write_demo_rejects_bad_ranges(val_dataset, tmp_path, first, num, messag
     with pytest.raises(ValueError, match=message):
         write_demo(TINY, val_dataset, tmp_path / "x.mp4", first, num, 8, progress=False)
     assert not (tmp_path / "x.mp4").exists()
+
+
+def test_policy_goals_fade_and_the_gaussian_is_drawn():
+    from beyond.eval.video import GAUSSIAN, POLICY_GOAL
+
+    state = synthetic_state(3)
+    plain = agent_map_image(state, target=3, crop=False)
+    state["goal_history"] = [(50, 10, 200), (50, 20, 0), ("bad",), (999, 999, 0)]  # malformed entries skipped
+    state["gaussian"] = {"mean": (20, 50), "contour": [(15, 50), (20, 55), (25, 50), (20, 45)]}
+    img = agent_map_image(state, target=3, crop=False)
+    assert tuple(img[50, 20]) == POLICY_GOAL  # the newest decision at full strength
+    old = img[50, 10].astype(int)
+    assert tuple(old) != POLICY_GOAL and tuple(old) != tuple(plain[50, 10])  # an old one faded, still visible
+    assert tuple(img[20, 50]) == GAUSSIAN and tuple(img[15, 50]) == GAUSSIAN and tuple(img[18, 53]) == GAUSSIAN
+    assert tuple(plain[20, 50]) != GAUSSIAN
+    state["gaussian"] = {"mean": "nowhere", "contour": 5}
+    assert agent_map_image(state, target=3, crop=False) is not None  # a broken entry never stops a video
+
+
+def test_a_learned_perception_shows_its_own_labels(env):
+    obs, info = env.reset(options={"episode_index": 0})
+    frames = EpisodeFrames(env)
+    L = frames.layout
+    h, w = obs["rgb"].shape[:2]
+    labels = np.full((h, w), 4, dtype=np.int64)
+    panel = lambda img: img[L.cam_top:L.cam_top + L.cam_h, 2 * L.cam_w:3 * L.cam_w]  # noqa: E731
+    learned = frames.frame(obs, {"labels": labels, "labels_source": "learned"}, info)
+    centre = panel(learned)[L.cam_h // 2, L.cam_w // 2]
+    assert tuple(centre) == tuple(category_colours()[4])
+    truth = frames.frame(obs, {"labels": labels, "labels_source": "ground truth"}, info)
+    assert not np.array_equal(panel(truth), panel(learned))  # ground truth keeps the simulator's panel
+    assert np.array_equal(panel(truth), panel(frames.frame(obs, None, info)))

@@ -121,6 +121,7 @@ class ModularAgent(Agent):
         self.last_action = None
         self.last_behaviour = None
         self.last_gps = None
+        self.last_labels = None  # the last frame's per-pixel task ids (for pictures)
         self.global_goal = None
         self.local_goal = None
         self.path = None
@@ -167,6 +168,7 @@ class ModularAgent(Agent):
             observations = {**observations, "depth": depth}
         t0 = time.perf_counter()
         labels, stop_labels = self.perception.segment(observations)
+        self.last_labels = labels
         t1 = time.perf_counter()
         if (self.last_action == MOVE_FORWARD and self.last_gps is not None
                 and np.hypot(*(gps - self.last_gps)) < 0.5 * self.task.forward_step):
@@ -361,5 +363,9 @@ class ModularAgent(Agent):
         return False
 
     def debug_state(self) -> dict:
+        from beyond.perception.ground_truth import GroundTruthPerception
+
         return {"map": self.map.grid, "agent_cell": self.map.agent_cell(), "global_goal": self.global_goal,
-                "local_goal": self.local_goal, "path": self.path, "explored": self.map.explored}
+                "local_goal": self.local_goal, "path": self.path, "explored": self.map.explored,
+                "labels": self.last_labels,
+                "labels_source": "ground truth" if isinstance(self.perception, GroundTruthPerception) else "learned"}

@@ -243,7 +243,8 @@ def compare(named_records: Mapping[str, list]) -> dict:
     shared = {name: list({r["episode_key"]: r for r in recs}.values()) for name, recs in shared.items()}
     first = next(iter(shared))
     return {"episodes": len(keys), "baseline": first,
-            "agents": {name: summarize(recs, agent=name) for name, recs in shared.items()},
+            "agents": {name: summarize(recs, agent=name, metrics=[m for m in METRICS if all(m in r for r in recs)])
+                       for name, recs in shared.items()},
             "differences": {name: {m: paired_difference(recs, shared[first], m) for m in COMPARE_METRICS}
                             for name, recs in shared.items() if name != first}}
 

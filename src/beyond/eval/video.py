@@ -92,6 +92,21 @@ def labels_image(obs: dict) -> np.ndarray:
     return np.zeros((h, w, 3), dtype=np.uint8)
 
 
+def _predicted_labels(debug_state, shape) -> np.ndarray | None:
+    """The agent's own labels (``debug_state["labels"]``, task ids, -1 none) in the category
+    colours, when they come from a learned perception; else None (the ground-truth panel stays)."""
+    if not isinstance(debug_state, Mapping) or debug_state.get("labels_source") != "learned":
+        return None
+    try:
+        lab = np.asarray(debug_state["labels"]).reshape(shape)
+    except (KeyError, TypeError, ValueError):
+        return None
+    img = np.zeros((*shape, 3), dtype=np.uint8)
+    ok = (lab >= 0) & (lab < NUM_CATEGORIES)
+    img[ok] = category_colours()[lab[ok]]
+    return img
+
+
 def letterbox(img: np.ndarray, size: int = PANEL, fill=(0, 0, 0), width: int | None = None) -> np.ndarray:
     """``img`` scaled (nearest neighbour) to fit a ``size`` x ``size`` box (``size`` x ``width``
     with ``width``), centred on ``fill``."""
@@ -477,6 +492,9 @@ class EpisodeFrames:
         out[:] = BACKGROUND
         cams = [("RGB", obs["rgb"]), ("depth (near = bright)", depth_image(obs["depth"])),
                 ("goal categories (ground truth)", labels_image(obs))]
+        predicted = _predicted_labels(debug_state, obs["rgb"].shape[:2])
+        if predicted is not None:  # what a learned perception made of the frame, not the truth
+            cams[2] = ("goal categories (agent's segmentation)", predicted)
         for i, (_, img) in enumerate(cams):
             x = i * L.cam_w
             out[L.cam_top:L.cam_top + L.cam_h, x:x + L.cam_w] = _fit(np.asarray(img), L.cam_h, L.cam_w, (0, 0, 0))[0]
