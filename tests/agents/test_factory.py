@@ -83,6 +83,11 @@ def test_weights_of_another_kind_decoding_or_none_are_named_errors(tmp_path):
                     config=AgentConfig(local_planner=LocalPlannerConfig("learned", str(SHIPPED_POLICY["polar"]))))
     with pytest.raises(FileNotFoundError, match=r"agent\.global_policy\.weights.*missing\.pt does not exist"):
         agent_label("beyond", policy_weights(tmp_path / "missing.pt"))
+    from beyond.agents.factory import DDPPOWeightsConfig
+
+    with pytest.raises(ValueError, match=r"agent\.ddppo\.weights.*format 'beyond-planner-weights-v1'"):
+        build_agent("ddppo", config=AgentConfig(ddppo=DDPPOWeightsConfig(str(SHIPPED_PLANNER))))
+    assert agent_label("ddppo", AgentConfig(ddppo=DDPPOWeightsConfig(str(SHIPPED_PLANNER)))).startswith("ddppo@ddppo-")
     corrupt = tmp_path / "corrupt.pt"
     corrupt.write_bytes(b"not a torch file")
     with pytest.raises(ValueError, match=r"agent\.perception\.weights.*corrupt"):
