@@ -35,3 +35,13 @@ def test_train_kill_resume_gives_the_uninterrupted_parameters(tmp_path, datasets
     assert model.config == NET and card["selection"].startswith("val success")
     with pytest.raises(ValueError, match="polar"):
         load_global_policy(tmp_path / "straight" / "best.pt", decoding="polar")
+
+
+def test_the_training_agent_reads_the_networks_input_geometry(tmp_path, datasets, one_torch_thread):
+    from dataclasses import replace
+
+    config = replace(TINY, total_frames=2 * 3, bc_frames=0, net=replace(NET, pool=8))
+    result = train_policy(config, tmp_path / "run", progress=False, datasets=datasets)  # pool 8: 32 x 32 inputs
+    assert result["finished"]
+    model, _ = load_global_policy(tmp_path / "run" / "model.pt", decoding="cartesian")
+    assert model.config.pool == 8 and model.config.input_side == 32

@@ -152,7 +152,7 @@ class BeyondAgent(ModularAgent):
     def __init__(self, policy=None, perception: Perception | None = None, *, sensor: SensorConfig = SensorConfig(),
                  task: TaskConfig = TaskConfig(), beyond: BeyondAgentConfig = BeyondAgentConfig(),
                  config: ModularAgentConfig = ModularAgentConfig(), stop_config: StopRuleConfig = StopRuleConfig(),
-                 map_config: MapConfig = MapConfig(), controller=None, seed: int = 0):
+                 map_config: MapConfig = MapConfig(), controller=None, seed: int = 0, policy_config=None):
         from beyond.perception.ground_truth import GroundTruthPerception
 
         self.beyond = beyond
@@ -171,9 +171,15 @@ class BeyondAgent(ModularAgent):
         self.name = "beyond" if beyond.decoding == "cartesian" else "beyond-polar"
         from beyond.policies.global_policy import GlobalPolicyConfig
 
-        # the policy's input geometry (a training environment's agent has no policy of its own)
-        self.policy_config = policy.config if policy is not None else GlobalPolicyConfig(
-            decoding=beyond.decoding, crop=map_config.crop)
+        # The policy's input geometry; a training environment's agent has no policy of its own and
+        # takes the trained network's config (``policy_config``), so its observations fit the network.
+        if policy is not None and policy_config is not None and policy_config != policy.config:
+            raise ValueError("policy_config must be the policy's own config (or None)")
+        self.policy_config = policy.config if policy is not None else (
+            policy_config or GlobalPolicyConfig(decoding=beyond.decoding, crop=map_config.crop))
+        if self.policy_config.decoding != beyond.decoding or self.policy_config.crop != map_config.crop:
+            raise ValueError(f"policy_config is of a {self.policy_config.decoding} policy on {self.policy_config.crop}-"
+                             f"cell crops; the agent is {beyond.decoding} on {map_config.crop}-cell crops")
         super().__init__(perception or GroundTruthPerception(), PolicyGoalSelector(beyond.target_handover),
                          sensor=sensor, task=task, controller=controller, stop_config=stop_config,
                          map_config=map_config, config=config)

@@ -370,15 +370,16 @@ def cached_global_policy(decoding: str, weights: str = SHIPPED):
 
 def build_beyond_agent(env: EnvConfig, beyond=None, perception: str = "gt", local_planner: str = "learned",
                        policy=None, *, perception_weights: str = SHIPPED, planner_weights: str = SHIPPED,
-                       seed: int = 0):
+                       seed: int = 0, policy_config=None):
     """The BEyond agent (``beyond.agents.beyond_agent``) with ``perception`` ("gt" or "learned") and
     ``local_planner`` ("learned": a planner with its 2.5 m local goal, or "greedy"), driven by
-    ``policy`` (a ``GlobalPolicyNet``), or by a training environment when None. The evaluation
-    and the training environment both build it here, so they run the same agent."""
+    ``policy`` (a ``GlobalPolicyNet``), or by a training environment when None (whose network's
+    ``policy_config`` sets the agent's policy input). The evaluation and the training environment
+    both build it here, so they run the same agent."""
     from beyond.agents.beyond_agent import BeyondAgent, BeyondAgentConfig
 
     return BeyondAgent(policy, sensor=env.sensor, task=env.task, beyond=beyond or BeyondAgentConfig(), seed=seed,
-                       **modular_parts(perception, local_planner, perception_weights, planner_weights))
+                       policy_config=policy_config, **modular_parts(perception, local_planner, perception_weights, planner_weights))
 
 
 def modular_parts(perception: str, local_planner: str, perception_weights: str = SHIPPED,

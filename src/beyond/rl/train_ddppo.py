@@ -39,13 +39,17 @@ class DDPPOTrainConfig:
     eval_every: int = 100
     checkpoint_every: int = 10
     seed: int = 0
-    bc_frames: int = 0  # 0: pure DD-PPO, the challenge's baseline
+    bc_frames: int = 0  # must be 0: pure DD-PPO, the challenge's baseline (no ObjectNav DAgger teacher)
     bc_lr: float = 1e-3
     ppo: PPOConfig = field(default_factory=lambda: PPOConfig(lr=2.5e-4, epochs=2, minibatches=2, entropy_coef=0.01))
     net: PlannerNetConfig = PlannerNetConfig()
 
     def __post_init__(self):
         check_run_config(self)
+        if self.bc_frames != 0:
+            raise ValueError(f"train.bc_frames must be 0 for train-ddppo, got {self.bc_frames}: the end-to-end "
+                             "ObjectNav baseline trains with DD-PPO alone, as the challenge's does (it has no DAgger "
+                             "teacher; the local planner's train-planner has one)")
 
 
 def to_dict(config: DDPPOTrainConfig) -> dict:

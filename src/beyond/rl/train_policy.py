@@ -111,7 +111,8 @@ def make_env(config: PolicyTrainConfig, dataset, shuffle: bool = True):
 
     env_cfg = env_config_for(config)
     return GlobalPolicyEnv(env_cfg, dataset,
-                           lambda: build_beyond_agent(env_cfg, beyond_config_for(config), "gt", config.local_planner),
+                           lambda: build_beyond_agent(env_cfg, beyond_config_for(config), "gt", config.local_planner,
+                                                      policy_config=config.net),
                            shuffle=shuffle, reward=PaperReward(agreement=config.agreement_reward))
 
 

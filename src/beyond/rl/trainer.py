@@ -247,6 +247,8 @@ def train(task: TrainTask, config, out: str | Path, device: str = "cpu", progres
     from tqdm import tqdm
 
     out = Path(out)
+    if config.bc_frames > 0 and task.oracle_actions is None:
+        raise ValueError(f"bc_frames={config.bc_frames}: the {task.name} task has no teacher for behaviour cloning")
     dev = torch.device(device)
     if dev.type == "cuda" and not torch.cuda.is_available():
         raise ValueError("--device cuda: no CUDA device is available")
