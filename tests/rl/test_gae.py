@@ -57,3 +57,29 @@ def test_pure_and_shape_checks():
         compute_gae(REWARDS[:2], VALUES, DONES, LAST_VALUE, 0.9, 0.9)
     with pytest.raises(ValueError, match="gamma"):
         compute_gae(REWARDS, VALUES, DONES, LAST_VALUE, 1.5, 0.9)
+
+
+def test_a_truncated_episode_bootstraps_from_its_final_value_and_a_terminated_one_does_not():
+    from beyond.rl.gae import bootstrap_truncations
+
+    # A task that pays 1 a step forever, V = 1 / (1 - gamma) everywhere (the exact critic). A time
+    # limit cuts the episode at step 1 (truncated); another env's episode really ends (terminated).
+    gamma, lam, v = 0.9, 0.95, 10.0
+    rewards = torch.ones(3, 2)
+    values = torch.full((3, 2), v)
+    terms = torch.tensor([[False, False], [False, True], [False, False]])
+    truncs = torch.tensor([[False, False], [True, False], [False, False]])
+    dones = terms | truncs
+    fixed = torch.stack([bootstrap_truncations(rewards[t], terms[t], truncs[t], torch.full((2,), v), gamma)
+                         for t in range(3)])
+    assert fixed[1, 0] == 1 + gamma * v and fixed[1, 1] == 1  # terminated: no future
+    adv, ret = compute_gae(fixed, values, dones, torch.full((2,), v), gamma, lam)
+    # with the bootstrap the exact critic has zero advantage at every step of the cut episode
+    assert torch.allclose(adv[:, 0], torch.zeros(3), atol=1e-6) and torch.allclose(ret[:, 0], values[:, 0])
+    # without it, the truncation would read as a real end: a large negative advantage there
+    naive, _ = compute_gae(rewards, values, dones, torch.full((2,), v), gamma, lam)
+    assert naive[1, 0] == pytest.approx(1 - v)
+    # a NaN final value where nothing was cut is ignored
+    out = bootstrap_truncations(torch.ones(2), torch.tensor([True, False]), torch.tensor([True, False]),
+                                torch.tensor([float("nan"), float("nan")]), gamma)
+    assert torch.equal(out, torch.ones(2))

@@ -83,3 +83,22 @@ def test_grouped_shuffle_keeps_scenes_and_categories_together(val_dataset, small
     ungrouped.reset(seed=3)
     runs = [s for k, s in enumerate(val_dataset.episodes[j].scene_id for j in ungrouped._order)]
     assert len([k for k in range(1, len(runs)) if runs[k] != runs[k - 1]]) > len(set(runs)) - 1
+
+
+def test_same_step_autoreset_keeps_the_final_observation(val_dataset, small_config):
+    from dataclasses import replace
+
+    config = replace(small_config, task=replace(small_config.task, max_steps=3))
+    v = BatchedObjectNavEnv(2, config, dataset=val_dataset, autoreset="same_step")
+    single = ObjectNavEnv(config, dataset=val_dataset.shard(0, 2))
+    v.reset(seed=0)
+    single.reset(seed=0)
+    for t in range(3):  # env 0 walks into the time limit; env 1 stops at once
+        obs, rew, term, trunc, infos = v.step(np.array([1, 0 if t == 0 else 2]))
+        o, *_ = single.step(1)
+    assert trunc[0] and not term[0] and infos["_final_obs"][0] and not infos["_final_obs"][1]
+    final = infos["final_obs"][0]
+    assert np.array_equal(final["rgb"], o["rgb"]) and np.array_equal(final["gps"], o["gps"])  # its last view
+    assert np.allclose(obs["gps"][0], 0)  # ... while the returned observation is the next episode's first
+    assert infos["final_obs"][1] is None
+    v.close()

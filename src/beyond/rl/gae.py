@@ -28,7 +28,20 @@ from __future__ import annotations
 
 import torch
 
-__all__ = ["compute_gae"]
+__all__ = ["compute_gae", "bootstrap_truncations"]
+
+
+def bootstrap_truncations(rewards: torch.Tensor, terminated: torch.Tensor, truncated: torch.Tensor,
+                          final_values: torch.Tensor, gamma: float) -> torch.Tensor:
+    """``rewards`` [N] of one step with ``gamma * V(final observation)`` added where the episode
+    was cut by the time limit (``truncated`` and not ``terminated``): the task would have gone on,
+    so the return does not end there. GAE then treats the step as the episode's last (``dones``
+    = terminated | truncated) and its next value as 0, which with this reward is the same as
+    bootstrapping from V(s_T), while the next observation stays the new episode's first. A
+    terminated step (STOP, success) keeps its reward: its true future is 0. ``final_values`` [N]
+    are read only where truncated (others may be anything, e.g. NaN)."""
+    cut = truncated.bool() & ~terminated.bool()
+    return torch.where(cut, rewards + gamma * torch.nan_to_num(final_values), rewards)
 
 
 def compute_gae(

@@ -7,6 +7,7 @@ their rollout (and it has a quarter of its own). The loop, top to bottom (``trai
 
     for update in range(start, num_updates):
         collect a rollout (pre-empted if others are done)        # collect_rollout
+            (a time-limit truncation adds gamma V(final obs) to its reward: bootstrap_truncations)
         bootstrap from the observation after the last step       # storage.compute_returns
         DAgger update while update < bc_updates, else PPO at the scheduled learning rate
         log; every eval_every updates evaluate on held-out val scenes and keep the best
@@ -30,11 +31,13 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from beyond.agents.base import run_episode
 from beyond.checkpoint import atomic_torch_save, load_state_strict, read_torch_file
 from beyond.rl.bc import bc_update
+from beyond.rl.gae import bootstrap_truncations
 from beyond.rl.distributed import Rank, StragglerCounter, all_sum, close_distributed, init_distributed
 from beyond.rl.ppo import ppo_update, scheduled_lr
 from beyond.rl.rollout import RolloutStorage
@@ -133,8 +136,13 @@ def collect_rollout(task: TrainTask, envs, policy, storage: RolloutStorage, coun
         dones = torch.from_numpy(terms | truncs)
         # the previous action input of discrete policies (0 at an episode's start, else id + 1)
         prev = torch.where(dones, torch.zeros_like(executed), executed + 1) if executed.ndim == 1 else None
-        storage.insert(action, logprob, value, torch.from_numpy(rewards).float(), dones,
-                       task.policy_obs(env_obs, prev), next_hidden)
+        rewards = torch.from_numpy(rewards).float()
+        cut = truncs & ~terms
+        if cut.any():  # the time limit, not the task, ended these: bootstrap from their final observation
+            rewards = bootstrap_truncations(rewards, torch.from_numpy(terms), torch.from_numpy(truncs),
+                                            _final_values(task, policy, info, cut, executed, next_hidden),
+                                            config.ppo.gamma)
+        storage.insert(action, logprob, value, rewards, dones, task.policy_obs(env_obs, prev), next_hidden)
         stats.steps += envs.num_envs
         stats.sim_steps += int(info["sim_steps"].sum()) if "sim_steps" in info else envs.num_envs
         ended = info["_episode"]
@@ -144,6 +152,24 @@ def collect_rollout(task: TrainTask, envs, policy, storage: RolloutStorage, coun
         stats.reward += float(info["episode"]["r"][ended].sum())
     counter.done(update)
     return stats
+
+
+def _final_values(task: TrainTask, policy, info: dict, cut, executed: torch.Tensor,
+                  next_hidden: torch.Tensor) -> torch.Tensor:
+    """V(final observation) [N] of the sub-environments ``cut`` (NaN elsewhere), from the state
+    the policy carries out of the step (``next_hidden``, no episode start)."""
+    if "final_obs" not in info:
+        raise ValueError("a truncated episode's final observation is missing: the trainers need the batched env's "
+                         "autoreset='same_step' (info['final_obs'])")
+    idx = torch.from_numpy(np.flatnonzero(cut))
+    finals = [info["final_obs"][int(i)] for i in idx]
+    batch = {k: np.stack([np.asarray(f[k]) for f in finals]) for k in finals[0]}
+    prev = executed[idx] + 1 if executed.ndim == 1 else None
+    with torch.no_grad():
+        _, v, _ = policy(task.policy_obs(batch, prev), next_hidden[idx], torch.ones(len(idx)))
+    out = torch.full((len(cut),), float("nan"))
+    out[idx] = v.float()
+    return out
 
 
 # ---- checkpoints ------------------------------------------------------------------------------------

@@ -12,7 +12,11 @@ release the GIL, so on a multi-core machine the sub-environments render in paral
 in its own order. Every ``info`` holds the sub-environments' infos as arrays (with gymnasium's
 ``_key`` masks) and ``info["episode"]``: the return ``r``, length ``l`` and final metrics
 (``success``, ``spl``, ``softspl``, ``distance_to_goal``) of the episodes that ended at this
-step, where ``info["_episode"]`` is True (0 elsewhere).
+step, where ``info["_episode"]`` is True (0 elsewhere). With ``autoreset="same_step"`` the
+observation of an ended episode is already its successor's first; its final observation is in
+``info["final_obs"]`` (an object array: the sub-environment's observation dict where
+``info["_final_obs"]`` is True, None elsewhere; Gymnasium's convention), for a trainer to
+bootstrap a time-limit truncation from.
 
 ``BatchedObjectNavEnv(n, ...)`` and ``BatchedPointNavEnv(n, ...)``: sub-environment ``i`` gets
 ``dataset.shard(i, n)`` (whole scenes when there are at least ``n`` of them, else episodes
@@ -133,8 +137,9 @@ class BatchedEnv(VectorEnv):
                 return obs, 0.0, False, False, info
             obs, reward, term, trunc, info = env.step(int(actions[i]) if not single else actions[i])
             if same_step and (term or trunc):
-                # The episode's last info (its metrics) is reported; the observation is the next
-                # episode's first (the final one is not needed by the trainers).
+                # The episode's last info (its metrics) is reported, its last observation kept as
+                # the final one; the observation returned is the next episode's first.
+                info = {**info, "final_obs": obs}
                 obs, _ = env.reset()
             return obs, reward, term, trunc, info
 
@@ -148,8 +153,13 @@ class BatchedEnv(VectorEnv):
         self._lengths += ~resetting
         done = terms | truncs
         self._needs_reset = done & (not same_step)
+        final = np.empty(self.num_envs, dtype=object)
+        for i, r in enumerate(results):
+            final[i] = r[4].pop("final_obs", None)
         infos = self._batch_infos([r[4] for r in results])
         self._episode_stats(infos, done)
+        if same_step:
+            infos["final_obs"], infos["_final_obs"] = final, np.array([f is not None for f in final])
         if same_step:  # the next episode has begun already
             self._returns[done] = 0.0
             self._lengths[done] = 0
