@@ -71,7 +71,7 @@ def test_two_ranks_through_torchrun(tmp_path):
                         "--quiet", *sets], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
     result = json.loads(r.stdout.strip().splitlines()[-1])
-    assert result["world_size"] == 2 and result["frames"] == 512 and result["finished"]
+    assert result["world_size"] == 2 and result["frames"] >= 512 and result["finished"]  # pre-empted updates: more
     assert (tmp_path / "rank0.pt").is_file() and (tmp_path / "rank1.pt").is_file()
 
 

@@ -57,3 +57,71 @@ def test_a_truncation_is_bootstrapped_from_the_final_observation_a_termination_i
     assert storage.masks[1].tolist() == [0.0, 0.0]  # both next observations start an episode
     with pytest.raises(ValueError, match="final observation is missing"):
         rollout(TwoEnvs(with_final=False))
+
+
+def test_the_preemption_threshold_is_meaningful_in_small_worlds():
+    from beyond.rl.distributed import preemption_threshold
+
+    assert preemption_threshold(2, 0.6) == 1  # ceil(1.2) = 2 would wait for the rank that is still collecting
+    assert preemption_threshold(8, 0.6) == 5 and preemption_threshold(4, 1.0) == 3 and preemption_threshold(1, 0.6) == 1
+    with pytest.raises(ValueError):
+        preemption_threshold(2, 0.0)
+
+
+class SlowCountingEnvs:
+    """Rewards 0, never done; ``delay`` seconds a step (a straggler)."""
+
+    num_envs = 2
+
+    def __init__(self, delay: float):
+        self.delay = delay
+
+    def step(self, actions):
+        import time
+
+        time.sleep(self.delay)
+        info = {"_episode": np.zeros(2, dtype=bool), "episode": {k: np.zeros(2) for k in ("success", "spl", "r")}}
+        return {"x": np.ones(2, dtype=np.int64)}, np.zeros(2), np.zeros(2, dtype=bool), np.zeros(2, dtype=bool), info
+
+
+def _straggler_worker(rank: int, port: int, results):
+    import os
+
+    from beyond.rl.distributed import Rank, StragglerCounter
+
+    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
+    os.environ.pop("TORCHELASTIC_USE_AGENT_STORE", None)
+    me = Rank(rank, 2, rank)
+    counter = StragglerCounter(me, timeout_s=30)
+    task = SimpleNamespace(policy_obs=lambda o, prev: {"x": torch.as_tensor(o["x"])}, oracle_actions=None)
+    storage = RolloutStorage(16, 2, {"x": ((), torch.long)}, (1,))
+    storage.reset({"x": torch.tensor([0, 0])})
+    config = SimpleNamespace(rollout_steps=16, sync_frac=0.6, ppo=SimpleNamespace(gamma=0.9))
+    stats = collect_rollout(task, SlowCountingEnvs(0.0 if rank == 0 else 0.2), ValueIsTenX(), storage, counter, 0,
+                            config, me, torch.Generator())
+    results[rank] = (storage.step, stats.steps)
+    import time
+
+    while counter.count(0) < 2:  # rank 0 hosts the store: it stays until the straggler is done too
+        time.sleep(0.01)
+
+
+def test_a_slowed_rank_of_two_is_preempted_after_a_quarter_of_its_rollout():
+    import socket
+
+    import torch.multiprocessing as mp
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1] - 1  # StragglerCounter listens at MASTER_PORT + 1
+    ctx = mp.get_context("spawn")
+    results = ctx.Manager().dict()
+    procs = [ctx.Process(target=_straggler_worker, args=(r, port, results)) for r in range(2)]
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join(timeout=60)
+    assert all(p.exitcode == 0 for p in procs), [p.exitcode for p in procs]
+    assert results[0] == (16, 32)  # the fast rank collects its whole rollout
+    steps, frames = results[1]
+    assert 4 <= steps < 16 and frames == 2 * steps  # the straggler stops at its minimum, a quarter

@@ -60,13 +60,26 @@ def close_distributed() -> None:
         dist.destroy_process_group()
 
 
+def preemption_threshold(world_size: int, sync_frac: float) -> int:
+    """How many ranks must have finished their rollout before a rank still collecting stops
+    (DD-PPO's pre-emption): ``ceil(sync_frac * world_size)``, but never all of them, so that in a
+    small world (2 ranks: ceil(0.6 * 2) = 2, which no rank still collecting can ever see) a rank
+    stops once the others are done. 1 rank: no pre-emption (returns 1, which a lone rank never
+    counts while it collects)."""
+    import math
+
+    if world_size < 1 or not 0.0 < sync_frac <= 1.0:
+        raise ValueError(f"need world_size >= 1 and sync_frac in (0, 1], got {world_size}, {sync_frac}")
+    return max(1, min(math.ceil(sync_frac * world_size), world_size - 1))
+
+
 class StragglerCounter:
     """How many ranks have finished collecting their rollout of an update (DD-PPO's pre-emption).
 
     The counter lives in torchrun's store (or, without torchrun's agent, in a TCPStore that rank 0
     hosts at MASTER_PORT + 1); each rank adds 1 to the
     update's own key when its rollout is complete, and a rank still collecting stops once
-    ``sync_frac`` of the ranks are done (and it has its minimum of steps). One key per update, so
+    ``preemption_threshold`` ranks are done (and it has its minimum of steps). One key per update, so
     no rank ever reads a counter another has reset."""
 
     def __init__(self, rank: Rank, timeout_s: float = 120.0):

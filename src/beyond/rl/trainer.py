@@ -3,13 +3,15 @@
 One process per rank (``torchrun``, or ``--nproc N`` which launches it); each rank steps its own
 batched envs with its own seeds, collects a rollout, and the PPO update's gradients are averaged
 by DistributedDataParallel. A rank stops collecting once ``sync_frac`` of the ranks have finished
-their rollout (and it has a quarter of its own). The loop, top to bottom (``train``)::
+their rollout, the others in a world of 2 (``preemption_threshold``), and it has a quarter of its
+own. The loop, top to bottom (``train``)::
 
-    for update in range(start, num_updates):
+    for update from start, until total_frames frames are collected (pre-empted updates collect fewer):
         collect a rollout (pre-empted if others are done)        # collect_rollout
             (a time-limit truncation adds gamma V(final obs) to its reward: bootstrap_truncations)
         bootstrap from the observation after the last step       # storage.compute_returns
-        DAgger update while update < bc_updates, else PPO at the scheduled learning rate
+        DAgger update while fewer than bc_frames are collected, else PPO at the learning rate
+            scheduled by the frames collected
         log; every eval_every updates evaluate on held-out val scenes and keep the best
         (success, then SPL); every checkpoint_every updates write an atomic checkpoint
 
@@ -38,7 +40,8 @@ from beyond.agents.base import run_episode
 from beyond.checkpoint import atomic_torch_save, load_state_strict, read_torch_file
 from beyond.rl.bc import bc_update
 from beyond.rl.gae import bootstrap_truncations
-from beyond.rl.distributed import Rank, StragglerCounter, all_sum, close_distributed, init_distributed
+from beyond.rl.distributed import (Rank, StragglerCounter, all_sum, close_distributed, init_distributed,
+                                   preemption_threshold)
 from beyond.rl.ppo import ppo_update, scheduled_lr
 from beyond.rl.rollout import RolloutStorage
 
@@ -114,12 +117,12 @@ class RolloutStats:
 def collect_rollout(task: TrainTask, envs, policy, storage: RolloutStorage, counter: StragglerCounter, update: int,
                     config, rank: Rank, generator: torch.Generator, expert_beta: float | None = None) -> RolloutStats:
     """Steps the envs with the policy until the rollout is full, or (DD-PPO pre-emption) until
-    ``sync_frac`` of the ranks are done and this one has at least a quarter of its steps. With
+    ``preemption_threshold`` ranks are done and this one has at least a quarter of its steps. With
     ``expert_beta`` (DAgger), the storage's actions are the oracle's and the envs execute the
     oracle's with that probability, the policy's otherwise."""
     stats = RolloutStats()
     min_steps = max(1, config.rollout_steps // 4)
-    need = math.ceil(config.sync_frac * rank.world_size)
+    need = preemption_threshold(rank.world_size, config.sync_frac)
     while storage.step < config.rollout_steps:
         if rank.distributed and storage.step >= min_steps and counter.count(update) >= need:
             break
@@ -302,8 +305,7 @@ def train(task: TrainTask, config, out: str | Path, device: str = "cpu", progres
                                                                generators)
         counter = StragglerCounter(rank)
         per_update = config.num_envs * config.rollout_steps * rank.world_size
-        num_updates = max(1, math.ceil(config.total_frames / per_update))
-        bc_updates = math.ceil(config.bc_frames / per_update)
+        num_updates = max(1, math.ceil(config.total_frames / per_update))  # without pre-emption
         writer = metrics_file = bar = None
         if rank.is_main:
             from torch.utils.tensorboard import SummaryWriter
@@ -318,12 +320,14 @@ def train(task: TrainTask, config, out: str | Path, device: str = "cpu", progres
             metrics_file.write(json.dumps({"update": 0, "frames": 0, "sim_steps": 0,
                                           **{f"val/{k}": v for k, v in ev.items()}}) + "\n")
             metrics_file.flush()
-        done_here = 0
-        for update in range(start, num_updates):
+        done_here, update = 0, start
+        # Until total_frames are collected: a pre-empted update collects fewer than per_update, so
+        # the count, not the nominal number of updates, ends the run (and schedules BC and the lr).
+        while frames < config.total_frames:
             t0 = time.perf_counter()
             model.eval()
-            cloning = update < bc_updates
-            beta = 1.0 - update / bc_updates if cloning else None
+            cloning = frames < config.bc_frames
+            beta = 1.0 - frames / config.bc_frames if cloning else None
             ro = collect_rollout(task, envs, model, storage, counter, update, config, rank, generators["actions"], beta)
             with torch.no_grad():
                 _, last_value, _ = model(*storage.last_inputs())
@@ -336,7 +340,8 @@ def train(task: TrainTask, config, out: str | Path, device: str = "cpu", progres
                                   config.ppo.minibatches, lr, config.ppo.max_grad_norm, config.ppo.value_coef,
                                   generators["minibatches"], update)
             else:
-                lr = scheduled_lr(config.ppo, (update - bc_updates) / max(1, num_updates - bc_updates))
+                lr = scheduled_lr(config.ppo, (frames - config.bc_frames) / max(1, config.total_frames
+                                                                                 - config.bc_frames))
                 stats = ppo_update(evaluate, model.parameters(), optimizer, storage, config.ppo, lr,
                                    generators["minibatches"], update)
             storage.after_update()
@@ -352,7 +357,7 @@ def train(task: TrainTask, config, out: str | Path, device: str = "cpu", progres
             if episodes:
                 record |= {"train/success": success / episodes, "train/spl": spl / episodes,
                            "train/reward": reward / episodes, "train/episodes": episodes}
-            last = update + 1 == num_updates
+            last = frames >= config.total_frames
             if rank.is_main and ((update + 1) % config.eval_every == 0 or last):
                 ev = task.evaluate(model)
                 record |= {f"val/{k}": v for k, v in ev.items()}
@@ -371,16 +376,17 @@ def train(task: TrainTask, config, out: str | Path, device: str = "cpu", progres
             if (update + 1) % config.checkpoint_every == 0 or last or stopping:
                 save_checkpoint(out, task, rank, update + 1, frames, best, model, optimizer, storage, envs, generators,
                                 total_sim_steps)
+            update += 1
             if stopping:
                 break
-        finished = start + done_here >= num_updates
+        finished = frames >= config.total_frames
         if rank.is_main:
             task.save_weights(model, out / "model.pt", {"frames": frames, "config": task.config_dict})
             bar.close()
             writer.close()
             metrics_file.close()
         envs.close()
-        return {"update": start + done_here, "frames": frames, "sim_steps": total_sim_steps,
+        return {"update": update, "frames": frames, "sim_steps": total_sim_steps,
                 "finished": finished, "best": best,
                 "world_size": rank.world_size}
     finally:
