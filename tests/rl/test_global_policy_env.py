@@ -142,3 +142,28 @@ def test_the_frontier_teacher_points_at_the_mapped_target(open_room):
     bed = m.grid[category_channel(env._step.target)]
     near = bed[cell[0] - 2:cell[0] + 3, cell[1] - 2:cell[1] + 3]
     assert near.any()
+
+
+def test_a_resume_inside_behaviour_cloning_restores_the_teacher(open_room):
+    """The teacher is asked before every decision while cloning; its selector remembers where the
+    agent has been, so a resumed env must give the labels an uninterrupted one gives."""
+    def run(env, decisions, labels):
+        for _ in range(decisions):
+            u = env.teacher_action()
+            labels.append(u.copy())
+            _, _, term, trunc, _ = env.step(u)
+            assert not (term or trunc)
+
+    a = make_env(open_room, interval=3)
+    a.reset()
+    straight = []
+    run(a, 5, straight)
+    state = a.get_state()
+    assert state["teacher_calls"] == [1] * 5
+    run(a, 4, straight)
+    b = make_env(open_room, interval=3)
+    b.reset()
+    b.set_state(state)
+    resumed = []
+    run(b, 4, resumed)
+    assert all(np.array_equal(x, y) for x, y in zip(straight[5:], resumed))

@@ -45,3 +45,10 @@ def test_the_training_agent_reads_the_networks_input_geometry(tmp_path, datasets
     assert result["finished"]
     model, _ = load_global_policy(tmp_path / "run" / "model.pt", decoding="cartesian")
     assert model.config.pool == 8 and model.config.input_side == 32
+
+
+def test_a_resume_inside_behaviour_cloning_gives_the_uninterrupted_parameters(tmp_path, datasets, one_torch_thread):
+    from dataclasses import replace
+
+    config = replace(TINY, bc_frames=3 * 6)  # updates 0-2 clone the frontier teacher; the kill after update 1
+    check_exact_resume(train_policy, config, tmp_path, datasets, stop_after=1, updates=4)

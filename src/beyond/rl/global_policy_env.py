@@ -108,6 +108,10 @@ class GlobalPolicyEnv(gym.Env):
         self._distance = self.env.task.distance_to_goal()  # the last defined one (a start is navigable)
         self._actions: list[list[float]] = []
         self._teacher = None
+        # teacher_action calls before each decision (behaviour cloning asks before every step),
+        # replayed by set_state: the teacher's selector keeps state of its own
+        self._teacher_calls: list[int] = []
+        self._teacher_pending = 0
         self.agent.reset()
         self._step = self.agent.perceive(obs)
         while self.agent.in_look_around():
@@ -137,6 +141,8 @@ class GlobalPolicyEnv(gym.Env):
         if u.shape != (2,) or not np.all(np.isfinite(u)):
             raise ValueError(f"the action must be 2 finite numbers (the pre-sigmoid Gaussian sample), got {action!r}")
         self._actions.append(u.tolist())
+        self._teacher_calls.append(self._teacher_pending)
+        self._teacher_pending = 0
         self.agent.set_goal(sigmoid(u))
         task, cfg = self.env.task, self.reward_config
         oracle = oracle_for(task)
@@ -176,6 +182,7 @@ class GlobalPolicyEnv(gym.Env):
         from beyond.sim.geometry import episodic_polar
 
         agent, m = self.agent, self.agent.map
+        self._teacher_pending += 1
         if self._teacher is None:
             self._teacher = FrontierGoalSelector()  # its own: the agent's selector is updated once a step
         frontier = self._teacher
@@ -195,21 +202,30 @@ class GlobalPolicyEnv(gym.Env):
 
     # ---- exact resume -----------------------------------------------------------------------------
     def get_state(self) -> dict:
-        """The simulator's state at the start of the current episode and the decisions taken in it
-        since: ``set_state`` replays them (the simulator and the agent are deterministic), which
-        restores the agent's map and memory exactly without serialising them."""
+        """The simulator's state at the start of the current episode, the decisions taken in it
+        since and the frontier teacher's calls before each: ``set_state`` replays them (the
+        simulator, the agent and the teacher are deterministic), which restores the agent's map and
+        memory and the teacher's state exactly without serialising them."""
         if self._step is None:
             raise RuntimeError("get_state() before the first reset()")
-        return {"start": self._start_state, "actions": [list(a) for a in self._actions]}
+        return {"start": self._start_state, "actions": [list(a) for a in self._actions],
+                "teacher_calls": list(self._teacher_calls), "teacher_pending": self._teacher_pending}
 
     def set_state(self, state: dict) -> dict:
         """Restores ``get_state``'s state; returns the policy's observation."""
         obs = self.env.set_state(state["start"])
         if self._start_episode(obs, {}) is None:
             raise ValueError("the saved episode ends during its initial look around: not a state get_state() gives")
-        for a in state["actions"]:
+        calls = state.get("teacher_calls", [0] * len(state["actions"]))
+        if len(calls) != len(state["actions"]):
+            raise ValueError(f"a saved state of {len(state['actions'])} decisions with {len(calls)} teacher counts")
+        for a, n in zip(state["actions"], calls):
+            for _ in range(n):
+                self.teacher_action()
             _, _, term, trunc, _ = self.step(np.asarray(a, dtype=np.float64))
             if term or trunc:
                 raise ValueError("replaying the saved decisions ended the episode early: the state does not "
                                  "belong to this dataset or config")
+        for _ in range(state.get("teacher_pending", 0)):
+            self.teacher_action()
         return self._observation()
