@@ -167,3 +167,24 @@ def test_a_resume_inside_behaviour_cloning_restores_the_teacher(open_room):
     resumed = []
     run(b, 4, resumed)
     assert all(np.array_equal(x, y) for x, y in zip(straight[5:], resumed))
+
+
+def test_episodes_that_end_in_the_look_around_are_counted(open_room):
+    env = make_env(open_room)
+    real, calls = env.env.step, []
+
+    def step(action):  # the first episode ends on its 2nd step, inside the look around, a success
+        obs, r, term, trunc, info = real(action)
+        calls.append(action)
+        if len(calls) == 2:
+            return obs, r, True, False, {**info, "success": 1.0, "spl": 0.5}
+        return obs, r, term, trunc, info
+
+    env.env.step = step
+    env.reset()  # skips that episode and starts the next
+    state = env.get_state()
+    _, _, _, _, info = env.step(np.zeros(2))
+    assert (info["look_around_episodes"], info["look_around_success"], info["look_around_spl"]) == (1, 1.0, 0.5)
+    _, _, _, _, info = env.step(np.zeros(2))
+    assert info["look_around_episodes"] == 0  # counted once
+    assert state["look_around_ended"] == [{"success": 1.0, "spl": 0.5}]  # a resume keeps the count

@@ -6,7 +6,10 @@ y = sigmoid(u) to the agent as its goal, and steps the simulator with the agent'
 rule, recoveries, A*, local planner) until the agent wants its next decision (``decision_interval``
 steps, or the goal reached) or the episode ends. While a mapped target has taken over
 (``target_handover``) no decision is asked for: those steps belong to the decision that led there.
-The initial look around (no goal in use) runs inside ``reset``.
+The initial look around (no goal in use) runs inside ``reset``; an episode that ends during it (the
+stop rule fired at the start) asks for no decision and is skipped, and counted: the next step's
+info says how many (``look_around_episodes``) and their ``look_around_success`` / ``_spl`` sums, so
+the trainer's episode counts and success rates include them.
 
 The reward of an RL step is the sum over its simulator steps of the paper's reward
 (``paper_reward``): -1e-4 per step; +1e-3 on each step on which the local planner's action is the
@@ -92,6 +95,7 @@ class GlobalPolicyEnv(gym.Env):
         })
         self.action_space = spaces.Box(-np.inf, np.inf, (2,), np.float32)
         self._step = None
+        self._look_around_ended: list[dict] = []  # episodes ended in the look around since the last step
 
     @property
     def task(self):
@@ -118,6 +122,7 @@ class GlobalPolicyEnv(gym.Env):
             action = self.agent.act_perceived(self._step)["action"]
             obs, _, term, trunc, info = self.env.step(action)
             if term or trunc:
+                self._look_around_ended.append({"success": float(info["success"]), "spl": float(info["spl"])})
                 return None
             self._step = self.agent.perceive(obs)
         return self._observation(), info
@@ -167,7 +172,10 @@ class GlobalPolicyEnv(gym.Env):
             self._step = self.agent.perceive(obs)
             if self.agent.wants_decision and not self.agent.handing_over:
                 break
-        info = dict(info, sim_steps=sim_steps, planner_agreements=agreements, decisions=self.agent.decisions, **terms)
+        ended, self._look_around_ended = self._look_around_ended, []
+        info = dict(info, sim_steps=sim_steps, planner_agreements=agreements, decisions=self.agent.decisions, **terms,
+                    look_around_episodes=len(ended), look_around_success=sum(e["success"] for e in ended),
+                    look_around_spl=sum(e["spl"] for e in ended))
         return self._observation(), float(sum(terms.values())), bool(term), bool(trunc), info
 
     # ---- a teacher for behaviour cloning ---------------------------------------------------------
@@ -209,7 +217,8 @@ class GlobalPolicyEnv(gym.Env):
         if self._step is None:
             raise RuntimeError("get_state() before the first reset()")
         return {"start": self._start_state, "actions": [list(a) for a in self._actions],
-                "teacher_calls": list(self._teacher_calls), "teacher_pending": self._teacher_pending}
+                "teacher_calls": list(self._teacher_calls), "teacher_pending": self._teacher_pending,
+                "look_around_ended": [dict(e) for e in self._look_around_ended]}
 
     def set_state(self, state: dict) -> dict:
         """Restores ``get_state``'s state; returns the policy's observation."""
@@ -228,4 +237,5 @@ class GlobalPolicyEnv(gym.Env):
                                  "belong to this dataset or config")
         for _ in range(state.get("teacher_pending", 0)):
             self.teacher_action()
+        self._look_around_ended = [dict(e) for e in state.get("look_around_ended", [])]
         return self._observation()

@@ -152,6 +152,10 @@ def collect_rollout(task: TrainTask, envs, policy, storage: RolloutStorage, coun
         stats.episodes += int(ended.sum())
         stats.success += float(info["episode"]["success"][ended].sum())
         stats.spl += float(info["episode"]["spl"][ended].sum())
+        if "look_around_episodes" in info:  # the global policy's: episodes that asked for no decision
+            stats.episodes += int(info["look_around_episodes"].sum())
+            stats.success += float(info["look_around_success"].sum())
+            stats.spl += float(info["look_around_spl"].sum())
         stats.reward += float(info["episode"]["r"][ended].sum())
     counter.done(update)
     return stats
