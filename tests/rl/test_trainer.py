@@ -125,3 +125,23 @@ def test_a_slowed_rank_of_two_is_preempted_after_a_quarter_of_its_rollout():
     assert results[0] == (16, 32)  # the fast rank collects its whole rollout
     steps, frames = results[1]
     assert 4 <= steps < 16 and frames == 2 * steps  # the straggler stops at its minimum, a quarter
+
+
+def test_every_rank_trains_on_its_own_scenes():
+    from beyond.rl.train_policy import PolicyTrainConfig, datasets_for, policy_task
+    from beyond.policies.global_policy import GlobalPolicyConfig
+
+    net = GlobalPolicyConfig(conv_widths=(8, 8, 8), features=16, target_embedding=4, hidden_size=16)
+    config = PolicyTrainConfig(total_frames=12, num_envs=2, rollout_steps=3, width=64, height=48, train_scenes=4,
+                               episodes_per_scene=1, val_scenes=1, val_episodes=1, local_planner="greedy", net=net)
+    task = policy_task(config, datasets_for(config))
+
+    def scenes(rank, world):
+        envs = task.make_envs(rank, world)
+        return [{e.scene_id for e in sub.env.dataset.episodes} for sub in envs.envs]
+
+    alone = scenes(0, 1)
+    assert len(set().union(*alone)) == 4  # one rank: every train scene
+    r0, r1 = scenes(0, 2), scenes(1, 2)
+    assert not set().union(*r0) & set().union(*r1)  # two ranks: disjoint homes
+    assert set().union(*r0, *r1) == set().union(*alone)

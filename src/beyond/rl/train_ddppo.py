@@ -18,7 +18,7 @@ from beyond.policies.objectnav_net import ObjectNavNet
 from beyond.policies.planner_net import PlannerNetConfig
 from beyond.policies.planner_weights import save_planner
 from beyond.rl.ppo import PPOConfig
-from beyond.rl.trainer import TrainTask, check_run_config, mean_episode_metrics, train
+from beyond.rl.trainer import TrainTask, check_run_config, mean_episode_metrics, rank_share, train
 
 
 @dataclass(frozen=True)
@@ -103,8 +103,9 @@ def ddppo_task(config: DDPPOTrainConfig, datasets=None) -> TrainTask:
     env_cfg = env_config_for(config)
     return TrainTask(
         name="ddppo", config_dict=to_dict(config), make_model=lambda: ObjectNavNet(config.net),
-        make_envs=lambda: BatchedObjectNavEnv(config.num_envs, env_cfg, dataset=train_ds, shuffle=True,
-                                              autoreset="same_step"),
+        make_envs=lambda rank, world: BatchedObjectNavEnv(config.num_envs, env_cfg,
+                                                          dataset=rank_share(train_ds, rank, world), shuffle=True,
+                                                          autoreset="same_step"),
         policy_obs=policy_obs, obs_spec=obs_spec(config), hidden_size=config.net.hidden_size,
         evaluate=lambda model: evaluate_objectnav_net(model, val, env_cfg, config.val_episodes),
         save_weights=save_planner)

@@ -19,7 +19,7 @@ import torch
 from beyond.policies.planner_net import PlannerNet, PlannerNetConfig
 from beyond.policies.planner_weights import save_planner
 from beyond.rl.ppo import PPOConfig
-from beyond.rl.trainer import TrainTask, check_run_config, train
+from beyond.rl.trainer import TrainTask, check_run_config, rank_share, train
 from beyond.sim.pointnav_dataset import LOCAL, STANDARD
 
 REGIMES = {"local": LOCAL, "standard": STANDARD}  # geodesic start-to-goal ranges (metres)
@@ -208,8 +208,9 @@ def planner_task(config: PlannerTrainConfig, datasets=None) -> TrainTask:
     pointnav = config.pointnav()
     return TrainTask(
         name="planner", config_dict=to_dict(config), make_model=lambda: initial_planner(config),
-        make_envs=lambda: BatchedPointNavEnv(config.num_envs, env_cfg, dataset=train, shuffle=True,
-                                             autoreset="same_step", pointnav=pointnav),
+        make_envs=lambda rank, world: BatchedPointNavEnv(config.num_envs, env_cfg,
+                                                         dataset=rank_share(train, rank, world), shuffle=True,
+                                                         autoreset="same_step", pointnav=pointnav),
         policy_obs=policy_obs, obs_spec=obs_spec(config), hidden_size=config.net.hidden_size,
         evaluate=lambda model: evaluate_planner(model, val, env_cfg, config.val_episodes, pointnav=pointnav),
         save_weights=save_planner, oracle_actions=oracle_actions)

@@ -19,7 +19,7 @@ import torch
 from beyond.policies.global_policy import INPUT_CHANNELS, GlobalPolicyConfig, GlobalPolicyNet
 from beyond.policies.global_policy_weights import save_global_policy
 from beyond.rl.ppo import PPOConfig
-from beyond.rl.trainer import TrainTask, check_run_config, mean_episode_metrics, train
+from beyond.rl.trainer import TrainTask, check_run_config, mean_episode_metrics, rank_share, train
 
 
 @dataclass(frozen=True)
@@ -139,8 +139,9 @@ def policy_task(config: PolicyTrainConfig, datasets=None) -> TrainTask:
 
     train_ds, val = datasets if datasets is not None else datasets_for(config)
 
-    def make_envs():
-        shards = [train_ds.shard(i, config.num_envs) for i in range(config.num_envs)]
+    def make_envs(rank: int, world: int):
+        mine = rank_share(train_ds, rank, world)
+        shards = [mine.shard(i, config.num_envs) for i in range(config.num_envs)]
         return BatchedEnv([lambda s=s: make_env(config, s) for s in shards], autoreset="same_step")
 
     return TrainTask(

@@ -58,7 +58,9 @@ class TrainTask:
     name: str  # names the checkpoint format and the progress bar
     config_dict: dict  # the run's config as saved in checkpoints (a resume must match it)
     make_model: Callable[[], torch.nn.Module]
-    make_envs: Callable[[], object]  # a BatchedEnv with same-step autoreset and get/set_state
+    # (rank, world size) -> a BatchedEnv with same-step autoreset and get/set_state, over the rank's
+    # own part of the train episodes (``rank_share``)
+    make_envs: Callable[[int, int], object]
     policy_obs: Callable[[dict, torch.Tensor], dict]  # (batched env obs, prev action + 1) -> model input
     obs_spec: dict
     hidden_size: int
@@ -70,6 +72,12 @@ class TrainTask:
     # Validate the starting network before the first update and let it compete for best.pt: where
     # the start is already a policy (the global policy's prior), training must beat it to replace it.
     evaluate_initial: bool = False
+
+
+def rank_share(dataset, rank: int, world_size: int):
+    """Rank ``rank``'s own part of a train dataset: whole scenes when there are at least
+    ``world_size`` of them (``shard``), so no two ranks train on the same homes."""
+    return dataset if world_size == 1 else dataset.shard(rank, world_size)
 
 
 def check_run_config(config) -> None:
@@ -300,7 +308,7 @@ def train(task: TrainTask, config, out: str | Path, device: str = "cpu", progres
         optimizer = torch.optim.Adam(model.parameters(), lr=config.ppo.lr, eps=1e-5)
         generators = {"actions": torch.Generator().manual_seed(config.seed * 7919 + rank.rank),
                       "minibatches": torch.Generator().manual_seed(config.seed * 104729 + rank.rank)}
-        envs = task.make_envs()
+        envs = task.make_envs(rank.rank, rank.world_size)
         first, _ = envs.reset(seed=config.seed * 1000 + rank.rank)
         storage = RolloutStorage(config.rollout_steps, config.num_envs, task.obs_spec, (task.hidden_size,),
                                  task.action_shape, task.action_dtype, device="cpu")
