@@ -199,11 +199,13 @@ def test_agent_options_come_from_the_config_and_the_flags_override_them(tmp_path
     assert (config().perception.kind, config().local_planner.kind) == ("gt", "default")  # configs/objectnav.yaml
     c = config("--set", "agent.local_planner.kind=learned", "--set", "sensor.width=64")
     assert c.local_planner.kind == "learned" and c.perception.kind == "gt"
-    assert config("--set", "agent.local_planner.kind=learned", "--local-planner", "greedy").local_planner.kind == "greedy"
+    flagged = config("--set", "agent.local_planner.kind=learned", "--local-planner", "greedy")
+    assert flagged.local_planner.kind == "greedy"
     assert config("--set", "agent.global_policy.weights=prior").global_policy.weights == "prior"
     cfg = tmp_path / "c.yaml"
     cfg.write_text("env: {}\nagent:\n  perception:\n    kind: learned\n  decision_interval: 4\n")
-    assert config("--config", str(cfg)).perception.kind == "learned" and config("--config", str(cfg)).decision_interval == 4
+    from_file = config("--config", str(cfg))
+    assert from_file.perception.kind == "learned" and from_file.decision_interval == 4
     code, _, err = run(capsys, "eval", "--agent", "frontier", "--episodes", "1", "--out", tmp_path,
                        "--set", "agent.local_planner.kind=fast", "--quiet")
     assert code == 2 and "agent.local_planner.kind must be one of default, greedy, learned, got 'fast'" in err

@@ -27,7 +27,8 @@ def test_suffixes_set_config_keys_and_labels_are_canonical():
     assert (c.decision_interval, c.target_handover, c.polar_planning) == (10, False, "direct")
     assert agent_label("beyond-polar+k10+learned+direct+nohandover") == "beyond-polar+learned+k10+nohandover+direct"
     assert agent_label("frontier+planner+learned") == "frontier+learned+planner"
-    assert agent_label("beyond+sample") == "beyond+sample" and resolve_agent("beyond+sample").config.deterministic is False
+    assert agent_label("beyond+sample") == "beyond+sample"
+    assert resolve_agent("beyond+sample").config.deterministic is False
     # the same options as config keys give the same agent and label
     keyed = AgentConfig(perception=PerceptionConfig("learned"), decision_interval=10, target_handover=False,
                         polar_planning="direct")
@@ -91,7 +92,8 @@ def test_weights_of_another_kind_decoding_or_none_are_named_errors(tmp_path):
     corrupt = tmp_path / "corrupt.pt"
     corrupt.write_bytes(b"not a torch file")
     with pytest.raises(ValueError, match=r"agent\.perception\.weights.*corrupt"):
-        build_agent("frontier+learned", env=CFG, config=AgentConfig(perception=PerceptionConfig("learned", str(corrupt))))
+        build_agent("frontier+learned", env=CFG,
+                    config=AgentConfig(perception=PerceptionConfig("learned", str(corrupt))))
 
 
 def test_the_prior_is_the_shipped_architecture_untrained_and_the_same_every_time():

@@ -132,7 +132,8 @@ def test_paired_difference_hand_computed():
     diffs = [0.2, -0.1, 0.3]  # d, c, b
     mean = sum(diffs) / 3
     std = math.sqrt(sum((x - mean) ** 2 for x in diffs) / 2)
-    assert d["n"] == 3 and math.isclose(d["mean"], mean) and math.isclose(d["ci95"], 4.302652729911275 * std / math.sqrt(3))
+    t = 4.302652729911275  # t_{0.975, 2}
+    assert d["n"] == 3 and math.isclose(d["mean"], mean) and math.isclose(d["ci95"], t * std / math.sqrt(3))
     c = compare({"base": base, "other": other})
     assert c["episodes"] == 3 and c["baseline"] == "base"
     assert c["agents"]["base"]["episodes"] == 3  # only the shared episodes

@@ -7,7 +7,8 @@ import pytest
 
 from beyond.policies.global_policy import GlobalPolicyConfig
 from beyond.policies.global_policy_weights import load_global_policy
-from beyond.rl.train_policy import PolicyTrainConfig, datasets_for, train_policy
+from beyond.rl.train_policy import PolicyTrainConfig, train_policy
+from beyond.rl.trainer import objectnav_datasets_for as datasets_for
 
 from tests.rl.resume_check import check_exact_resume
 

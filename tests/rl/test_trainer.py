@@ -102,7 +102,7 @@ def _straggler_worker(rank: int, port: int, results):
     results[rank] = (storage.step, stats.steps)
     import time
 
-    while counter.count(0) < 2:  # rank 0 hosts the store: it stays until the straggler is done too
+    while rank == 0 and counter.count(0) < 2:  # rank 0 hosts the store: it stays until the straggler is done
         time.sleep(0.01)
 
 
@@ -128,7 +128,8 @@ def test_a_slowed_rank_of_two_is_preempted_after_a_quarter_of_its_rollout():
 
 
 def test_every_rank_trains_on_its_own_scenes():
-    from beyond.rl.train_policy import PolicyTrainConfig, datasets_for, policy_task
+    from beyond.rl.train_policy import PolicyTrainConfig, policy_task
+    from beyond.rl.trainer import objectnav_datasets_for as datasets_for
     from beyond.policies.global_policy import GlobalPolicyConfig
 
     net = GlobalPolicyConfig(conv_widths=(8, 8, 8), features=16, target_embedding=4, hidden_size=16)

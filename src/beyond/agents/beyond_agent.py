@@ -278,7 +278,8 @@ class BeyondAgent(ModularAgent):
         except FloatingPointError as e:
             raise FloatingPointError(f"global policy at step {self.steps} (decision {self.decisions + 1}): {e}") from None
         self.mask = torch.ones(1)
-        self.gaussian = self._gaussian_points(mean[0].double().numpy(), torch.exp(self.policy.log_std.detach()).double().numpy())
+        std = torch.exp(self.policy.log_std.detach()).double().numpy()
+        self.gaussian = self._gaussian_points(mean[0].double().numpy(), std)
         self.set_goal(torch.sigmoid(action[0]).double().numpy())
         self.stage_seconds["policy"] += time.perf_counter() - t0
 

@@ -204,7 +204,8 @@ def _own_options(name: str, c: AgentConfig) -> AgentConfig:
                                                                                      "planner", name))
     out = replace(default, perception=perception, local_planner=planner)
     if name in BEYOND_AGENTS:
-        out = replace(out, global_policy=GlobalPolicyWeightsConfig(_shipped_or(c.global_policy.weights, "policy", name)),
+        policy = GlobalPolicyWeightsConfig(_shipped_or(c.global_policy.weights, "policy", name))
+        out = replace(out, global_policy=policy,
                       decision_interval=c.decision_interval, target_handover=c.target_handover,
                       deterministic=c.deterministic,
                       polar_planning=c.polar_planning if name == "beyond-polar" else default.polar_planning)
@@ -379,7 +380,8 @@ def build_beyond_agent(env: EnvConfig, beyond=None, perception: str = "gt", loca
     from beyond.agents.beyond_agent import BeyondAgent, BeyondAgentConfig
 
     return BeyondAgent(policy, sensor=env.sensor, task=env.task, beyond=beyond or BeyondAgentConfig(), seed=seed,
-                       policy_config=policy_config, **modular_parts(perception, local_planner, perception_weights, planner_weights))
+                       policy_config=policy_config,
+                       **modular_parts(perception, local_planner, perception_weights, planner_weights))
 
 
 def modular_parts(perception: str, local_planner: str, perception_weights: str = SHIPPED,
@@ -435,7 +437,8 @@ def build_agent(spec: str, seed: int = 0, env: EnvConfig = EnvConfig(), config: 
 
         decoding = BEYOND_AGENTS[name]
         weights = c.global_policy.weights
-        policy = cached_global_policy(decoding, weights if weights in (SHIPPED, PRIOR) else str(Path(weights).resolve()))
+        key = weights if weights in (SHIPPED, PRIOR) else str(Path(weights).resolve())
+        policy = cached_global_policy(decoding, key)
         beyond = BeyondAgentConfig(decoding=decoding, target_handover=c.target_handover,
                                    decision_interval=c.decision_interval, polar_planning=c.polar_planning,
                                    deterministic=c.deterministic)

@@ -146,7 +146,8 @@ def _comparable_agent(record) -> dict | None:
     for key in ("perception", "local_planner", "global_policy", "ddppo"):
         if isinstance(config.get(key), dict) and config[key].get("weights") not in ("shipped", "prior"):
             config[key] = {**config[key], "weights": "<file>"}
-    weights = {part: (w.get("sha256") if isinstance(w, dict) else w) for part, w in (record.get("weights") or {}).items()}
+    weights = {part: (w.get("sha256") if isinstance(w, dict) else w)
+               for part, w in (record.get("weights") or {}).items()}
     return {"name": record.get("name"), "config": config, "weights_sha256": weights}
 
 
@@ -635,6 +636,6 @@ def dataset_from_header(header: dict, dataset_path: str | None = None) -> tuple[
     return dataset, n
 
 
-__all__ = ["EpisodeRunner", "EvalResult", "check_header", "dataset_from_header", "dataset_identity",
-           "agent_config_from_header", "env_config_from_header", "episode_seed", "eval_dataset", "evaluate", "make_header", "parse_shard",
-           "read_results", "replay_episode", "shard_indices"]
+__all__ = ["EpisodeRunner", "EvalResult", "agent_config_from_header", "check_header", "dataset_from_header",
+           "dataset_identity", "env_config_from_header", "episode_seed", "eval_dataset", "evaluate", "make_header",
+           "parse_shard", "read_results", "replay_episode", "shard_indices"]

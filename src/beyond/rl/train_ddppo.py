@@ -10,7 +10,7 @@ Its STOP ends the episode, as in the challenge. Frames are rendered at the netwo
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 
 import torch
 
@@ -18,7 +18,8 @@ from beyond.policies.objectnav_net import ObjectNavNet
 from beyond.policies.planner_net import PlannerNetConfig
 from beyond.policies.planner_weights import save_planner
 from beyond.rl.ppo import PPOConfig
-from beyond.rl.trainer import TrainTask, check_run_config, mean_episode_metrics, rank_share, train
+from beyond.rl.trainer import (TrainTask, check_run_config, env_config_for, mean_episode_metrics,
+                               objectnav_datasets_for, rank_share, run_config_dict, train)
 
 
 @dataclass(frozen=True)
@@ -52,12 +53,6 @@ class DDPPOTrainConfig:
                              "teacher; the local planner's train-planner has one)")
 
 
-def to_dict(config: DDPPOTrainConfig) -> dict:
-    d = asdict(config)
-    d["net"] = config.net.to_dict()
-    return d
-
-
 def obs_spec(config: DDPPOTrainConfig) -> dict:
     h, w = config.height, config.width
     return {"rgb": ((h, w, 3), torch.uint8), "depth": ((h, w, 1), torch.float32), "objectgoal": ((), torch.long),
@@ -70,19 +65,6 @@ def policy_obs(env_obs: dict, prev_action: torch.Tensor) -> dict:
             "objectgoal": torch.from_numpy(env_obs["objectgoal"]).reshape(-1),
             "gps": torch.from_numpy(env_obs["gps"]), "compass": torch.from_numpy(env_obs["compass"]).reshape(-1),
             "prev_action": prev_action}
-
-
-def env_config_for(config: DDPPOTrainConfig):
-    from beyond.sim.config import EnvConfig, SensorConfig
-
-    return EnvConfig(sensor=SensorConfig(width=config.width, height=config.height))
-
-
-def datasets_for(config: DDPPOTrainConfig):
-    from beyond.sim.episodes import train_and_val_datasets
-
-    return train_and_val_datasets(config.train_scenes, config.episodes_per_scene, config.val_first_scene,
-                                  config.val_scenes, config.val_episodes, config.seed)
 
 
 @torch.no_grad()
@@ -99,10 +81,10 @@ def evaluate_objectnav_net(model: ObjectNavNet, dataset, env_config, episodes: i
 def ddppo_task(config: DDPPOTrainConfig, datasets=None) -> TrainTask:
     from beyond.sim.vector import BatchedObjectNavEnv
 
-    train_ds, val = datasets if datasets is not None else datasets_for(config)
+    train_ds, val = datasets if datasets is not None else objectnav_datasets_for(config)
     env_cfg = env_config_for(config)
     return TrainTask(
-        name="ddppo", config_dict=to_dict(config), make_model=lambda: ObjectNavNet(config.net),
+        name="ddppo", config_dict=run_config_dict(config), make_model=lambda: ObjectNavNet(config.net),
         make_envs=lambda rank, world: BatchedObjectNavEnv(config.num_envs, env_cfg,
                                                           dataset=rank_share(train_ds, rank, world), shuffle=True,
                                                           autoreset="same_step"),

@@ -11,7 +11,7 @@ The loop itself is ``beyond.rl.trainer``'s; this module holds what is the planne
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
@@ -19,7 +19,7 @@ import torch
 from beyond.policies.planner_net import PlannerNet, PlannerNetConfig
 from beyond.policies.planner_weights import save_planner
 from beyond.rl.ppo import PPOConfig
-from beyond.rl.trainer import TrainTask, check_run_config, rank_share, train
+from beyond.rl.trainer import TrainTask, check_run_config, env_config_for, rank_share, run_config_dict, train
 from beyond.sim.pointnav_dataset import LOCAL, STANDARD
 
 REGIMES = {"local": LOCAL, "standard": STANDARD}  # geodesic start-to-goal ranges (metres)
@@ -76,12 +76,6 @@ class PlannerTrainConfig:
         from beyond.sim.pointnav import PointNavConfig
 
         return PointNavConfig(waypoint_lookahead=self.waypoint_lookahead, waypoint_fraction=self.waypoint_fraction)
-
-
-def to_dict(config: PlannerTrainConfig) -> dict:
-    d = asdict(config)
-    d["net"] = config.net.to_dict()
-    return d
 
 
 # ---- observations -------------------------------------------------------------------------------
@@ -166,12 +160,6 @@ def train_datasets(config: PlannerTrainConfig):
             concat_pointnav_datasets([local[1], standard[1]], interleave=True))
 
 
-def env_config_for(config: PlannerTrainConfig):
-    from beyond.sim.config import EnvConfig, SensorConfig
-
-    return EnvConfig(sensor=SensorConfig(width=config.width, height=config.height))
-
-
 def oracle_actions(envs) -> torch.Tensor:
     """The greedy oracle's action in every sub-environment (ground truth: DAgger labels only)."""
     from beyond.sim.oracle_rollout import oracle_for
@@ -207,7 +195,7 @@ def planner_task(config: PlannerTrainConfig, datasets=None) -> TrainTask:
     env_cfg = env_config_for(config)
     pointnav = config.pointnav()
     return TrainTask(
-        name="planner", config_dict=to_dict(config), make_model=lambda: initial_planner(config),
+        name="planner", config_dict=run_config_dict(config), make_model=lambda: initial_planner(config),
         make_envs=lambda rank, world: BatchedPointNavEnv(config.num_envs, env_cfg,
                                                          dataset=rank_share(train, rank, world), shuffle=True,
                                                          autoreset="same_step", pointnav=pointnav),

@@ -12,14 +12,15 @@ success, then SPL, on val scenes 0-9 (SPEC.md 6.9).
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 
 import torch
 
 from beyond.policies.global_policy import INPUT_CHANNELS, GlobalPolicyConfig, GlobalPolicyNet
 from beyond.policies.global_policy_weights import save_global_policy
 from beyond.rl.ppo import PPOConfig
-from beyond.rl.trainer import TrainTask, check_run_config, mean_episode_metrics, rank_share, train
+from beyond.rl.trainer import (TrainTask, check_run_config, env_config_for, mean_episode_metrics,
+                               objectnav_datasets_for, rank_share, run_config_dict, train)
 
 
 @dataclass(frozen=True)
@@ -65,12 +66,6 @@ class PolicyTrainConfig:
         check_run_config(self)
 
 
-def to_dict(config: PolicyTrainConfig) -> dict:
-    d = asdict(config)
-    d["net"] = config.net.to_dict()
-    return d
-
-
 def obs_spec(config: PolicyTrainConfig) -> dict:
     k = config.net.input_side
     return {"map": ((INPUT_CHANNELS, k, k), torch.uint8), "objectgoal": ((), torch.long),
@@ -83,25 +78,12 @@ def policy_obs(env_obs: dict, prev_action=None) -> dict:
             "compass": torch.from_numpy(env_obs["compass"]).reshape(-1)}
 
 
-def env_config_for(config: PolicyTrainConfig):
-    from beyond.sim.config import EnvConfig, SensorConfig
-
-    return EnvConfig(sensor=SensorConfig(width=config.width, height=config.height))
-
-
 def beyond_config_for(config: PolicyTrainConfig, decision_interval: int | None = None):
     from beyond.agents.beyond_agent import BeyondAgentConfig
 
     return BeyondAgentConfig(decoding=config.decoding, target_handover=config.target_handover,
                              decision_interval=decision_interval or config.decision_interval,
                              polar_planning=config.polar_planning)
-
-
-def datasets_for(config: PolicyTrainConfig):
-    from beyond.sim.episodes import train_and_val_datasets
-
-    return train_and_val_datasets(config.train_scenes, config.episodes_per_scene, config.val_first_scene,
-                                  config.val_scenes, config.val_episodes, config.seed)
 
 
 def make_env(config: PolicyTrainConfig, dataset, shuffle: bool = True):
@@ -137,7 +119,7 @@ def evaluate_policy(model: GlobalPolicyNet, dataset, config: PolicyTrainConfig, 
 def policy_task(config: PolicyTrainConfig, datasets=None) -> TrainTask:
     from beyond.sim.vector import BatchedEnv
 
-    train_ds, val = datasets if datasets is not None else datasets_for(config)
+    train_ds, val = datasets if datasets is not None else objectnav_datasets_for(config)
 
     def make_envs(rank: int, world: int):
         mine = rank_share(train_ds, rank, world)
@@ -145,7 +127,8 @@ def policy_task(config: PolicyTrainConfig, datasets=None) -> TrainTask:
         return BatchedEnv([lambda s=s: make_env(config, s) for s in shards], autoreset="same_step")
 
     return TrainTask(
-        name=f"policy-{config.decoding}", config_dict=to_dict(config), make_model=lambda: GlobalPolicyNet(config.net),
+        name=f"policy-{config.decoding}", config_dict=run_config_dict(config),
+        make_model=lambda: GlobalPolicyNet(config.net),
         make_envs=make_envs, policy_obs=policy_obs, obs_spec=obs_spec(config), hidden_size=config.net.hidden_size,
         evaluate=lambda model: evaluate_policy(model, val, config, config.val_episodes),
         save_weights=save_global_policy, action_shape=(2,), action_dtype=torch.float32,

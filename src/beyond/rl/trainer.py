@@ -74,6 +74,31 @@ class TrainTask:
     evaluate_initial: bool = False
 
 
+def run_config_dict(config) -> dict:
+    """A run config as the plain dict its checkpoints compare (the network config by its ``to_dict``)."""
+    from dataclasses import asdict
+
+    d = asdict(config)
+    d["net"] = config.net.to_dict()
+    return d
+
+
+def env_config_for(config):
+    """The simulator config of a run: the default sensors at the run's frame size."""
+    from beyond.sim.config import EnvConfig, SensorConfig
+
+    return EnvConfig(sensor=SensorConfig(width=config.width, height=config.height))
+
+
+def objectnav_datasets_for(config):
+    """(train, val) ObjectNav episodes of a run with ObjectNav episodes (the global policy, the
+    DD-PPO baseline), from its episode fields."""
+    from beyond.sim.episodes import train_and_val_datasets
+
+    return train_and_val_datasets(config.train_scenes, config.episodes_per_scene, config.val_first_scene,
+                                  config.val_scenes, config.val_episodes, config.seed)
+
+
 def rank_share(dataset, rank: int, world_size: int):
     """Rank ``rank``'s own part of a train dataset: whole scenes when there are at least
     ``world_size`` of them (``shard``), so no two ranks train on the same homes."""
