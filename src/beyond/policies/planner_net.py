@@ -153,14 +153,6 @@ class PlannerNet(nn.Module):
         return self.actor(out), self.critic(out).squeeze(1), h1[0]
 
     @torch.no_grad()
-    def act(self, obs: dict, hidden: torch.Tensor, masks: torch.Tensor, deterministic: bool = False):
-        """(action [B] long, log-probability [B], value [B], new hidden [B, H])."""
-        logits, value, h = self(obs, hidden, masks)
-        dist = torch.distributions.Categorical(logits=logits)
-        action = logits.argmax(dim=1) if deterministic else dist.sample()
-        return action, dist.log_prob(action), value, h
-
-    @torch.no_grad()
     def sample(self, obs: dict, hidden: torch.Tensor, masks: torch.Tensor, generator: torch.Generator | None = None):
         """For rollouts: an action drawn from ``generator`` (reproducible), its log-probability,
         the value and the new hidden state."""

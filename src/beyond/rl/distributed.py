@@ -110,7 +110,3 @@ def all_sum(values: list[float], rank: Rank, device: torch.device) -> list[float
         dist.all_reduce(t)
     return t.tolist()
 
-
-def barrier(rank: Rank) -> None:
-    if rank.distributed:
-        dist.barrier()

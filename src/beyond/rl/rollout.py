@@ -19,11 +19,11 @@ A rollout's life::
     storage.reset(first_obs)                          # once
     for update in ...:
         while storage.step < T (and not pre-empted):
-            action, logprob, value, next_hidden = policy.act(*storage.last_inputs())
+            action, logprob, value, next_hidden = policy.sample(*storage.last_inputs(), generator)
             next_obs, reward, done = envs.step(action)    # auto-reset: next_obs of a done env
             storage.insert(action, logprob, value, reward, done, next_obs, next_hidden)
         with torch.no_grad():
-            last_value = policy.value(*storage.last_inputs())   # V(o_n), the observed o_n
+            _, last_value, _ = policy(*storage.last_inputs())   # V(o_n), the observed o_n
         storage.compute_returns(last_value, config)
         ppo_update(...)                               # iterates storage.minibatches(...)
         storage.after_update()
