@@ -146,3 +146,94 @@ def test_every_rank_trains_on_its_own_scenes():
     r0, r1 = scenes(0, 2), scenes(1, 2)
     assert not set().union(*r0) & set().union(*r1)  # two ranks: disjoint homes
     assert set().union(*r0, *r1) == set().union(*alone)
+
+
+# ---- a 2-rank run whose validation outlasts the collectives' timeout -------------------------------
+class FakeNet(torch.nn.Module):
+    def __init__(self):
+        super().__init__()
+        self.pi, self.v = torch.nn.Linear(1, 2), torch.nn.Linear(1, 1)
+
+    def forward(self, obs, hidden, masks):
+        x = obs["x"].float().view(-1, 1)
+        return self.pi(x), self.v(x).squeeze(1), hidden
+
+    def sample(self, obs, hidden, masks, generator=None):
+        logits, v, h = self(obs, hidden, masks)
+        a = torch.multinomial(torch.softmax(logits, 1), 1, generator=generator)[:, 0]
+        return a, torch.log_softmax(logits, 1).gather(1, a[:, None])[:, 0], v, h
+
+    def evaluate_actions(self, obs, hidden, masks, actions):
+        x = obs["x"].float().view(-1, 1)
+        d = torch.distributions.Categorical(logits=self.pi(x))
+        return d.log_prob(actions.long()), d.entropy(), self.v(x).squeeze(1)
+
+
+class FakeEnvs:
+    num_envs = 2
+
+    def reset(self, seed=None):
+        return {"x": np.zeros(2, dtype=np.int64)}, {}
+
+    def step(self, actions):
+        info = {"_episode": np.zeros(2, dtype=bool), "episode": {k: np.zeros(2) for k in ("success", "spl", "r")}}
+        return {"x": np.ones(2, dtype=np.int64)}, np.zeros(2), np.zeros(2, dtype=bool), np.zeros(2, dtype=bool), info
+
+    def get_state(self):
+        return {}
+
+    def set_state(self, state):
+        return self.reset()[0]
+
+    def close(self):
+        pass
+
+
+def _slow_validation_worker(rank: int, ports: tuple, out: str, results):
+    import os
+    import time
+
+    from beyond.rl.ppo import PPOConfig
+    from beyond.rl.trainer import TrainTask, train
+
+    os.environ.update(RANK=str(rank), LOCAL_RANK=str(rank), WORLD_SIZE="2", MASTER_ADDR="127.0.0.1",
+                      MASTER_PORT=str(ports[0]), BEYOND_DIST_TIMEOUT_S="2")
+    os.environ.pop("TORCHELASTIC_USE_AGENT_STORE", None)
+
+    def slow_validation(model):
+        time.sleep(3.5)  # longer than the 2 s timeout of every collective
+        return {"success": 0.0, "spl": 0.0, "softspl": 0.0}
+
+    task = TrainTask(name="fake", config_dict={}, make_model=FakeNet, make_envs=lambda r, w: FakeEnvs(),
+                     policy_obs=lambda o, prev: {"x": torch.as_tensor(o["x"])}, obs_spec={"x": ((), torch.long)},
+                     hidden_size=1, evaluate=slow_validation, save_weights=lambda m, p, c: None)
+    config = SimpleNamespace(total_frames=16, num_envs=2, rollout_steps=2, sync_frac=1.0, bc_frames=0, bc_lr=1e-3,
+                             ppo=PPOConfig(minibatches=1), eval_every=1, checkpoint_every=100, seed=0)
+    try:
+        results[rank] = train(task, config, out, progress=False)["frames"]
+    except Exception as e:  # noqa: BLE001 - reported by the test
+        results[rank] = f"{type(e).__name__}: {e}"
+
+
+def test_a_validation_longer_than_the_collective_timeout_does_not_end_a_two_rank_run(tmp_path):
+    import socket
+
+    import torch.multiprocessing as mp
+
+    with socket.socket() as a, socket.socket() as b:
+        a.bind(("127.0.0.1", 0))
+        base = a.getsockname()[1]
+        try:
+            b.bind(("127.0.0.1", base + 1))  # the straggler counter's store listens at MASTER_PORT + 1
+        except OSError:
+            pytest.skip("no two consecutive free ports")
+    ctx = mp.get_context("spawn")
+    results = ctx.Manager().dict()
+    procs = [ctx.Process(target=_slow_validation_worker, args=(r, (base, base + 1), str(tmp_path), results))
+             for r in range(2)]
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join(timeout=120)
+    # both ranks finished the run (pre-empted updates may collect a little more), two 3.5 s validations later
+    assert isinstance(results[0], int) and results[0] == results[1] >= 16, dict(results)

@@ -4,14 +4,17 @@ averaged by DistributedDataParallel, and straggler pre-emption through a shared 
 A trainer launched by ``torchrun`` (``torch.distributed.run``) finds RANK, WORLD_SIZE,
 LOCAL_RANK, MASTER_ADDR and MASTER_PORT in its environment; without them it is the only rank and
 no process group is made. gloo serves the CPU, NCCL CUDA devices. Every blocking call has a
-timeout, so a rank that never joins or that dies mid-training ends the others with an error
-instead of a hang.
+timeout (``BEYOND_DIST_TIMEOUT_S``, default 120 s), so a rank that never joins or that dies
+mid-training ends the others with an error instead of a hang. Work that only rank 0 does and that
+may outlast the timeout (validation) is waited for through the store, polled, never in a
+collective (``StragglerCounter.wait_for``).
 """
 
 from __future__ import annotations
 
 import datetime
 import os
+import time
 from dataclasses import dataclass
 
 import torch
@@ -37,8 +40,21 @@ def launched_by_torchrun() -> bool:
     return all(k in os.environ for k in ("RANK", "WORLD_SIZE", "MASTER_ADDR", "MASTER_PORT"))
 
 
-def init_distributed(device: torch.device, timeout_s: float = 120.0) -> Rank:
+def collective_timeout_s() -> float:
+    """Seconds a collective or a store call may wait: ``BEYOND_DIST_TIMEOUT_S``, default 120."""
+    raw = os.environ.get("BEYOND_DIST_TIMEOUT_S", "120")
+    try:
+        value = float(raw)
+    except ValueError:
+        value = float("nan")
+    if not value > 0:
+        raise ValueError(f"BEYOND_DIST_TIMEOUT_S must be a number of seconds > 0, got {raw!r}")
+    return value
+
+
+def init_distributed(device: torch.device, timeout_s: float | None = None) -> Rank:
     """Joins the process group torchrun set up (gloo on CPU, NCCL on CUDA), or returns rank 0 of 1."""
+    timeout_s = collective_timeout_s() if timeout_s is None else timeout_s
     if not launched_by_torchrun():
         return Rank()
     rank, world = int(os.environ["RANK"]), int(os.environ["WORLD_SIZE"])
@@ -82,7 +98,8 @@ class StragglerCounter:
     ``preemption_threshold`` ranks are done (and it has its minimum of steps). One key per update, so
     no rank ever reads a counter another has reset."""
 
-    def __init__(self, rank: Rank, timeout_s: float = 120.0):
+    def __init__(self, rank: Rank, timeout_s: float | None = None):
+        timeout_s = collective_timeout_s() if timeout_s is None else timeout_s
         self.rank = rank
         self.store = None
         if rank.distributed:
@@ -101,6 +118,17 @@ class StragglerCounter:
 
     def count(self, update: int) -> int:
         return 0 if self.store is None else int(self.store.add(f"rollouts_done_{update}", 0))
+
+    def signal(self, name: str) -> None:
+        """Marks ``name`` done (rank 0, after work the others wait for)."""
+        if self.store is not None:
+            self.store.add(name, 1)
+
+    def wait_for(self, name: str, poll_s: float = 0.2) -> None:
+        """Returns once ``signal(name)`` has been called, however long that takes: each poll is a
+        store call that answers at once, so no timeout runs while rank 0 validates."""
+        while self.store is not None and int(self.store.add(name, 0)) == 0:
+            time.sleep(poll_s)
 
 
 def all_sum(values: list[float], rank: Rank, device: torch.device) -> list[float]:

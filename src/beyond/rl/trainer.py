@@ -351,12 +351,18 @@ def train(task: TrainTask, config, out: str | Path, device: str = "cpu", progres
             metrics_file = open(out / "metrics.jsonl", "a")
             bar = tqdm(total=num_updates, initial=start, desc=f"train-{task.name}", unit="update",
                        disable=not progress)
+        best_at_start = dict(best)  # the same on every rank (the checkpoint's)
         if rank.is_main and task.evaluate_initial and start == 0 and not best:
             ev = task.evaluate(model)
             best = keep_if_best(task, model, out, ev, best, 0, 0)
             metrics_file.write(json.dumps({"update": 0, "frames": 0, "sim_steps": 0,
                                           **{f"val/{k}": v for k, v in ev.items()}}) + "\n")
             metrics_file.flush()
+        if rank.distributed and task.evaluate_initial and start == 0 and not best_at_start:
+            if rank.is_main:
+                counter.signal("validated_0")
+            else:
+                counter.wait_for("validated_0")
         done_here, update = 0, start
         # Until total_frames are collected: a pre-empted update collects fewer than per_update, so
         # the count, not the nominal number of updates, ends the run (and schedules BC and the lr).
@@ -395,10 +401,18 @@ def train(task: TrainTask, config, out: str | Path, device: str = "cpu", progres
                 record |= {"train/success": success / episodes, "train/spl": spl / episodes,
                            "train/reward": reward / episodes, "train/episodes": episodes}
             last = frames >= config.total_frames
-            if rank.is_main and ((update + 1) % config.eval_every == 0 or last):
+            validating = (update + 1) % config.eval_every == 0 or last
+            if rank.is_main and validating:
                 ev = task.evaluate(model)
                 record |= {f"val/{k}": v for k, v in ev.items()}
                 best = keep_if_best(task, model, out, ev, best, update + 1, frames)
+            if rank.distributed and validating:
+                # The other ranks wait through the store: a validation may take longer than the
+                # collectives' timeout, and waiting in the next all-reduce would end the run.
+                if rank.is_main:
+                    counter.signal(f"validated_{update + 1}")
+                else:
+                    counter.wait_for(f"validated_{update + 1}")
             if rank.is_main:
                 for k, v in record.items():
                     if k not in ("update", "frames"):
