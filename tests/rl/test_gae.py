@@ -83,3 +83,42 @@ def test_a_truncated_episode_bootstraps_from_its_final_value_and_a_terminated_on
     out = bootstrap_truncations(torch.ones(2), torch.tensor([True, False]), torch.tensor([True, False]),
                                 torch.tensor([float("nan"), float("nan")]), gamma)
     assert torch.equal(out, torch.ones(2))
+
+
+def test_steps_of_different_durations_are_discounted_by_gamma_to_their_length():
+    # one env, two decisions: the first spans 3 simulator steps, the second 1
+    gamma, lam = 0.9, 0.8
+    rewards, values = torch.tensor([[1.0], [2.0]]), torch.tensor([[0.5], [0.25]])
+    dones, last = torch.zeros(2, 1), torch.tensor([4.0])
+    per_step = torch.tensor([[gamma ** 3], [gamma]])
+    adv, ret = compute_gae(rewards, values, dones, last, per_step, lam)
+    d1 = 2.0 + gamma * 4.0 - 0.25
+    d0 = 1.0 + gamma ** 3 * 0.25 - 0.5
+    assert adv[1, 0] == pytest.approx(d1) and adv[0, 0] == pytest.approx(d0 + gamma ** 3 * lam * d1)
+    # a scalar gamma is the same as a tensor of it
+    a1, _ = compute_gae(rewards, values, dones, last, gamma, lam)
+    a2, _ = compute_gae(rewards, values, dones, last, torch.full((2, 1), gamma), lam)
+    assert torch.allclose(a1, a2)
+    with pytest.raises(ValueError, match="per-step gamma"):
+        compute_gae(rewards, values, dones, last, torch.ones(3, 1), lam)
+
+
+def test_the_storage_discounts_each_step_by_its_duration():
+    from beyond.rl.ppo import PPOConfig
+    from beyond.rl.rollout import RolloutStorage
+
+    s = RolloutStorage(2, 1, {"x": ((), torch.long)}, (0,))
+    s.reset({"x": torch.tensor([0])})
+    s.insert(torch.tensor([0]), torch.zeros(1), torch.tensor([0.5]), torch.tensor([1.0]), torch.zeros(1),
+             {"x": torch.tensor([1])}, durations=torch.tensor([3.0]))
+    s.insert(torch.tensor([0]), torch.zeros(1), torch.tensor([0.25]), torch.tensor([2.0]), torch.zeros(1),
+             {"x": torch.tensor([2])})
+    config = PPOConfig(gamma=0.9, gae_lambda=0.8)
+    s.compute_returns(torch.tensor([4.0]), config)
+    expected, _ = compute_gae(s.rewards, s.values, torch.zeros(2, 1), torch.tensor([4.0]),
+                              torch.tensor([[0.9 ** 3], [0.9]]), 0.8)
+    assert torch.allclose(s.advantages, expected)
+    s.after_update()
+    with pytest.raises(ValueError, match="durations must be >= 1"):
+        s.insert(torch.tensor([0]), torch.zeros(1), torch.zeros(1), torch.zeros(1), torch.zeros(1),
+                 {"x": torch.tensor([0])}, durations=torch.tensor([0.0]))

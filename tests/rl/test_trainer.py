@@ -31,7 +31,7 @@ class TwoEnvs:
         self.with_final = with_final
 
     def step(self, actions):
-        info = {"_episode": np.array([True, True]),
+        info = {"_episode": np.array([True, True]), "sim_steps": np.array([3, 1]),  # env 0's step spans 3
                 "episode": {k: np.zeros(2) for k in ("success", "spl", "r")}}
         if self.with_final:
             info["final_obs"] = np.array([{"x": np.int64(3)}, {"x": np.int64(5)}], dtype=object)
@@ -53,7 +53,8 @@ def rollout(envs):
 
 def test_a_truncation_is_bootstrapped_from_the_final_observation_a_termination_is_not():
     storage = rollout(TwoEnvs())
-    assert storage.rewards[0].tolist() == pytest.approx([1 + 0.9 * 30.0, 1.0])
+    assert storage.rewards[0].tolist() == pytest.approx([1 + 0.9 ** 3 * 30.0, 1.0])  # discounted over its 3 steps
+    assert storage.durations[0].tolist() == [3.0, 1.0]
     assert storage.masks[1].tolist() == [0.0, 0.0]  # both next observations start an episode
     with pytest.raises(ValueError, match="final observation is missing"):
         rollout(TwoEnvs(with_final=False))

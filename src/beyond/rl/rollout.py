@@ -9,6 +9,8 @@ Slots, for a rollout of at most T steps (``num_steps``) in N envs (``num_envs``)
   (``masks[t+1] = 1 - dones[t]``);
 - ``actions`` [T, N, *action_shape], ``logprobs``, ``values``, ``rewards`` [T, N]: what the
   policy did at step t from (obs[t], hidden[t], masks[t]), and the reward it got;
+- ``durations`` [T, N]: how many time units step t lasted (1, or the simulator steps a global
+  decision spanned): ``compute_returns`` discounts it by gamma ** duration;
 - ``advantages``, ``returns`` [T, N]: filled by ``compute_returns``.
 
 Slot t+1 of obs / hidden / masks is written by the ``insert`` of step t; slot 0 by ``reset``
@@ -101,6 +103,7 @@ class RolloutStorage:
         self.masks = zeros(T + 1, N)  # 0 at slot 0: every env starts an episode
         self.actions = zeros(T, N, *self.action_shape, dtype=action_dtype)
         self.logprobs, self.values, self.rewards = zeros(T, N), zeros(T, N), zeros(T, N)
+        self.durations = torch.ones(T, N, device=self.device)
         self.advantages, self.returns = zeros(T, N), zeros(T, N)
         self.step = 0  # steps inserted in this rollout; slot `step` holds the next policy input
         self._returns_ready = False
@@ -139,12 +142,13 @@ class RolloutStorage:
             _write(self.masks[slot], masks, "masks")
 
     def insert(self, actions, logprobs, values, rewards, dones, next_obs: Mapping[str, torch.Tensor],
-               next_hidden: torch.Tensor | None = None) -> None:
+               next_hidden: torch.Tensor | None = None, durations=None) -> None:
         """Record step t = ``self.step``: the policy's ``actions`` [N, *action_shape],
         ``logprobs`` [N] and ``values`` [N] computed from slot t; the env's ``rewards`` [N] and
         ``dones`` [N] (the episode ended with this action); ``next_obs`` the observation after it
         (a done env's first observation of its next episode) and ``next_hidden`` the policy's new
-        recurrent state, both into slot t+1."""
+        recurrent state, both into slot t+1; ``durations`` [N] the step's length in time units
+        (default 1)."""
         t = self.step
         if t >= self.num_steps:
             raise RuntimeError(f"rollout full: {self.num_steps} steps already inserted; call after_update()")
@@ -152,6 +156,13 @@ class RolloutStorage:
         _write(self.logprobs[t], logprobs, "logprobs")
         _write(self.values[t], values, "values")
         _write(self.rewards[t], rewards, "rewards")
+        if durations is None:
+            self.durations[t].fill_(1.0)
+        else:
+            d = torch.as_tensor(durations, dtype=torch.float32)
+            if not bool((d >= 1).all()):
+                raise ValueError(f"durations must be >= 1, got {d.tolist()}")
+            _write(self.durations[t], d, "durations")
         dones = torch.as_tensor(dones)
         if dones.shape != (self.num_envs,):
             raise ValueError(f"dones must have shape ({self.num_envs},), got {tuple(dones.shape)}")
@@ -167,12 +178,13 @@ class RolloutStorage:
 
     def compute_returns(self, last_value: torch.Tensor, config: PPOConfig) -> None:
         """GAE over the collected steps; ``last_value`` [N] = V(obs[steps_collected]), see
-        ``beyond.rl.gae``. Uses ``config.gamma`` and ``config.gae_lambda``."""
+        ``beyond.rl.gae``. Uses ``config.gae_lambda`` and ``config.gamma`` ** the steps' durations."""
         n = self.step
         if n == 0:
             raise RuntimeError("compute_returns() on an empty rollout: insert at least one step")
+        gamma = config.gamma ** self.durations[:n]
         adv, ret = compute_gae(self.rewards[:n], self.values[:n], 1.0 - self.masks[1:n + 1],
-                               torch.as_tensor(last_value, device=self.device), config.gamma, config.gae_lambda)
+                               torch.as_tensor(last_value, device=self.device), gamma, config.gae_lambda)
         self.advantages[:n], self.returns[:n] = adv, ret
         self._returns_ready = True
 

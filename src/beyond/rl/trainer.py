@@ -173,12 +173,17 @@ def collect_rollout(task: TrainTask, envs, policy, storage: RolloutStorage, coun
         # the previous action input of discrete policies (0 at an episode's start, else id + 1)
         prev = torch.where(dones, torch.zeros_like(executed), executed + 1) if executed.ndim == 1 else None
         rewards = torch.from_numpy(rewards).float()
+        # a global decision lasts the simulator steps it spanned: discounted by gamma ** that many
+        durations = torch.ones(envs.num_envs)
+        if "sim_steps" in info:
+            durations = torch.from_numpy(np.maximum(np.asarray(info["sim_steps"], dtype=np.float32), 1.0))
         cut = truncs & ~terms
         if cut.any():  # the time limit, not the task, ended these: bootstrap from their final observation
             rewards = bootstrap_truncations(rewards, torch.from_numpy(terms), torch.from_numpy(truncs),
                                             _final_values(task, policy, info, cut, executed, next_hidden),
-                                            config.ppo.gamma)
-        storage.insert(action, logprob, value, rewards, dones, task.policy_obs(env_obs, prev), next_hidden)
+                                            config.ppo.gamma ** durations)
+        storage.insert(action, logprob, value, rewards, dones, task.policy_obs(env_obs, prev), next_hidden,
+                       durations)
         stats.steps += envs.num_envs
         stats.sim_steps += int(info["sim_steps"].sum()) if "sim_steps" in info else envs.num_envs
         ended = info["_episode"]
