@@ -155,6 +155,45 @@ def set_lr(optimizer: torch.optim.Optimizer, lr: float) -> None:
             group["lr"] = float(lr)
 
 
+def minibatch_epochs(evaluate: Evaluate, parameters: Iterable[torch.nn.Parameter], optimizer: torch.optim.Optimizer,
+                     storage: RolloutStorage, loss_fn, *, epochs: int, minibatches: int, lr: float,
+                     max_grad_norm: float, what: str, generator: torch.Generator | None = None,
+                     update_index: int = 0) -> dict[str, float]:
+    """The loop every update shares (PPO's, behaviour cloning's): ``epochs`` passes over
+    ``storage.minibatches``, each ``loss, stats = loss_fn(batch, evaluate(batch))``, backward, the
+    global grad norm clipped to ``max_grad_norm``, a finiteness check, an optimiser step at ``lr``.
+    Returns the mean stats, with grad_norm (before clipping) and lr.
+
+    A non-finite loss or gradient norm raises FloatingPointError naming ``what``, update_index,
+    the epoch and the minibatch; optimizer.step is then not called, so parameters and optimiser
+    state stay as they were. The check comes after backward so that under
+    DistributedDataParallel every rank finishes the gradient all-reduce (which spreads a NaN to
+    all of them) and they all raise together instead of some waiting forever."""
+    params = list(parameters)
+    set_lr(optimizer, lr)  # the configured (scheduled) lr, every update (SPEC.md 6.6)
+    totals: dict[str, float] = {}
+    count = 0
+    for epoch in range(epochs):
+        for mb, batch in enumerate(storage.minibatches(minibatches, generator)):
+            loss, stats = loss_fn(batch, evaluate(batch))
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            grad_norm = float(torch.nn.utils.clip_grad_norm_(params, max_grad_norm))
+            loss_value = float(loss.detach())
+            if not (math.isfinite(loss_value) and math.isfinite(grad_norm)):
+                optimizer.zero_grad(set_to_none=True)  # leave no NaN gradient behind either
+                kind = "loss" if not math.isfinite(loss_value) else "gradient norm"
+                detail = ", ".join(f"{k} {v:.4g}" for k, v in stats.items())
+                raise FloatingPointError(f"non-finite {what} {kind} at update {update_index}, epoch {epoch}, "
+                                         f"minibatch {mb}: {detail}, grad_norm {grad_norm:.4g}")
+            optimizer.step()
+            stats["grad_norm"] = grad_norm
+            for k, v in stats.items():
+                totals[k] = totals.get(k, 0.0) + v
+            count += 1
+    return {k: v / count for k, v in totals.items()} | {"lr": float(lr)}
+
+
 def ppo_update(
     evaluate: Evaluate,
     parameters: Iterable[torch.nn.Parameter],
@@ -171,44 +210,20 @@ def ppo_update(
     ``evaluate(batch)`` gets a ``RolloutStorage.minibatches`` batch and returns (new_logprob,
     entropy, new_values) under the current parameters, each shaped like batch["old_logprob"]
     ([T'*n], time-major). ``parameters``: those whose global grad norm is clipped (the model's).
-    ``generator``: the CPU generator that shuffles envs into minibatches.
-
-    Raises FloatingPointError, naming update_index, the epoch and the minibatch, when the loss
-    or the gradient norm is not finite; optimizer.step is then not called, so parameters and
-    optimiser state stay as they were. The check comes after backward so that under
-    DistributedDataParallel every rank finishes the gradient all-reduce (which spreads a NaN to
-    all of them) and they all raise together instead of some waiting forever."""
-    params = list(parameters)
-    set_lr(optimizer, lr)  # the configured (scheduled) lr, every update (SPEC.md 6.6)
-
+    ``generator``: the CPU generator that shuffles envs into minibatches. A non-finite loss or
+    gradient norm raises FloatingPointError before the optimiser steps (``minibatch_epochs``)."""
     adv = storage.advantages[:storage.steps_collected]
     # per batch (this rank's whole rollout), as habitat-lab: stable even for small minibatches
     adv_mean, adv_std = adv.mean(), adv.std(correction=0)
 
-    totals: dict[str, float] = {}
-    count = 0
-    for epoch in range(config.epochs):
-        for mb, batch in enumerate(storage.minibatches(config.minibatches, generator)):
-            new_logprob, entropy, new_values = evaluate(batch)
-            advantages = batch["advantages"]
-            if config.normalize_advantages:
-                advantages = (advantages - adv_mean) / (adv_std + ADV_EPS)
-            loss, stats = ppo_loss(new_logprob, batch["old_logprob"], advantages, new_values,
-                                   batch["old_values"], batch["returns"], entropy, config)
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            grad_norm = float(torch.nn.utils.clip_grad_norm_(params, config.max_grad_norm))
-            if not (math.isfinite(stats["loss"]) and math.isfinite(grad_norm)):
-                optimizer.zero_grad(set_to_none=True)  # leave no NaN gradient behind either
-                what = "loss" if not math.isfinite(stats["loss"]) else "gradient norm"
-                detail = ", ".join(f"{k} {v:.4g}" for k, v in stats.items())
-                raise FloatingPointError(f"non-finite PPO {what} at update {update_index}, epoch {epoch}, "
-                                         f"minibatch {mb}: {detail}, grad_norm {grad_norm:.4g}")
-            optimizer.step()
-            stats["grad_norm"] = grad_norm
-            for k, v in stats.items():
-                totals[k] = totals.get(k, 0.0) + v
-            count += 1
-    out = {k: v / count for k, v in totals.items()}
-    out["lr"] = float(lr)
-    return out
+    def loss_fn(batch, outputs):
+        new_logprob, entropy, new_values = outputs
+        advantages = batch["advantages"]
+        if config.normalize_advantages:
+            advantages = (advantages - adv_mean) / (adv_std + ADV_EPS)
+        return ppo_loss(new_logprob, batch["old_logprob"], advantages, new_values, batch["old_values"],
+                        batch["returns"], entropy, config)
+
+    return minibatch_epochs(evaluate, parameters, optimizer, storage, loss_fn, epochs=config.epochs,
+                            minibatches=config.minibatches, lr=lr, max_grad_norm=config.max_grad_norm, what="PPO",
+                            generator=generator, update_index=update_index)
