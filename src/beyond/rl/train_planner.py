@@ -19,7 +19,9 @@ import torch
 from beyond.policies.planner_net import PlannerNet, PlannerNetConfig
 from beyond.policies.planner_weights import save_planner
 from beyond.rl.ppo import PPOConfig
-from beyond.rl.trainer import TrainTask, check_run_config, env_config_for, rank_share, run_config_dict, train
+from beyond.agents.base import Agent
+from beyond.rl.trainer import (EPISODE_METRICS, TrainTask, check_run_config, env_config_for, mean_episode_metrics,
+                               rank_share, run_config_dict, train)
 from beyond.sim.pointnav_dataset import LOCAL, STANDARD
 
 REGIMES = {"local": LOCAL, "standard": STANDARD}  # geodesic start-to-goal ranges (metres)
@@ -103,33 +105,38 @@ def evaluate_planner(model: PlannerNet, dataset, env_config, episodes: int | Non
     ``dataset`` (its first ``episodes``), one episode at a time, greedy actions by default. The
     frames are the env's (``env_config.sensor``): the network area-averages them to its input;
     ``pointnav``: the task's PointNavConfig (moving goals), habitat's PointNav by default."""
-    from tqdm import tqdm
-
     from beyond.sim.pointnav import PointNavEnv
 
     env = PointNavEnv(env_config, dataset=dataset, pointnav=pointnav)
-    n = len(env.dataset.episodes) if episodes is None else min(episodes, len(env.dataset.episodes))
-    keys = ("success", "spl", "softspl", "distance_to_goal", "num_collisions", "num_steps")
-    totals = dict.fromkeys(keys, 0.0)
-    model.eval()
-    for k in tqdm(range(n), desc="eval planner", unit="ep", disable=not progress):
-        obs, info = env.reset(options={"episode_index": k})
-        hidden, mask = model.initial_hidden(1), torch.zeros(1)
-        prev = torch.zeros(1, dtype=torch.long)
-        done = False
-        while not done:
-            batch = policy_obs({key: v[None] for key, v in obs.items()}, prev)
-            logits, _, hidden = model(batch, hidden, mask)
-            if deterministic:
-                action = int(logits.argmax(1))
-            else:
-                action = int(torch.distributions.Categorical(logits=logits).sample())
-            obs, _, term, trunc, info = env.step(action)
-            prev, mask = torch.tensor([action + 1]), torch.ones(1)
-            done = term or trunc
-        for key in keys:
-            totals[key] += float(info[key])
-    return {key: v / max(n, 1) for key, v in totals.items()} | {"episodes": n}
+    keys = (*EPISODE_METRICS, "num_collisions", "num_steps")
+    return mean_episode_metrics(PointNavNetAgent(model.eval(), deterministic), env, episodes, keys, progress,
+                                desc="eval planner")
+
+
+class PointNavNetAgent(Agent):
+    """A ``PlannerNet`` acting alone on PointNav observations (its STOP ends the episode): the
+    trainer's validation and ``beyond eval-planner``. ``deterministic``: the most likely action,
+    else one drawn from a generator seeded with ``seed`` at every reset."""
+
+    def __init__(self, model: PlannerNet, deterministic: bool = True, seed: int = 0):
+        self.model, self.deterministic, self.seed = model, deterministic, int(seed)
+        self.reset()
+
+    def reset(self) -> None:
+        self.hidden, self.mask = self.model.initial_hidden(1), torch.zeros(1)
+        self.prev = torch.zeros(1, dtype=torch.long)
+        self.generator = torch.Generator().manual_seed(self.seed)
+
+    @torch.no_grad()
+    def act(self, observations: dict) -> dict:
+        batch = policy_obs({key: v[None] for key, v in observations.items()}, self.prev)
+        logits, _, self.hidden = self.model(batch, self.hidden, self.mask)
+        if self.deterministic:
+            action = int(logits.argmax(1))
+        else:
+            action = int(torch.multinomial(torch.softmax(logits, 1), 1, generator=self.generator))
+        self.prev, self.mask = torch.tensor([action + 1]), torch.ones(1)
+        return {"action": action}
 
 
 # ---- the run ------------------------------------------------------------------------------------------

@@ -123,13 +123,19 @@ def check_run_config(config) -> None:
                          f"{config.net.input_size[1]}x{config.net.input_size[0]}")
 
 
-def mean_episode_metrics(agent, env, episodes: int | None = None) -> dict:
-    """Success, SPL, SoftSPL and distance to goal of ``agent`` over the first ``episodes`` (all if
-    None) of an ObjectNav ``env``'s dataset, in order: the validation of the ObjectNav trainers."""
+EPISODE_METRICS = ("success", "spl", "softspl", "distance_to_goal")
+
+
+def mean_episode_metrics(agent, env, episodes: int | None = None, keys=EPISODE_METRICS, progress: bool = False,
+                         desc: str = "eval") -> dict:
+    """The means of the info ``keys`` (success, SPL, SoftSPL and distance to goal) of ``agent``
+    over the first ``episodes`` (all if None) of an ObjectNav or PointNav ``env``'s dataset, in
+    order: the validation of every trainer."""
+    from tqdm import tqdm
+
     n = len(env.dataset.episodes) if episodes is None else min(episodes, len(env.dataset.episodes))
-    keys = ("success", "spl", "softspl", "distance_to_goal")
     totals = dict.fromkeys(keys, 0.0)
-    for k in range(n):
+    for k in tqdm(range(n), desc=desc, unit="ep", disable=not progress):
         info = run_episode(agent, env, k)
         for key in keys:
             totals[key] += float(info[key])
