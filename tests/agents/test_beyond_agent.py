@@ -120,6 +120,7 @@ def test_handover_goes_to_the_mapped_target_and_stops_there(open_room):
     agent = build_beyond_agent(CFG, BeyondAgentConfig(target_handover=True), "gt", "greedy", policy())
     actions, info = run(agent, open_room, steps=200, start=(4.0, 4.0))
     assert info["success"] == 1.0 and actions[-1] == STOP
+    assert agent.handing_over and agent.debug_state()["gaussian"] is None  # no policy goal is drawn then
 
 
 def test_beyond_without_shipped_weights_says_how_to_train_them(monkeypatch, tmp_path):

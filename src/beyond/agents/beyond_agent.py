@@ -394,11 +394,11 @@ class BeyondAgent(ModularAgent):
         """The modular agent's state, plus what the policy decided, in map cells: ``goal_history``
         [(row, col, age in steps)] of every decision, oldest first, ``policy_goal`` (the current
         decision's goal) and ``gaussian`` {"mean": (row, col), "contour": [(row, col)]} (the last
-        decision's 1-sigma ellipse)."""
+        decision's 1-sigma ellipse; None while a mapped target has taken over)."""
         cell = lambda p: tuple(int(v) for v in self.map.episodic_to_cell(p[0], p[1]))  # noqa: E731
         history = [(*cell(h), self.steps - h[2]) for h in self.goal_history]
         gaussian = None
-        if self.gaussian is not None:
+        if self.gaussian is not None and not self.handing_over:  # a mapped target leads: no policy goal now
             gaussian = {"mean": cell(self.gaussian["mean"]), "contour": [cell(p) for p in self.gaussian["contour"]]}
         point = self.goal_selector.goal_point
         return {**super().debug_state(), "decisions": self.decisions, "handing_over": self.handing_over,
