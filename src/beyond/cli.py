@@ -378,6 +378,19 @@ DEFAULT_DDPPO_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "ddppo_
 DEFAULT_POLICY_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "policy.yaml"
 
 
+def _without_option(argv: list[str], name: str) -> list[str]:
+    """``argv`` without ``name VALUE`` / ``name=VALUE``."""
+    out, skip = [], False
+    for a in argv:
+        if skip:
+            skip = False
+        elif a == name:
+            skip = True
+        elif not a.startswith(name + "="):
+            out.append(a)
+    return out
+
+
 def _launch_ranks(args, what: str) -> int:
     """Runs this same command under torchrun (minus --nproc): one process per rank."""
     import os
@@ -388,8 +401,11 @@ def _launch_ranks(args, what: str) -> int:
         i = argv.index("--nproc")
         del argv[i:i + 2]
     argv = [a for a in argv if not a.startswith("--nproc=")]
+    argv = _without_option(argv, "--max-restarts")
+    # A rank that dies restarts every rank (torchrun's elastic agent), and the run resumes from its
+    # last checkpoint: no person needed.
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", f"--nproc-per-node={args.nproc}",
-           "-m", "beyond.cli", *argv]
+           f"--max-restarts={args.max_restarts}", "-m", "beyond.cli", *argv]
     print(f"beyond {what}: launching {args.nproc} ranks: {' '.join(cmd[1:])}", file=sys.stderr)
     return subprocess.call(cmd, env={**os.environ, "OMP_NUM_THREADS": "1"})
 
@@ -614,6 +630,9 @@ def build_parser() -> argparse.ArgumentParser:
         s.add_argument("--config", help=f"YAML config (default: configs/{config})")
         s.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config value (repeatable)")
         s.add_argument("--nproc", type=int, default=1, help="DD-PPO ranks on this machine (launches torchrun; default 1)")
+        s.add_argument("--max-restarts", type=int, default=3, dest="max_restarts",
+                       help="with --nproc > 1: times torchrun restarts the ranks after one dies; the run resumes "
+                            "from its last checkpoint (default 3)")
         s.add_argument("--device", default="cpu", help="cpu or cuda (NCCL across ranks on CUDA, gloo on CPU)")
         s.add_argument("--out", default=out, help=f"run directory (a rerun resumes it; default "
                                                   f"{out or 'runs/policy_<decoding>'})")

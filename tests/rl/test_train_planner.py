@@ -106,3 +106,4 @@ def test_mixed_regime_trains_on_both_ranges_and_validates_on_both():
     assert len(val.episodes) == 4 and max(vgeo[0::2]) <= 5.0 and [e.episode_id for e in val.episodes] == list("0123")
     with pytest.raises(ValueError, match="mixed regime"):
         replace(TINY, regime="mixed", val_episodes=1)
+

@@ -64,7 +64,8 @@ def test_the_preemption_threshold_is_meaningful_in_small_worlds():
     from beyond.rl.distributed import preemption_threshold
 
     assert preemption_threshold(2, 0.6) == 1  # ceil(1.2) = 2 would wait for the rank that is still collecting
-    assert preemption_threshold(8, 0.6) == 5 and preemption_threshold(4, 1.0) == 3 and preemption_threshold(1, 0.6) == 1
+    assert preemption_threshold(8, 0.6) == 5 and preemption_threshold(1, 0.6) == 1
+    assert preemption_threshold(4, 1.0) == 4 and preemption_threshold(2, 1.0) == 2  # 1: no pre-emption
     with pytest.raises(ValueError):
         preemption_threshold(2, 0.0)
 
@@ -236,5 +237,16 @@ def test_a_validation_longer_than_the_collective_timeout_does_not_end_a_two_rank
         p.start()
     for p in procs:
         p.join(timeout=120)
-    # both ranks finished the run (pre-empted updates may collect a little more), two 3.5 s validations later
-    assert isinstance(results[0], int) and results[0] == results[1] >= 16, dict(results)
+    assert dict(results) == {0: 16, 1: 16}  # both ranks finished the run, two 3.5 s validations later
+
+
+def test_a_resume_keeps_the_metrics_up_to_its_checkpoint(tmp_path):
+    import json
+
+    from beyond.rl.trainer import drop_metrics_after
+
+    path = tmp_path / "metrics.jsonl"
+    path.write_text("".join(json.dumps({"update": u, "frames": 8 * u}) + "\n" for u in (0, 1, 2, 3, 4)))
+    drop_metrics_after(path, 2)  # a restart from the update-2 checkpoint logs updates 3 and 4 again
+    assert [json.loads(line)["update"] for line in path.read_text().splitlines()] == [0, 1, 2]
+    drop_metrics_after(tmp_path / "missing.jsonl", 2)  # a fresh run: nothing to do

@@ -78,15 +78,16 @@ def close_distributed() -> None:
 
 def preemption_threshold(world_size: int, sync_frac: float) -> int:
     """How many ranks must have finished their rollout before a rank still collecting stops
-    (DD-PPO's pre-emption): ``ceil(sync_frac * world_size)``, but never all of them, so that in a
-    small world (2 ranks: ceil(0.6 * 2) = 2, which no rank still collecting can ever see) a rank
-    stops once the others are done. 1 rank: no pre-emption (returns 1, which a lone rank never
-    counts while it collects)."""
+    (DD-PPO's pre-emption): ``ceil(sync_frac * world_size)``, but with ``sync_frac`` < 1 never all
+    of them, so that in a small world (2 ranks: ceil(0.6 * 2) = 2, which no rank still collecting
+    can ever see) a rank stops once the others are done. ``sync_frac`` 1: every rank collects its
+    whole rollout (no pre-emption; runs repeat exactly). 1 rank: no pre-emption."""
     import math
 
     if world_size < 1 or not 0.0 < sync_frac <= 1.0:
         raise ValueError(f"need world_size >= 1 and sync_frac in (0, 1], got {world_size}, {sync_frac}")
-    return max(1, min(math.ceil(sync_frac * world_size), world_size - 1))
+    need = math.ceil(sync_frac * world_size)
+    return need if sync_frac == 1.0 else max(1, min(need, world_size - 1))
 
 
 class StragglerCounter:
@@ -110,7 +111,9 @@ class StragglerCounter:
                 store = dist.TCPStore(host, port, is_master=False, timeout=timeout)
             else:
                 store = dist.TCPStore(host, port + 1, rank.world_size, rank.is_main, timeout)
-            self.store = dist.PrefixStore("beyond_ddppo", store)
+            # torchrun's store outlives a restart of the ranks: each attempt counts in its own keys
+            attempt = os.environ.get("TORCHELASTIC_RESTART_COUNT", "0")
+            self.store = dist.PrefixStore(f"beyond_ddppo_{attempt}", store)
 
     def done(self, update: int) -> None:
         if self.store is not None:

@@ -223,6 +223,17 @@ def _final_values(task: TrainTask, policy, info: dict, cut, executed: torch.Tens
     return out
 
 
+def drop_metrics_after(path: Path, update: int) -> None:
+    """Keeps the lines of ``metrics.jsonl`` up to ``update`` (the checkpoint a run resumes from):
+    the updates after it are done again and logged again."""
+    if not path.is_file():
+        return
+    kept = [line for line in path.read_text().splitlines() if line.strip() and json.loads(line)["update"] <= update]
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text("".join(line + "\n" for line in kept))
+    tmp.replace(path)
+
+
 # ---- checkpoints ------------------------------------------------------------------------------------
 def _rng_state(generators: dict) -> dict:
     return {"torch": torch.get_rng_state(), **{k: g.get_state() for k, g in generators.items()}}
@@ -359,6 +370,7 @@ def train(task: TrainTask, config, out: str | Path, device: str = "cpu", progres
             from torch.utils.tensorboard import SummaryWriter
 
             writer = SummaryWriter(str(out / "tb"))
+            drop_metrics_after(out / "metrics.jsonl", start)  # a restart redoes the updates past its checkpoint
             metrics_file = open(out / "metrics.jsonl", "a")
             bar = tqdm(total=num_updates, initial=start, desc=f"train-{task.name}", unit="update",
                        disable=not progress)
