@@ -213,3 +213,31 @@ def test_agent_options_come_from_the_config_and_the_flags_override_them(tmp_path
                        "--set", f"agent.global_policy.weights={tmp_path / 'none.pt'}", "--quiet")
     assert code == 2 and "agent.global_policy.weights" in err and "none.pt does not exist" in err
     assert not list(tmp_path.glob("*.jsonl"))  # nothing started
+
+
+def test_compare_pairs_agents_on_shared_episodes_and_pools_datasets(tmp_path, capsys, dataset_file):
+    out = tmp_path / "runs"
+    for agent in ("oracle", "random"):
+        code, _, err = run(capsys, "eval", "--agent", agent, "--dataset", dataset_file, "--out", out, "--quiet", *SMALL)
+        assert code == 0, err
+    code, text, err = run(capsys, "compare", out / "oracle.jsonl", out / "random.jsonl", "--json")
+    assert code == 0, err
+    c = json.loads(text)
+    assert c["episodes"] == 3 and c["baseline"] == "oracle"
+    assert c["differences"]["random"]["success"]["mean"] == pytest.approx(-1.0)  # the oracle succeeds, random never
+    # one agent's files of two datasets pool into one entry; a file twice is refused
+    other = tmp_path / "other.json.gz"
+    generate_dataset(EpisodeConfig(split="val", num_scenes=1, first_scene=1, episodes_per_scene=2),
+                     progress=False).save(other)
+    for agent in ("oracle", "random"):
+        code, _, err = run(capsys, "eval", "--agent", agent, "--dataset", other, "--out", tmp_path / "r2", "--quiet",
+                           *SMALL)
+        assert code == 0, err
+    pooled = [f"{out / a}.jsonl,{tmp_path / 'r2' / a}.jsonl" for a in ("oracle", "random")]
+    code, text, err = run(capsys, "compare", *pooled, "--json")
+    assert code == 0, err
+    assert json.loads(text)["episodes"] == 5
+    code, _, err = run(capsys, "compare", f"{out / 'oracle.jsonl'},{out / 'oracle.jsonl'}", out / "random.jsonl")
+    assert code == 2 and "holds an episode twice" in err
+    code, _, err = run(capsys, "compare", f"{out / 'oracle.jsonl'},{tmp_path / 'r2' / 'random.jsonl'}")
+    assert code == 2 and "pools the results of different agents" in err

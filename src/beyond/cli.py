@@ -218,15 +218,24 @@ def cmd_compare(args) -> int:
     from beyond.eval.runner import read_results
 
     named, envs = {}, {}
-    for path in args.results:
-        header, records = read_results(path)
-        if header is None:
-            raise ValueError(f"{path} holds no results")
-        name = str(header.get("agent", Path(path).stem))
-        if name in named:
-            name = f"{name} ({path})"
+    for entry in args.results:
+        records, agents = [], []
+        for path in entry.split(","):  # one agent's files on several datasets, pooled
+            header, recs = read_results(path)
+            if header is None:
+                raise ValueError(f"{path} holds no results")
+            agents.append(str(header.get("agent", Path(path).stem)))
+            records += recs
+            envs.setdefault(entry, header.get("env"))
+            if header.get("env") != envs[entry]:
+                raise ValueError(f"{entry}: its files were evaluated with different sensor or task settings")
+        if len(set(agents)) > 1:
+            raise ValueError(f"{entry} pools the results of different agents ({', '.join(sorted(set(agents)))})")
+        if len({r["episode_key"] for r in records if "episode_key" in r}) < len(records):
+            raise ValueError(f"{entry} holds an episode twice")
+        name = agents[0] if agents[0] not in named else f"{agents[0]} ({entry})"
         named[name] = records
-        envs[name] = header.get("env")
+        envs[name] = envs.pop(entry)
     comparison = compare(named)
     if len({json.dumps(e, sort_keys=True) for e in envs.values()}) > 1:
         comparison["note"] = "the files were evaluated with different sensor or task settings"
@@ -717,7 +726,8 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("compare", help="results files side by side on their shared episodes, with paired "
                                        "differences against the first")
     s.add_argument("results", nargs="+", help="results files written by beyond eval (<agent>.jsonl); the first is "
-                                              "the baseline")
+                                              "the baseline; A.jsonl,B.jsonl pools one agent's files of several "
+                                              "datasets")
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.set_defaults(func=cmd_compare)
 
