@@ -89,13 +89,62 @@ def test_an_undefined_distance_adds_no_progress_and_no_nan(open_room):
 
 
 def test_handover_steps_belong_to_the_last_decision(open_room):
-    env = make_env(open_room, start=(4.0, 4.0), yaw=0.0, interval=1, handover=True)
+    # From (10, 10) the bed (near (1, 1), forward-left) is not mapped in the look around; goals toward
+    # it map it, and from then on the mapped target leads: no decision is asked until the end.
+    env = make_env(open_room, start=(10.0, 10.0), yaw=0.0, interval=1, handover=True)
     env.reset()
-    _, reward, term, trunc, info = env.step(np.array([0.0, 0.0]))
-    # with the bed mapped after the look around, one decision walks all the way to it
-    assert env.agent.handing_over or term
-    assert info["sim_steps"] > 1 and term and info["success"] == 1.0
-    assert info["reward_success"] == pytest.approx(2.5)
+    steps = 0
+    for _ in range(200):
+        decisions = env.agent.decisions
+        _, reward, term, trunc, info = env.step(np.array([-2.0, -2.0]))
+        steps += 1
+        assert env.agent.decisions == decisions + 1  # one decision per RL step, none while handing over
+        if term or trunc:
+            break
+    assert term and info["success"] == 1.0 and info["reward_success"] == pytest.approx(2.5)
+    assert info["sim_steps"] > 1  # the hand-over's steps belong to the decision before it
+    # with the target mapped from the start, no episode asks for a decision: a named error, no hang
+    never = make_env(open_room, start=(4.0, 4.0), yaw=0.0, interval=1, handover=True)
+    with pytest.raises(ValueError, match="asked for a decision"):
+        never.reset()
+
+
+def test_training_decides_at_the_steps_the_deployed_agent_does(open_room):
+    """The same policy drives the deployed agent and the training env over one episode: the same
+    decisions at the same steps (the recoveries, camera moves and the stop rule's steps ask none)."""
+    import torch
+
+    from beyond.policies.global_policy import GlobalPolicyConfig, GlobalPolicyNet
+    from beyond.sim.env import ObjectNavEnv
+
+    torch.manual_seed(3)
+    net = GlobalPolicyNet(GlobalPolicyConfig(head="spatial")).eval()
+    cfg = BeyondAgentConfig(decision_interval=2, target_handover=True)
+    sensor_cfg = EnvConfig(sensor=SensorConfig(width=64, height=48, semantic_category=True))
+    deployed = build_beyond_agent(sensor_cfg, cfg, "gt", "greedy", net)
+    sim = ObjectNavEnv(sensor_cfg, dataset=open_room(start_xz=(10.0, 10.0)), scene_dir=open_room.scene_dir)
+    deployed.reset()
+    obs, _ = sim.reset()
+    done = False
+    while not done:
+        obs, _, term, trunc, _ = sim.step(deployed.act(obs)["action"])
+        done = term or trunc
+
+    env = GlobalPolicyEnv(CFG, open_room(start_xz=(10.0, 10.0)), lambda: build_beyond_agent(CFG, cfg, "gt", "greedy"),
+                          shuffle=False, scene_dir=open_room.scene_dir)
+    obs, _ = env.reset()
+    hidden, mask = net.initial_hidden(1), torch.zeros(1)
+    done = False
+    while not done:
+        tens = {"map": torch.from_numpy(obs["map"])[None], "objectgoal": torch.from_numpy(obs["objectgoal"]),
+                "compass": torch.from_numpy(obs["compass"])}
+        u, _, _, hidden = net.sample(tens, hidden, mask, deterministic=True)
+        mask = torch.ones(1)
+        obs, _, term, trunc, _ = env.step(u[0].numpy())
+        done = term or trunc
+    assert deployed.decisions > 3 and env.agent.decisions == deployed.decisions
+    assert [h[2] for h in env.agent.goal_history] == [h[2] for h in deployed.goal_history]  # the same steps
+    assert env.task.num_steps == sim.task.num_steps and env.agent.steps == deployed.steps
 
 
 def test_replay_restores_the_agent_and_the_simulator_exactly(open_room):

@@ -20,7 +20,11 @@ policies were trained; ``beyond+k10``: every 10), or sooner once the goal is rea
 policy's goal, as in the frontier agent (its false-detection give-up included).
 
 ``policy`` may be None: a training environment (``beyond.rl.global_policy_env``) then makes the
-decisions, with ``wants_decision``, ``policy_observation`` and ``set_goal``.
+decisions. One code path decides when a decision is taken, in training and in evaluation alike:
+navigation (``_navigate``, after the goal selector's update) asks for one; with a policy the agent
+decides there, without one ``act_perceived`` raises ``DecisionNeeded`` and the environment reads
+``policy_observation``, calls ``set_goal`` and then ``resume`` for the rest of that step. Steps on
+which the stop rule, a recovery, the camera or a look up act ask for no decision.
 """
 
 from __future__ import annotations
@@ -44,6 +48,11 @@ from beyond.sim.config import SensorConfig, TaskConfig
 from beyond.sim.geometry import episodic_polar, polar_to_episodic
 
 POLAR_PLANNING = ("direct", "astar")
+
+
+class DecisionNeeded(Exception):
+    """A BeyondAgent without a policy reached a step that needs a global decision: set_goal(y),
+    then resume(step)."""
 
 
 @dataclass(frozen=True)
@@ -296,10 +305,19 @@ class BeyondAgent(ModularAgent):
     def _navigate(self, step: Step) -> int:
         self._update_goal_selector(step)
         if self.wants_decision and not self.handing_over:
-            if self.policy is not None:
-                self._decide(step)
-            elif self.goal_selector.goal_point is None:
-                raise RuntimeError("BeyondAgent without a policy needs set_goal() before it navigates")
+            if self.policy is None:
+                raise DecisionNeeded()  # the training environment decides, then resume(step)
+            self._decide(step)
+        return self._navigate_to_goal(step)
+
+    def resume(self, step: Step) -> dict:
+        """After ``DecisionNeeded`` and ``set_goal``: the rest of this step (``act_perceived``'s
+        result)."""
+        if self.wants_decision and not self.handing_over:
+            raise RuntimeError("resume() needs set_goal() first: the step is still waiting for its decision")
+        return self._finish_step(self._navigate_to_goal(step), "navigate")
+
+    def _navigate_to_goal(self, step: Step) -> int:
         b = self.beyond
         if b.decoding == "polar" and b.polar_planning == "direct" and not self.handing_over:
             return self._to_polar_goal(step)

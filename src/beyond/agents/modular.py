@@ -148,7 +148,11 @@ class ModularAgent(Agent):
             action = behaviour(step)
             if action is not None:
                 break
-        self.last_behaviour = behaviour.__name__.lstrip("_")
+        return self._finish_step(action, behaviour.__name__.lstrip("_"))
+
+    def _finish_step(self, action: int, behaviour: str) -> dict:
+        """What every step does once a behaviour has given its action (``behaviour`` its name)."""
+        self.last_behaviour = behaviour
         if action in (LOOK_UP, LOOK_DOWN):
             self.pitch += math.radians(self.task.tilt_angle) * (1 if action == LOOK_UP else -1)
         executed = getattr(self.controller, "executed", None)

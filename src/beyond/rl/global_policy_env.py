@@ -2,14 +2,16 @@
 
 ``GlobalPolicyEnv`` runs a BEyond agent without a policy (``BeyondAgent(policy=None)``) in an
 ``ObjectNavEnv``. ``step(action)`` takes the policy's pre-sigmoid Gaussian sample u (2,), hands
-y = sigmoid(u) to the agent as its goal, and steps the simulator with the agent's actions (stop
-rule, recoveries, A*, local planner) until the agent wants its next decision (``decision_interval``
-steps, or the goal reached) or the episode ends. While a mapped target has taken over
-(``target_handover``) no decision is asked for: those steps belong to the decision that led there.
-The initial look around (no goal in use) runs inside ``reset``; an episode that ends during it (the
-stop rule fired at the start) asks for no decision and is skipped, and counted: the next step's
-info says how many (``look_around_episodes``) and their ``look_around_success`` / ``_spl`` sums, so
-the trainer's episode counts and success rates include them.
+y = sigmoid(u) to the agent as its goal for the step that asked for it (``BeyondAgent.resume``),
+and steps the simulator with the agent's actions (stop rule, recoveries, A*, local planner) until
+the agent asks for its next decision (``DecisionNeeded``: exactly where the deployed agent would
+call its policy) or the episode ends. While a mapped target has taken over (``target_handover``),
+or while the stop rule, a recovery or the camera act, no decision is asked for: those steps belong
+to the decision before. ``reset`` runs the episode to its first decision (the initial look
+around); an episode that ends before one (the stop rule fired at the start) is skipped, and
+counted: the next step's info says how many (``look_around_episodes``) and their
+``look_around_success`` / ``_spl`` sums, so the trainer's episode counts and success rates include
+them.
 
 The reward of an RL step is the sum over its simulator steps of the paper's reward
 (``paper_reward``): -1e-4 per step; +1e-3 on each step on which the local planner's action is the
@@ -116,28 +118,35 @@ class GlobalPolicyEnv(gym.Env):
         # replayed by set_state: the teacher's selector keeps state of its own
         self._teacher_calls: list[int] = []
         self._teacher_pending = 0
+        from beyond.agents.beyond_agent import DecisionNeeded
+
         self.agent.reset()
         self._step = self.agent.perceive(obs)
-        while self.agent.in_look_around():
-            action = self.agent.act_perceived(self._step)["action"]
+        while True:
+            try:
+                action = self.agent.act_perceived(self._step)["action"]
+            except DecisionNeeded:
+                return self._observation(), info
             obs, _, term, trunc, info = self.env.step(action)
             if term or trunc:
                 self._look_around_ended.append({"success": float(info["success"]), "spl": float(info["spl"])})
                 return None
             self._step = self.agent.perceive(obs)
-        return self._observation(), info
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
-        while True:
+        for _ in range(len(self.env.dataset.episodes) + 1):  # a whole pass and one more
             began = self._start_episode(*self.env.reset(seed=seed, options=options))
             if began is not None:
                 return began
             if options:
-                raise ValueError(f"episode {options}: it ended during the initial look around")
+                raise ValueError(f"episode {options}: it ended before its first decision")
             seed = None  # the next episode of the order
+        raise ValueError(f"none of the {len(self.env.dataset.episodes)} episodes in a row asked for a decision (each "
+                         "ended before one, e.g. a target mapped in the look around and handed over): nothing to train")
 
     def step(self, action):
+        from beyond.agents.beyond_agent import DecisionNeeded
         from beyond.sim.oracle_rollout import oracle_for
 
         if self._step is None:
@@ -154,10 +163,18 @@ class GlobalPolicyEnv(gym.Env):
         terms = dict.fromkeys(("reward_slack", "reward_agreement", "reward_progress", "reward_success"), 0.0)
         sim_steps, agreements = 0, 0
         prev_d = self._distance
+        first = True
         while True:
             s = task.agent_state
             oracle_action = oracle.act(s.position[0], s.position[2], s.yaw)
-            act = self.agent.act_perceived(self._step)["action"]
+            if first:  # the step that asked for this decision
+                act = self.agent.resume(self._step)["action"]
+                first = False
+            else:
+                try:
+                    act = self.agent.act_perceived(self._step)["action"]
+                except DecisionNeeded:  # the next decision, asked on this step: the RL step ends here
+                    break
             agrees = self.agent.last_behaviour == "navigate" and act == oracle_action
             obs, _, term, trunc, info = self.env.step(act)
             d = float(info["distance_to_goal"])
@@ -170,8 +187,6 @@ class GlobalPolicyEnv(gym.Env):
             if term or trunc:
                 break
             self._step = self.agent.perceive(obs)
-            if self.agent.wants_decision and not self.agent.handing_over:
-                break
         ended, self._look_around_ended = self._look_around_ended, []
         info = dict(info, sim_steps=sim_steps, planner_agreements=agreements, decisions=self.agent.decisions, **terms,
                     look_around_episodes=len(ended), look_around_success=sum(e["success"] for e in ended),
