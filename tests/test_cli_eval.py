@@ -241,3 +241,42 @@ def test_compare_pairs_agents_on_shared_episodes_and_pools_datasets(tmp_path, ca
     assert code == 2 and "holds an episode twice" in err
     code, _, err = run(capsys, "compare", f"{out / 'oracle.jsonl'},{tmp_path / 'r2' / 'random.jsonl'}")
     assert code == 2 and "pools the results of different agents" in err
+
+
+def test_failures_tabulates_why_episodes_failed_and_writes_the_wrong_stops(tmp_path, capsys, dataset_file):
+    out = tmp_path / "runs"
+    code, _, err = run(capsys, "eval", "--agent", "random", "--dataset", dataset_file, "--out", out, "--quiet", *SMALL)
+    assert code == 0, err
+    records = [json.loads(line) for line in (out / "random.jsonl").read_text().splitlines()[1:]]
+    wrong = [r for r in records if (r["failure"] or {}).get("kind") == "wrong_stop"]
+    assert wrong
+    code, text, err = run(capsys, "failures", out / "random.jsonl", "--frames", tmp_path / "frames", "--json")
+    assert code == 0, err
+    obj = json.loads(text)
+    assert sum(w["episodes"] for w in obj["wrong_stops"]) == len(wrong)
+    assert sorted(obj["frames"]) == sorted(f"wrong_stop_{r['episode_id']}.png" for r in wrong)
+    assert all((tmp_path / "frames" / name).is_file() for name in obj["frames"])
+    code, text, err = run(capsys, "failures", out / "random.jsonl")
+    assert code == 0 and "wrong STOP" in text and "the agent's own STOP" in text
+
+
+def test_the_stop_rule_records_what_it_stopped_on(open_room):
+    from beyond.agents.factory import build_agent
+    from beyond.sim.config import EnvConfig, SensorConfig
+    from beyond.sim.env import ObjectNavEnv
+
+    cfg = EnvConfig(sensor=SensorConfig(width=64, height=48, semantic_category=True))
+    env = ObjectNavEnv(cfg, dataset=open_room(start_xz=(4.0, 4.0)), scene_dir=open_room.scene_dir)
+    agent = build_agent("frontier", env=cfg)
+    agent.reset()
+    obs, _ = env.reset()
+    for _ in range(300):
+        action = agent.act(obs)["action"]
+        obs, _, term, trunc, info = env.step(action)
+        if term or trunc:
+            break
+    assert action == 0 and info["success"] == 1.0
+    ev = agent.stop_evidence
+    target = int(obs["objectgoal"][0])
+    assert ev["pixels"] >= 3 and ev["pixels"] == int(ev["mask"].sum()) <= ev["frame_pixels"]
+    assert (obs["semantic_category"][..., 0][ev["mask"]] == target).all()  # ground truth: the target itself

@@ -248,6 +248,71 @@ def cmd_compare(args) -> int:
     return 0
 
 
+# ---- beyond failures ----------------------------------------------------------------------------
+def cmd_failures(args) -> int:
+    from rich.table import Table
+
+    from beyond.console import print_table
+    from beyond.eval.results import summarize_failures
+    from beyond.eval.runner import read_results
+
+    header, records = read_results(args.results)
+    if header is None:
+        raise ValueError(f"{args.results} holds no results")
+    s = summarize_failures(records)
+    written = []
+    if args.frames:
+        written = _wrong_stop_frames(header, records, Path(args.frames), args.dataset)
+    if args.json:
+        print(json.dumps({**s, "wrong_stops": [{"target": t, "true": c, "episodes": n}
+                                               for (t, c), n in s["wrong_stops"].items()], "frames": written}))
+        return 0
+    n, failed = s["episodes"], s["episodes"] - s["successes"]
+    t = Table(title=f"Why {header.get('agent')} failed: {failed} of {n} episodes", caption=str(args.results))
+    t.add_column("failure")
+    t.add_column("detail")
+    t.add_column("episodes", justify="right")
+    for (target, true), count in s["wrong_stops"].items():
+        at = "no stop-rule evidence (the agent's own STOP)" if true == "?" else f"stopped at {true}"
+        t.add_row("wrong STOP", f"looking for {target}, {at}", str(count))
+    for mode, count in sorted(s["timeouts"].items()):
+        t.add_row("time-out", f"{mode} ({s['timeout_collisions'][mode]:.1f} collisions in the last 100 steps)",
+                  str(count))
+    if s["unrecorded"]:
+        t.add_row("unrecorded", "results written before failures were recorded", str(s["unrecorded"]))
+    print_table(t)
+    if written:
+        print(f"frames of the wrong STOPs: {', '.join(written)}")
+    return 0
+
+
+def _wrong_stop_frames(header: dict, records: list, out: Path, dataset_path: str | None) -> list[str]:
+    """The last frame of each wrong STOP (the one that fired it), replayed with its agent."""
+    import imageio.v3 as iio
+
+    from beyond.eval.runner import dataset_from_header, replay_episode
+    from beyond.eval.video import EpisodeFrames
+
+    dataset, _ = dataset_from_header(header, dataset_path)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for rec in records:
+        if (rec.get("failure") or {}).get("kind") != "wrong_stop":
+            continue
+        last = {}
+
+        def keep(t, obs, debug_state, info, env):
+            last["frames"] = last.get("frames") or EpisodeFrames(env)
+            if t == len(rec["actions"]):
+                last["image"] = last["frames"].end_frame(obs, debug_state, info)
+
+        replay_episode(header, rec, dataset, keep)
+        path = out / f"wrong_stop_{rec['episode_id']}.png"
+        iio.imwrite(path, last["image"])
+        written.append(path.name)
+    return written
+
+
 # ---- beyond show --------------------------------------------------------------------------------
 def cmd_show(args) -> int:
     import math
@@ -642,7 +707,7 @@ def build_parser() -> argparse.ArgumentParser:
         s.add_argument("--max-restarts", type=int, default=3, dest="max_restarts",
                        help="with --nproc > 1: times torchrun restarts the ranks after one dies; the run resumes "
                             "from its last checkpoint (default 3)")
-        s.add_argument("--device", default="cpu", help="cpu or cuda (NCCL across ranks on CUDA, gloo on CPU)")
+        s.add_argument("--device", default="cpu", help="cpu (gloo across ranks); the RL trainers refuse cuda for now")
         s.add_argument("--out", default=out, help=f"run directory (a rerun resumes it; default "
                                                   f"{out or 'runs/policy_<decoding>'})")
         if name == "train-policy":
@@ -730,6 +795,14 @@ def build_parser() -> argparse.ArgumentParser:
                                               "datasets")
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.set_defaults(func=cmd_compare)
+
+    s = sub.add_parser("failures", help="why the episodes of a results file failed: wrong STOPs by target and "
+                                        "true category, time-outs by kind")
+    s.add_argument("results", help="results file written by beyond eval (<agent>.jsonl)")
+    s.add_argument("--frames", metavar="DIR", help="also write the frame that fired each wrong STOP (replayed)")
+    s.add_argument("--dataset", help="the episode dataset, if it moved since the evaluation")
+    s.add_argument("--json", action="store_true", help="print one JSON object")
+    s.set_defaults(func=cmd_failures)
 
     s = sub.add_parser("show", help="replay one recorded episode with its agent: PNG frames (the agent's map, the "
                                     "policy's goals) and its trajectory")

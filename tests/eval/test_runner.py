@@ -358,3 +358,42 @@ def test_a_sampling_beyond_agent_is_deterministic_given_its_seed(dataset, tmp_pa
     a = run("beyond+greedy+sample", dataset, tmp_path / "a.jsonl", indices=[0, 1])
     b = run("beyond+greedy+sample", dataset, tmp_path / "b.jsonl", indices=[0, 1], workers=2)
     assert strip(a.records) == strip(b.records)
+
+
+# ---- why episodes fail ------------------------------------------------------------------------------
+def test_failure_of_names_what_ended_an_episode():
+    from types import SimpleNamespace
+
+    from beyond.eval.runner import failure_of
+
+    mask = np.zeros((4, 4), dtype=bool)
+    mask[1:3, 1:3] = True  # 4 pixels fired the stop rule
+    truth = np.full((4, 4, 1), -1, dtype=np.int16)
+    truth[1, 1:3] = 7  # chest_of_drawers under 2 of them, nothing under the others
+    truth[2, 1] = 8  # plant under one
+    agent = SimpleNamespace(stop_evidence={"mask": mask, "pixels": 4, "frame_pixels": 6})
+    info = {"object_category": "plant", "distance_to_goal": 8.0}
+    f = failure_of([1, 2, 0], {"semantic_category": truth}, [], info, agent)
+    assert f == {"kind": "wrong_stop", "target": "plant", "distance_to_goal": 8.0, "pixels": 4, "frame_pixels": 6,
+                 "true": {"chest_of_drawers": 2, "none": 1, "plant": 1}}
+    # a time-out: stuck when the agent ends under 1 m from where it was 100 steps before
+    still = [(np.array([1.0, 0.0, 1.0]), c) for c in range(150)]
+    f = failure_of([1] * 149, {}, still, {"object_category": "bed"}, SimpleNamespace())
+    assert f["kind"] == "timeout" and f["mode"] == "stuck" and f["collisions"] == 100 and f["moved"] == 0.0
+    walking = [(np.array([0.1 * t, 0.0, 0.0]), 0) for t in range(150)]
+    assert failure_of([1] * 149, {}, walking, {"object_category": "bed"}, SimpleNamespace())["mode"] == "exploring"
+
+
+def test_records_say_why_episodes_failed(dataset, tmp_path):
+    from beyond.eval.results import summarize_failures
+
+    res = run("random", dataset, tmp_path / "r.jsonl")  # random STOPs away from the goals at once or soon
+    short = replace(SMALL, task=replace(SMALL.task, max_steps=3))
+    stuck = evaluate("oracle", dataset, short, tmp_path / "o.jsonl", progress=False)
+    assert all(r["failure"]["kind"] == "wrong_stop" for r in res.records if not r["success"])
+    assert all(r["failure"] == {"kind": "timeout", "mode": "stuck", "moved": pytest.approx(r["failure"]["moved"]),
+                                "collisions": r["failure"]["collisions"]} for r in stuck.records)
+    s = summarize_failures(stuck.records)
+    assert s["timeouts"] == {"stuck": 3} and s["successes"] == 0 and not s["wrong_stops"]
+    s = summarize_failures(res.records + [{"success": 0.0}])
+    assert s["unrecorded"] == 1 and sum(s["wrong_stops"].values()) == sum(1 for r in res.records if not r["success"])

@@ -250,3 +250,12 @@ def test_a_resume_keeps_the_metrics_up_to_its_checkpoint(tmp_path):
     drop_metrics_after(path, 2)  # a restart from the update-2 checkpoint logs updates 3 and 4 again
     assert [json.loads(line)["update"] for line in path.read_text().splitlines()] == [0, 1, 2]
     drop_metrics_after(tmp_path / "missing.jsonl", 2)  # a fresh run: nothing to do
+
+
+def test_the_rl_trainers_refuse_a_device_they_do_not_support_yet(tmp_path):
+    from beyond.rl.trainer import train
+
+    task = SimpleNamespace(name="fake", oracle_actions=None)
+    with pytest.raises(ValueError, match="--device cuda: the RL trainers run on the CPU for now"):
+        train(task, SimpleNamespace(bc_frames=0), tmp_path / "r", device="cuda")
+    assert not (tmp_path / "r").exists()

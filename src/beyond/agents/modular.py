@@ -122,6 +122,9 @@ class ModularAgent(Agent):
         self.last_behaviour = None
         self.last_gps = None
         self.last_labels = None  # the last frame's per-pixel task ids (for pictures)
+        # What the last STOP rested on: {"mask": (H, W) the target pixels within reach that fired
+        # it, "pixels": their count, "frame_pixels": the count before the map's votes} (failure analysis)
+        self.stop_evidence = None
         self.global_goal = None
         self.local_goal = None
         self.path = None
@@ -224,11 +227,15 @@ class ModularAgent(Agent):
         rule = self.stop_rule
         t0 = time.perf_counter()
         try:
-            if not rule.should_stop(step.depth, step.stop_labels, step.target, self.pitch):
+            frame = rule.evidence(step.depth, step.stop_labels, step.target, self.pitch)
+            if frame is None:
                 return None
-            if self.map.config.label_votes and not rule.should_stop(step.depth, self._confirmed_by_votes(step),
-                                                                    step.target, self.pitch):
-                return None
+            fired = frame
+            if self.map.config.label_votes:
+                fired = rule.evidence(step.depth, self._confirmed_by_votes(step), step.target, self.pitch)
+                if fired is None:
+                    return None
+            self.stop_evidence = {"mask": fired, "pixels": int(fired.sum()), "frame_pixels": int(frame.sum())}
             return STOP
         finally:
             self.stage_seconds["stop_rule"] += time.perf_counter() - t0

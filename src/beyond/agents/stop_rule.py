@@ -51,6 +51,11 @@ class StopRule:
     def should_stop(self, depth: np.ndarray, labels: np.ndarray, target: int, pitch: float = 0.0) -> bool:
         """``depth``: the normalised depth observation (H, W[, 1]); ``labels``: (H, W) task ids;
         ``pitch``: the camera's tilt (rad, up positive) when the frame was taken."""
+        return self.evidence(depth, labels, target, pitch) is not None
+
+    def evidence(self, depth: np.ndarray, labels: np.ndarray, target: int, pitch: float = 0.0) -> np.ndarray | None:
+        """The (H, W) mask of the target pixels within reach when they are enough to STOP, else
+        None (``should_stop``'s decision, with what it rests on)."""
         c, sensor = self.config, self.sensor
         d = np.asarray(depth, dtype=np.float32)
         d = d[..., 0] if d.ndim == 3 else d
@@ -59,11 +64,16 @@ class StopRule:
         mask = labels == target
         needed = max(3, int(round(c.min_pixels * d.size / (640 * 480))))  # never a lone pixel
         if np.count_nonzero(mask) < needed:
-            return False
+            return None
         # A normalised 0 means "closer than min_depth": count it as min_depth (within reach).
         metres = sensor.min_depth + d * (sensor.max_depth - sensor.min_depth)
         near = target_horizontal_distances(metres, mask, sensor.hfov, pitch) <= c.reach
-        return int(np.count_nonzero(near)) >= needed
+        if int(np.count_nonzero(near)) < needed:
+            return None
+        out = np.zeros_like(mask)
+        v, u = np.nonzero(mask)
+        out[v[near], u[near]] = True
+        return out
 
 
 def mapped_target_within_reach(target_cells: np.ndarray, occupied: np.ndarray, agent_cell, reach_cells: float,

@@ -275,3 +275,37 @@ def render_comparison(comparison: Mapping, title: str | None = None):
         t.add_row(name, *(format_metric(s["metrics"][k]) for k, _ in TABLE_METRICS),
                   *((format_difference(d["success"]), format_difference(d["spl"])) if d else ("baseline", "baseline")))
     return t
+
+
+# ---- why episodes fail ---------------------------------------------------------------------------
+def summarize_failures(records: Iterable[Mapping]) -> dict:
+    """Counts of the records' ``failure`` entries (``beyond.eval.runner.failure_of``):
+    ``{"episodes", "successes", "wrong_stops": {(target, true category): n}, "timeouts": {mode:
+    n}, "timeout_collisions": {mode: mean collisions in the last window}, "unrecorded": n}``; the
+    true category of a wrong STOP is the one under most of the pixels that fired it ("none": no
+    goal category, "?": no pixels recorded). Records of older files without ``failure`` count as
+    unrecorded."""
+    out = {"episodes": 0, "successes": 0, "wrong_stops": {}, "timeouts": {}, "timeout_collisions": {},
+           "unrecorded": 0}
+    collisions: dict[str, list[int]] = {}
+    for r in records:
+        out["episodes"] += 1
+        if r.get("success"):
+            out["successes"] += 1
+            continue
+        f = r.get("failure")
+        if not isinstance(f, Mapping):
+            out["unrecorded"] += 1
+        elif f.get("kind") == "wrong_stop":
+            true = f.get("true") or {}
+            key = (str(f.get("target")), max(true, key=true.get) if true else "?")
+            out["wrong_stops"][key] = out["wrong_stops"].get(key, 0) + 1
+        elif f.get("kind") == "timeout":
+            mode = str(f.get("mode"))
+            out["timeouts"][mode] = out["timeouts"].get(mode, 0) + 1
+            collisions.setdefault(mode, []).append(int(f.get("collisions", 0)))
+        else:
+            out["unrecorded"] += 1
+    out["timeout_collisions"] = {m: sum(v) / len(v) for m, v in collisions.items()}
+    out["wrong_stops"] = dict(sorted(out["wrong_stops"].items(), key=lambda kv: (-kv[1], kv[0])))
+    return out

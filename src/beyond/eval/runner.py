@@ -47,7 +47,7 @@ from beyond.agents.base import GroundTruthAgent
 from beyond.agents.factory import AgentConfig, agent_record, build_agent, resolve_agent
 from beyond.sim.config import EnvConfig
 from beyond.sim.dataset import ObjectNavDataset
-from beyond.sim.actions import parse_action
+from beyond.sim.actions import STOP, parse_action
 
 FORMAT_VERSION = 3  # 2: records carry their episode_key; 3: the header carries the agent's config and weights
 STANDARD_SENSORS = frozenset({"rgb", "depth", "objectgoal", "gps", "compass"})
@@ -275,9 +275,9 @@ class EpisodeRunner:
         self.agent_env = env_config  # what the agents are built for (the optional sensor switches aside)
         probe = self.build(seed)
         self.agent_sensors = frozenset(probe.required_sensors)
-        cfg = with_sensors(env_config, self.agent_sensors)
-        if video_dir is not None:
-            cfg = with_sensors(cfg, {"semantic_category"})
+        # The ground-truth categories are always rendered (a lookup of the instance ids the renderer
+        # makes anyway) for videos and for the failure analysis; agents that do not ask never see them.
+        cfg = with_sensors(with_sensors(env_config, self.agent_sensors), {"semantic_category"})
         self.visible = STANDARD_SENSORS | self.agent_sensors
         self.env = ObjectNavEnv(cfg, dataset=dataset)
         self.video_dir = Path(video_dir) if video_dir is not None else None
@@ -314,6 +314,7 @@ class EpisodeRunner:
             video = EpisodeVideo(partial, env, self.fps)
             video.add(obs, safe_debug_state(agent), info)
         actions: list[int] = []
+        trail = [(np.array(env.task.agent_state.position, dtype=np.float64), 0)]  # (position, collisions)
         complete = False
         try:
             done = False
@@ -321,6 +322,7 @@ class EpisodeRunner:
                 action = parse_action(agent.act(self._agent_obs(obs))["action"])
                 obs, _, term, trunc, info = env.step(action)
                 actions.append(action)
+                trail.append((np.array(env.task.agent_state.position, dtype=np.float64), int(info["num_collisions"])))
                 if video is not None:
                     video.add(obs, safe_debug_state(agent), info)
                 done = term or trunc
@@ -340,8 +342,43 @@ class EpisodeRunner:
         for m in RECORD_METRICS:
             rec[m] = float(info[m])
         rec.update(num_steps=int(info["num_steps"]), num_collisions=int(info["num_collisions"]),
-                   time_s=time.perf_counter() - t0, agent_seed=aseed, actions=actions)
+                   time_s=time.perf_counter() - t0, agent_seed=aseed, actions=actions,
+                   failure=None if info["success"] else failure_of(actions, obs, trail, info, agent))
         return rec
+
+
+STUCK_WINDOW, STUCK_DISTANCE = 100, 1.0  # a time-out is "stuck" under 1 m from where it was 100 steps before
+
+
+def failure_of(actions: list[int], obs: dict, trail: list, info: dict, agent) -> dict:
+    """What ended an episode without success (ground truth, for analysis only: never an agent's input):
+
+    - ``{"kind": "wrong_stop", "target", "distance_to_goal", "pixels", "frame_pixels", "true":
+      {category or "none": pixels}}``: STOP called away from every goal view point; the pixels are
+      those that fired the stop rule (``agent.stop_evidence``: after the map's votes, and before
+      them), ``true`` the ground-truth categories under them;
+    - ``{"kind": "timeout", "mode": "stuck" | "exploring", "moved", "collisions"}``: the step limit,
+      with the agent's distance from where it was ``STUCK_WINDOW`` steps before the end and its
+      collisions since (stuck: it moved less than ``STUCK_DISTANCE``)."""
+    from beyond.sim.categories import CATEGORY_NAMES
+
+    if actions and actions[-1] == STOP:
+        evidence = getattr(agent, "stop_evidence", None) or {}
+        true: dict[str, int] = {}
+        mask = evidence.get("mask")
+        if mask is not None and "semantic_category" in obs:
+            labels = np.asarray(obs["semantic_category"]).reshape(mask.shape)[mask]
+            ids, counts = np.unique(labels, return_counts=True)
+            true = {(CATEGORY_NAMES[i] if 0 <= i < len(CATEGORY_NAMES) else "none"): int(n)
+                    for i, n in sorted(zip(ids.tolist(), counts.tolist()), key=lambda x: -x[1])}
+        return {"kind": "wrong_stop", "target": info["object_category"],
+                "distance_to_goal": float(info["distance_to_goal"]), "pixels": int(evidence.get("pixels", 0)),
+                "frame_pixels": int(evidence.get("frame_pixels", 0)), "true": true}
+    then, collisions_then = trail[max(0, len(trail) - 1 - STUCK_WINDOW)]
+    now, collisions_now = trail[-1]
+    moved = float(np.hypot(now[0] - then[0], now[2] - then[2]))
+    return {"kind": "timeout", "mode": "stuck" if moved < STUCK_DISTANCE else "exploring", "moved": moved,
+            "collisions": collisions_now - collisions_then}
 
 
 def replay_episode(header: dict, record: dict, dataset: ObjectNavDataset, on_step) -> dict:

@@ -338,11 +338,10 @@ def train(task: TrainTask, config, out: str | Path, device: str = "cpu", progres
     if config.bc_frames > 0 and task.oracle_actions is None:
         raise ValueError(f"bc_frames={config.bc_frames}: the {task.name} task has no teacher for behaviour cloning")
     dev = torch.device(device)
-    if dev.type == "cuda" and not torch.cuda.is_available():
-        raise ValueError("--device cuda: no CUDA device is available")
+    if dev.type != "cpu":
+        raise ValueError(f"--device {device}: the RL trainers run on the CPU for now (the rollout storage, the "
+                         "policy's inputs and the collectives are not moved to the device yet); use --device cpu")
     rank = init_distributed(dev)
-    if dev.type == "cuda":
-        dev = torch.device("cuda", rank.local_rank)
     if rank.distributed:
         torch.set_num_threads(1)  # one core per rank
     try:
@@ -351,7 +350,7 @@ def train(task: TrainTask, config, out: str | Path, device: str = "cpu", progres
         model = task.make_model().to(dev)
         evaluator = _Evaluator(model)
         if rank.distributed:
-            evaluator = DistributedDataParallel(evaluator, device_ids=[dev.index] if dev.type == "cuda" else None)
+            evaluator = DistributedDataParallel(evaluator)
         optimizer = torch.optim.Adam(model.parameters(), lr=config.ppo.lr, eps=1e-5)
         generators = {"actions": torch.Generator().manual_seed(config.seed * 7919 + rank.rank),
                       "minibatches": torch.Generator().manual_seed(config.seed * 104729 + rank.rank)}
