@@ -375,7 +375,7 @@ def test_failure_of_names_what_ended_an_episode():
     info = {"object_category": "plant", "distance_to_goal": 8.0}
     f = failure_of([1, 2, 0], {"semantic_category": truth}, [], info, agent)
     assert f == {"kind": "wrong_stop", "target": "plant", "distance_to_goal": 8.0, "pixels": 4, "frame_pixels": 6,
-                 "true": {"chest_of_drawers": 2, "none": 1, "plant": 1}}
+                 "confidence": None, "true": {"chest_of_drawers": 2, "none": 1, "plant": 1}}
     # a time-out: stuck when the agent ends under 1 m from where it was 100 steps before
     still = [(np.array([1.0, 0.0, 1.0]), c) for c in range(150)]
     f = failure_of([1] * 149, {}, still, {"object_category": "bed"}, SimpleNamespace())

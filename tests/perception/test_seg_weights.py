@@ -184,3 +184,18 @@ def test_stop_labels_need_confidence_and_agreement_with_the_mirror_image():
     assert (low == 0).all() and (stop == -1).all()
     with pytest.raises(ValueError, match="stop_threshold"):
         LearnedPerception(model=model, threshold=0.6, stop_threshold=0.5)
+
+
+def test_the_stop_confidence_is_the_best_class_probability_at_frame_size():
+    model = _tiny().eval()
+    with torch.no_grad():
+        for p in model.parameters():
+            p.zero_()
+        model.head.bias[1] = 5.0
+    p1 = float(np.exp(5.0) / (np.exp(5.0) + NUM_CLASSES - 1))
+    perception = LearnedPerception(model=model, threshold=0.5, stop_threshold=0.9)
+    assert perception.stop_confidence() is None  # before any frame
+    obs = {"rgb": np.zeros((48, 64, 3), np.uint8), "depth": np.zeros((48, 64, 1), np.float32)}
+    perception.segment(obs)
+    confidence = perception.stop_confidence()
+    assert confidence.shape == (48, 64) and np.allclose(confidence, p1, atol=1e-5)

@@ -236,6 +236,9 @@ class ModularAgent(Agent):
                 if fired is None:
                     return None
             self.stop_evidence = {"mask": fired, "pixels": int(fired.sum()), "frame_pixels": int(frame.sum())}
+            confidence = self.perception.stop_confidence()
+            if confidence is not None:  # the network's mean probability over the pixels that fired
+                self.stop_evidence["confidence"] = float(np.asarray(confidence)[fired].mean())
             return STOP
         finally:
             self.stage_seconds["stop_rule"] += time.perf_counter() - t0

@@ -353,10 +353,11 @@ STUCK_WINDOW, STUCK_DISTANCE = 100, 1.0  # a time-out is "stuck" under 1 m from 
 def failure_of(actions: list[int], obs: dict, trail: list, info: dict, agent) -> dict:
     """What ended an episode without success (ground truth, for analysis only: never an agent's input):
 
-    - ``{"kind": "wrong_stop", "target", "distance_to_goal", "pixels", "frame_pixels", "true":
-      {category or "none": pixels}}``: STOP called away from every goal view point; the pixels are
-      those that fired the stop rule (``agent.stop_evidence``: after the map's votes, and before
-      them), ``true`` the ground-truth categories under them;
+    - ``{"kind": "wrong_stop", "target", "distance_to_goal", "pixels", "frame_pixels", "confidence",
+      "true": {category or "none": pixels}}``: STOP called away from every goal view point; the
+      pixels are those that fired the stop rule (``agent.stop_evidence``: after the map's votes,
+      and before them), ``confidence`` the network's mean probability over them (None for ground
+      truth), ``true`` the ground-truth categories under them;
     - ``{"kind": "timeout", "mode": "stuck" | "exploring", "moved", "collisions"}``: the step limit,
       with the agent's distance from where it was ``STUCK_WINDOW`` steps before the end and its
       collisions since (stuck: it moved less than ``STUCK_DISTANCE``)."""
@@ -373,7 +374,8 @@ def failure_of(actions: list[int], obs: dict, trail: list, info: dict, agent) ->
                     for i, n in sorted(zip(ids.tolist(), counts.tolist()), key=lambda x: -x[1])}
         return {"kind": "wrong_stop", "target": info["object_category"],
                 "distance_to_goal": float(info["distance_to_goal"]), "pixels": int(evidence.get("pixels", 0)),
-                "frame_pixels": int(evidence.get("frame_pixels", 0)), "true": true}
+                "frame_pixels": int(evidence.get("frame_pixels", 0)), "confidence": evidence.get("confidence"),
+                "true": true}
     then, collisions_then = trail[max(0, len(trail) - 1 - STUCK_WINDOW)]
     now, collisions_now = trail[-1]
     moved = float(np.hypot(now[0] - then[0], now[2] - then[2]))

@@ -20,6 +20,11 @@ class Perception(ABC):
     def labels(self, observations: dict) -> np.ndarray:
         ...
 
+    def stop_confidence(self) -> np.ndarray | None:
+        """(H, W) confidence of the last ``segment``'s stop labels (a network's class probability),
+        or None where there is none (ground truth): what a wrong STOP rested on, for analysis."""
+        return None
+
     def segment(self, observations: dict) -> tuple[np.ndarray, np.ndarray]:
         """(labels for the map, labels for the stop decision). A wrong STOP ends the episode
         while a wrong map cell only costs a detour, so a perception may hold the stop decision

@@ -79,6 +79,7 @@ class LearnedPerception(Perception):
         if not threshold <= stop_threshold <= 1.0:
             raise ValueError(f"stop_threshold must be in [threshold, 1], got {stop_threshold}")
         self.stop_threshold = float(stop_threshold)
+        self._confidence = None  # the last segment's best class probability (low resolution)
         if model is None:
             model = cached_weights(str(Path(weights if weights is not None else SHIPPED_WEIGHTS).resolve()))
         self.device = torch.device(device)
@@ -127,6 +128,10 @@ class LearnedPerception(Perception):
         # Nearest-neighbour back to the frame's resolution: each low-res pixel covers an s x s block.
         return np.repeat(np.repeat(low, s, axis=0), s, axis=1)
 
+    def stop_confidence(self) -> np.ndarray | None:
+        """The last ``segment``'s best class probability per pixel, at the frame's resolution."""
+        return None if self._confidence is None else self._full_size(self._confidence)
+
     def labels(self, observations: dict) -> np.ndarray:
         (probs,) = self._probabilities_of(observations)
         return self._full_size(labels_from_probabilities(probs, self.threshold))
@@ -136,6 +141,7 @@ class LearnedPerception(Perception):
         frame and its mirror image agree, both at ``stop_threshold`` or more (a second opinion
         that costs one more forward pass and no step)."""
         probs, mirror_probs = self._probabilities_of(observations, mirrored_too=True)
+        self._confidence = probs.max(axis=0)  # at the label resolution; stop_confidence upsamples it
         low = labels_from_probabilities(probs, self.threshold)
         confident = labels_from_probabilities(probs, self.stop_threshold)
         mirrored = labels_from_probabilities(mirror_probs, self.stop_threshold)
