@@ -150,16 +150,21 @@ def test_perception_applies_the_threshold_per_pixel():
     assert (LearnedPerception(model=model, threshold=p1 + 0.01).labels(obs) == -1).all()
 
 
-def test_stop_labels_need_confidence_and_agreement_with_the_mirror_image():
-    """A model that favours class 1 (task 0) only on the left half of the image (via a bias on a
-    left-half feature): the map labels keep it, while the stop labels need the mirrored frame to
-    agree, which it does not (mirrored, the left half is seen on the right)."""
+def _favouring_class_1():
+    """A tiny model whose output is class 1 (task 0) everywhere, and that class's probability."""
     model = _tiny().eval()
     with torch.no_grad():
         for p in model.parameters():
             p.zero_()
         model.head.bias[1] = 5.0
-    p1 = float(np.exp(5.0) / (np.exp(5.0) + NUM_CLASSES - 1))
+    return model, float(np.exp(5.0) / (np.exp(5.0) + NUM_CLASSES - 1))
+
+
+def test_stop_labels_need_confidence_and_agreement_with_the_mirror_image():
+    """A model that favours class 1 (task 0) only on the left half of the image (via a bias on a
+    left-half feature): the map labels keep it, while the stop labels need the mirrored frame to
+    agree, which it does not (mirrored, the left half is seen on the right)."""
+    model, p1 = _favouring_class_1()
     obs = {"rgb": np.zeros((48, 64, 3), np.uint8), "depth": np.zeros((48, 64, 1), np.float32)}
     # Uniform output: mirror and frame agree; the stop threshold decides.
     low, stop = LearnedPerception(model=model, threshold=0.5, stop_threshold=p1 - 0.01).segment(obs)
@@ -187,12 +192,7 @@ def test_stop_labels_need_confidence_and_agreement_with_the_mirror_image():
 
 
 def test_the_stop_confidence_is_the_best_class_probability_at_frame_size():
-    model = _tiny().eval()
-    with torch.no_grad():
-        for p in model.parameters():
-            p.zero_()
-        model.head.bias[1] = 5.0
-    p1 = float(np.exp(5.0) / (np.exp(5.0) + NUM_CLASSES - 1))
+    model, p1 = _favouring_class_1()
     perception = LearnedPerception(model=model, threshold=0.5, stop_threshold=0.9)
     assert perception.stop_confidence() is None  # before any frame
     obs = {"rgb": np.zeros((48, 64, 3), np.uint8), "depth": np.zeros((48, 64, 1), np.float32)}

@@ -114,6 +114,7 @@ def test_training_decides_at_the_steps_the_deployed_agent_does(open_room):
     decisions at the same steps (the recoveries, camera moves and the stop rule's steps ask none)."""
     import torch
 
+    from beyond.agents.base import run_episode
     from beyond.policies.global_policy import GlobalPolicyConfig, GlobalPolicyNet
     from beyond.sim.env import ObjectNavEnv
 
@@ -123,12 +124,7 @@ def test_training_decides_at_the_steps_the_deployed_agent_does(open_room):
     sensor_cfg = EnvConfig(sensor=SensorConfig(width=64, height=48, semantic_category=True))
     deployed = build_beyond_agent(sensor_cfg, cfg, "gt", "greedy", net)
     sim = ObjectNavEnv(sensor_cfg, dataset=open_room(start_xz=(10.0, 10.0)), scene_dir=open_room.scene_dir)
-    deployed.reset()
-    obs, _ = sim.reset()
-    done = False
-    while not done:
-        obs, _, term, trunc, _ = sim.step(deployed.act(obs)["action"])
-        done = term or trunc
+    run_episode(deployed, sim, 0)
 
     env = GlobalPolicyEnv(CFG, open_room(start_xz=(10.0, 10.0)), lambda: build_beyond_agent(CFG, cfg, "gt", "greedy"),
                           shuffle=False, scene_dir=open_room.scene_dir)
