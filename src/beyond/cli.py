@@ -219,23 +219,23 @@ def cmd_compare(args) -> int:
 
     named, envs = {}, {}
     for entry in args.results:
-        records, agents = [], []
+        records, agents, env_settings = [], [], []
         for path in entry.split(","):  # one agent's files on several datasets, pooled
             header, recs = read_results(path)
             if header is None:
                 raise ValueError(f"{path} holds no results")
             agents.append(str(header.get("agent", Path(path).stem)))
             records += recs
-            envs.setdefault(entry, header.get("env"))
-            if header.get("env") != envs[entry]:
-                raise ValueError(f"{entry}: its files were evaluated with different sensor or task settings")
+            env_settings.append(header.get("env"))
+        if any(e != env_settings[0] for e in env_settings):
+            raise ValueError(f"{entry}: its files were evaluated with different sensor or task settings")
         if len(set(agents)) > 1:
             raise ValueError(f"{entry} pools the results of different agents ({', '.join(sorted(set(agents)))})")
         if len({r["episode_key"] for r in records if "episode_key" in r}) < len(records):
             raise ValueError(f"{entry} holds an episode twice")
         name = agents[0] if agents[0] not in named else f"{agents[0]} ({entry})"
         named[name] = records
-        envs[name] = envs.pop(entry)
+        envs[name] = env_settings[0]
     comparison = compare(named)
     if len({json.dumps(e, sort_keys=True) for e in envs.values()}) > 1:
         comparison["note"] = "the files were evaluated with different sensor or task settings"
@@ -350,7 +350,6 @@ def cmd_show(args) -> int:
         else:
             s = env.task.agent_state
             frames.canvas.draw(s.position[0], s.position[2], s.yaw)  # keep the trail complete
-        state["info"] = info
 
     if "agent_config" in header:
         # The agent itself, rebuilt from the header: its own map, path and the policy's decisions.
@@ -539,8 +538,9 @@ def cmd_eval_planner(args) -> int:
     dataset = generate_pointnav_dataset(args.split, args.scenes, first_scene=args.first_scene,
                                         episodes_per_scene=per_scene, min_geodesic=lo, max_geodesic=hi,
                                         seed=args.seed, progress=False)
-    configured = _agent_config(args).local_planner.weights
-    weights = args.weights or (None if configured == "shipped" else configured)
+    from beyond.agents.factory import file_or_default
+
+    weights = args.weights or file_or_default(_agent_config(args).local_planner.weights)
     model, card = load_planner(weights or SHIPPED_PLANNER)
     env_cfg = _env_config(args)
     from beyond.sim.pointnav import PointNavConfig
@@ -568,10 +568,10 @@ def cmd_plot_training(args) -> int:
 
 
 def cmd_bench(args) -> int:
+    from beyond.agents.factory import file_or_default as weights
     from beyond.console import cpu_model
 
     config = _agent_config(args)
-    weights = lambda value: None if value == "shipped" else value  # noqa: E731
     if args.target == "sim":
         from beyond.sim.bench import bench_sim
 

@@ -199,7 +199,7 @@ def _flipping_run(open_room, config, steps=90):
     flips, furthest = 0, 0.0
     for _ in range(steps):
         step = agent.perceive(obs)
-        if agent.wants_decision and not agent.in_look_around():
+        if agent.wants_decision and agent.steps > agent.config.initial_turns:  # past the look around
             ahead = 3.0 if flips % 2 == 0 else -3.0
             agent.goal_selector.goal_point = (float(start[0] + ahead), float(start[1]))
             agent.decided_at, agent.goal_done = agent.steps, False

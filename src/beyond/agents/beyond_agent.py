@@ -230,10 +230,6 @@ class BeyondAgent(ModularAgent):
     def handing_over(self) -> bool:
         return self.goal_selector.handing_over
 
-    def in_look_around(self) -> bool:
-        """Whether the next action is still the initial look around (no goal is used yet)."""
-        return self.steps <= self.config.initial_turns
-
     def policy_observation(self, target: int) -> dict:
         """The policy's input from the current map: ``map`` uint8 (C, h, w), ``objectgoal`` (1,)
         int64, ``compass`` (1,) float32 (``beyond.policies.global_policy.policy_input``)."""
@@ -243,17 +239,22 @@ class BeyondAgent(ModularAgent):
                 "objectgoal": np.array([target], dtype=np.int64),
                 "compass": np.array([self.map.pose[2]], dtype=np.float32)}
 
-    def output_point(self, y) -> tuple[float, float]:
-        """The episodic point of policy output ``y`` in [0, 1]^2 from the current pose, not rounded
-        to a cell (for pictures; ``set_goal`` rounds a Cartesian goal to its cell)."""
+    def _anchor(self) -> tuple:
+        """What decoding an output needs of the current pose: the agent's cell centre (episodic),
+        its gps and compass."""
+        return self.map.cell_to_episodic(*self.map.agent_cell()), tuple(self.map.pose[:2]), float(self.map.pose[2])
+
+    def output_point(self, y, anchor: tuple | None = None) -> tuple[float, float]:
+        """The episodic point of policy output ``y`` in [0, 1]^2 from the pose ``anchor``
+        (``_anchor``; default the current one), not rounded to a cell (for pictures; ``set_goal``
+        rounds a Cartesian goal to its cell)."""
         y = np.asarray(y, dtype=np.float64).reshape(2)
-        if self.beyond.decoding == "cartesian":
-            crop = self.map.config.crop
-            r0, c0 = self.map.agent_cell()
-            point = self.map.cell_to_episodic(r0 - crop // 2 + y[0] * (crop - 1), c0 - crop // 2 + y[1] * (crop - 1))
-        else:
-            rho, phi = decode_polar(y, self.beyond.max_rho)
-            point = polar_to_episodic(self.map.pose[:2], self.map.pose[2], rho, phi)
+        (forward, right), gps, compass = anchor or self._anchor()
+        if self.beyond.decoding == "cartesian":  # the crop cell y * (crop - 1), the agent at crop // 2
+            crop, res = self.map.config.crop, self.map.config.resolution
+            return forward + (crop // 2 - y[0] * (crop - 1)) * res, right + (y[1] * (crop - 1) - crop // 2) * res
+        rho, phi = decode_polar(y, self.beyond.max_rho)
+        point = polar_to_episodic(gps, compass, rho, phi)
         return float(point[0]), float(point[1])
 
     def set_goal(self, y) -> None:
@@ -288,18 +289,20 @@ class BeyondAgent(ModularAgent):
             raise FloatingPointError(f"global policy at step {self.steps} (decision {self.decisions + 1}): {e}") from None
         self.mask = torch.ones(1)
         std = torch.exp(self.policy.log_std.detach()).double().numpy()
-        self.gaussian = self._gaussian_points(mean[0].double().numpy(), std)
+        # kept for pictures; decoded only when one is drawn (debug_state), not on every decision
+        self.gaussian = {"mean": mean[0].double().numpy(), "std": std, "anchor": self._anchor()}
         self.set_goal(torch.sigmoid(action[0]).double().numpy())
         self.stage_seconds["policy"] += time.perf_counter() - t0
 
-    def _gaussian_points(self, mean: np.ndarray, std: np.ndarray, n: int = 32) -> dict:
+    def _gaussian_points(self, mean: np.ndarray, std: np.ndarray, anchor: tuple, n: int = 32) -> dict:
         """The Gaussian's mean and its 1-sigma ellipse (``n`` points) in pre-sigmoid space, each
-        pushed through the sigmoid and the decoding to an episodic point."""
+        pushed through the sigmoid and the decoding (from the decision's pose ``anchor``) to an
+        episodic point."""
         t = np.linspace(0.0, 2.0 * math.pi, n, endpoint=False)
         ring = mean[None] + std[None] * np.stack([np.cos(t), np.sin(t)], axis=1)
         sig = lambda u: 1.0 / (1.0 + np.exp(-u))  # noqa: E731
-        return {"mean": self.output_point(sig(mean)), "contour": [self.output_point(sig(u)) for u in ring],
-                "std": [float(v) for v in std]}
+        return {"mean": self.output_point(sig(mean), anchor),
+                "contour": [self.output_point(sig(u), anchor) for u in ring]}
 
     # ---- navigation -----------------------------------------------------------------------------
     def _navigate(self, step: Step) -> int:
@@ -417,7 +420,8 @@ class BeyondAgent(ModularAgent):
         history = [(*cell(h), self.steps - h[2]) for h in self.goal_history]
         gaussian = None
         if self.gaussian is not None and not self.handing_over:  # a mapped target leads: no policy goal now
-            gaussian = {"mean": cell(self.gaussian["mean"]), "contour": [cell(p) for p in self.gaussian["contour"]]}
+            points = self._gaussian_points(**self.gaussian)
+            gaussian = {"mean": cell(points["mean"]), "contour": [cell(p) for p in points["contour"]]}
         point = self.goal_selector.goal_point
         return {**super().debug_state(), "decisions": self.decisions, "handing_over": self.handing_over,
                 "goal_output": self.goal_output, "goal_history": history, "gaussian": gaussian,

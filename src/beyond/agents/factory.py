@@ -264,6 +264,11 @@ def used_weights(resolved: ResolvedAgent) -> dict[str, str]:
     return out
 
 
+def file_or_default(weights: str) -> str | None:
+    """A weights value as the loaders take it: None (their shipped default) for "shipped"."""
+    return None if weights == SHIPPED else weights
+
+
 def weights_file(weights: str, part: str, name: str) -> Path | None:
     """The file behind a weights value (None for the prior); a missing file is an error naming its key."""
     if weights == PRIOR:
@@ -353,7 +358,7 @@ def build_perception(perception: str, weights: str = SHIPPED):
     if perception == "learned":
         from beyond.perception.learned import LearnedPerception
 
-        return _loaded("seg", weights, lambda: LearnedPerception(None if weights == SHIPPED else weights))
+        return _loaded("seg", weights, lambda: LearnedPerception(file_or_default(weights)))
     raise ValueError(f"unknown perception {perception!r}; expected one of {', '.join(PERCEPTIONS)}")
 
 
@@ -365,8 +370,7 @@ def cached_global_policy(decoding: str, weights: str = SHIPPED):
 
     if weights == PRIOR:
         return untrained_global_policy(decoding)
-    return _loaded("policy", weights, lambda: load_global_policy(None if weights == SHIPPED else weights,
-                                                                 decoding=decoding)[0])
+    return _loaded("policy", weights, lambda: load_global_policy(file_or_default(weights), decoding=decoding)[0])
 
 
 def build_beyond_agent(env: EnvConfig, beyond=None, perception: str = "gt", local_planner: str = "learned",
@@ -402,7 +406,7 @@ def modular_parts(perception: str, local_planner: str, perception_weights: str =
         from beyond.policies.local_planner import LearnedPlanner
 
         w = planner_weights
-        parts["controller"] = _loaded("planner", w, lambda: LearnedPlanner(None if w == SHIPPED else w))
+        parts["controller"] = _loaded("planner", w, lambda: LearnedPlanner(file_or_default(w)))
         parts["config"] = ModularAgentConfig(local_goal_distance=LEARNED_PLANNER_LOCAL_GOAL)
     if perception == "learned":
         parts["stop_config"] = StopRuleConfig(min_pixels=LEARNED_STOP_MIN_PIXELS)
@@ -449,5 +453,5 @@ def build_agent(spec: str, seed: int = 0, env: EnvConfig = EnvConfig(), config: 
         from beyond.agents.ddppo_agent import DDPPOAgent
 
         w = c.ddppo.weights
-        return _loaded("ddppo", w, lambda: DDPPOAgent(None if w == SHIPPED else w))
+        return _loaded("ddppo", w, lambda: DDPPOAgent(file_or_default(w)))
     raise ValueError(f"unknown agent {name!r}; expected one of {', '.join(AGENT_NAMES)}")  # pragma: no cover

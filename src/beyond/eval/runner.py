@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections import deque
 import math
 import os
 import time
@@ -314,7 +315,8 @@ class EpisodeRunner:
             video = EpisodeVideo(partial, env, self.fps)
             video.add(obs, safe_debug_state(agent), info)
         actions: list[int] = []
-        trail = [(np.array(env.task.agent_state.position, dtype=np.float64), 0)]  # (position, collisions)
+        # (position, collisions) of the last STUCK_WINDOW steps, for the failure analysis
+        trail = deque([(np.array(env.task.agent_state.position, dtype=np.float64), 0)], maxlen=STUCK_WINDOW + 1)
         complete = False
         try:
             done = False
@@ -376,7 +378,7 @@ def failure_of(actions: list[int], obs: dict, trail: list, info: dict, agent) ->
                 "distance_to_goal": float(info["distance_to_goal"]), "pixels": int(evidence.get("pixels", 0)),
                 "frame_pixels": int(evidence.get("frame_pixels", 0)), "confidence": evidence.get("confidence"),
                 "true": true}
-    then, collisions_then = trail[max(0, len(trail) - 1 - STUCK_WINDOW)]
+    then, collisions_then = trail[max(0, len(trail) - 1 - STUCK_WINDOW)]  # the window's first, or the start
     now, collisions_now = trail[-1]
     moved = float(np.hypot(now[0] - then[0], now[2] - then[2]))
     return {"kind": "timeout", "mode": "stuck" if moved < STUCK_DISTANCE else "exploring", "moved": moved,

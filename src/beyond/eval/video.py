@@ -82,11 +82,7 @@ def labels_image(obs: dict) -> np.ndarray:
     neither sensor is on."""
     h, w = obs["rgb"].shape[:2]
     if "semantic_category" in obs:
-        img = np.zeros((h, w, 3), dtype=np.uint8)
-        lab = np.asarray(obs["semantic_category"]).reshape(h, w)
-        ok = (lab >= 0) & (lab < NUM_CATEGORIES)
-        img[ok] = category_colours()[lab[ok]]
-        return img
+        return _category_image(np.asarray(obs["semantic_category"]).reshape(h, w))
     if "semantic" in obs:
         return instance_image(obs["semantic"])
     return np.zeros((h, w, 3), dtype=np.uint8)
@@ -101,7 +97,12 @@ def _predicted_labels(debug_state, shape) -> np.ndarray | None:
         lab = np.asarray(debug_state["labels"]).reshape(shape)
     except (KeyError, TypeError, ValueError):
         return None
-    img = np.zeros((*shape, 3), dtype=np.uint8)
+    return _category_image(lab)
+
+
+def _category_image(lab: np.ndarray) -> np.ndarray:
+    """(H, W) task ids in the legend's category colours, black for none (-1)."""
+    img = np.zeros((*lab.shape, 3), dtype=np.uint8)
     ok = (lab >= 0) & (lab < NUM_CATEGORIES)
     img[ok] = category_colours()[lab[ok]]
     return img
