@@ -280,6 +280,13 @@ def cmd_failures(args) -> int:
                   str(count))
     if s["unrecorded"]:
         t.add_row("unrecorded", "results written before failures were recorded", str(s["unrecorded"]))
+    stop = s["stop"]
+    t.add_section()
+    if stop["stops"]:
+        t.add_row("STOP precision", f"{stop['precision']:.3f} of {stop['stops']} STOPs right", "")
+    if stop["chances"]:
+        t.add_row("STOP recall", f"{stop['recall']:.3f} of {stop['chances']} episodes with the target within reach "
+                                 f"and in view ({stop['missed']} missed)", "")
     print_table(t)
     if written:
         print(f"frames of the wrong STOPs: {', '.join(written)}")
@@ -287,7 +294,8 @@ def cmd_failures(args) -> int:
 
 
 def _wrong_stop_frames(header: dict, records: list, out: Path, dataset_path: str | None) -> list[str]:
-    """The last frame of each wrong STOP (the one that fired it), replayed with its agent."""
+    """The last frame of each wrong STOP (the one that fired it: STOP moves nothing), replayed with
+    its agent, without the end-of-episode banner (it would hide the camera row)."""
     import imageio.v3 as iio
 
     from beyond.eval.runner import dataset_from_header, replay_episode
@@ -304,7 +312,7 @@ def _wrong_stop_frames(header: dict, records: list, out: Path, dataset_path: str
         def keep(t, obs, debug_state, info, env):
             last["frames"] = last.get("frames") or EpisodeFrames(env)
             if t == len(rec["actions"]):
-                last["image"] = last["frames"].end_frame(obs, debug_state, info)
+                last["image"] = last["frames"].frame(obs, debug_state, info)
 
         replay_episode(header, rec, dataset, keep)
         path = out / f"wrong_stop_{rec['episode_id']}.png"
@@ -397,7 +405,7 @@ def cmd_seg_data(args) -> int:
     per_scene = min(args.frames_per_scene, args.frames)
     cfg = SegDataConfig(split=args.split, num_scenes=math.ceil(args.frames / per_scene), first_scene=args.first_scene,
                         frames_per_scene=per_scene, scenes_per_shard=args.scenes_per_shard, scale=args.scale,
-                        seed=args.seed, sensor=_env_config(args).sensor)
+                        pose_mix=tuple(args.pose_mix), seed=args.seed, sensor=_env_config(args).sensor)
     out = generate_seg_data(cfg, args.out, progress=not args.quiet, workers=args.workers)
     print(f"{cfg.num_scenes * cfg.frames_per_scene} frames of {cfg.num_scenes} {cfg.split} scenes "
           f"({cfg.frame_shape[1]}x{cfg.frame_shape[0]}) in {out}")
@@ -663,6 +671,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--scenes-per-shard", type=int, default=5)
     s.add_argument("--scale", type=int, default=1,
                    help="store frames downsampled by this factor (default 1: the challenge's resolution)")
+    s.add_argument("--pose-mix", dest="pose_mix", type=float, nargs=3, default=[0.4, 0.3, 0.3],
+                   metavar=("RANDOM", "VIEW_POINT", "NEAR_OBJECT"),
+                   help="shares of the three pose kinds (default 0.4 0.3 0.3)")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--workers", type=int, default=1, help="rendering processes")
     s.add_argument("--out", required=True, help="output directory (a rerun completes it)")

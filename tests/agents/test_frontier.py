@@ -101,22 +101,46 @@ def test_frontier_agent_finds_the_bed_in_an_open_room(open_room):
 
 
 class ScriptedPerception(Perception):
-    """Returns the given label images in turn (map and stop labels alike)."""
+    """Returns the given label images in turn (map and stop labels alike); ``opinions``: what
+    ``second_opinion`` answers, in turn (None: no second opinion), and the targets it was asked for."""
 
-    def __init__(self, frames):
+    def __init__(self, frames, opinions=None):
         self.frames = list(frames)
+        self.opinions = None if opinions is None else list(opinions)
+        self.asked = []
 
     def labels(self, observations):
         return self.frames.pop(0)
 
+    def second_opinion(self, target):
+        if self.opinions is None:
+            return None
+        self.asked.append(target)
+        return self.opinions.pop(0)
 
-def _facing_a_close_wall(label_frames, map_config):
+
+def _facing_a_close_wall(label_frames, map_config, perception=None):
     h, w = 48, 64
     obs = {"depth": np.full((h, w, 1), (0.8 - 0.5) / 4.5, np.float32), "gps": np.zeros(2, np.float32),
            "compass": np.zeros(1, np.float32), "objectgoal": np.array([3]), "rgb": np.zeros((h, w, 3), np.uint8)}
-    agent = FrontierAgent(perception=ScriptedPerception(label_frames), map_config=map_config)
+    agent = FrontierAgent(perception=perception or ScriptedPerception(label_frames), map_config=map_config)
     agent.reset()
     return [agent.act(obs)["action"] for _ in label_frames]
+
+
+def test_the_second_opinion_is_asked_only_when_the_frame_says_stop_and_can_veto_it():
+    h, w = 48, 64
+    target = np.full((h, w), -1, np.int16)
+    target[:, 16:48] = 3  # a target 0.8 m ahead, within reach
+    other = np.full((h, w), -1, np.int16)
+    right_half = np.zeros((h, w), bool)
+    right_half[:, 40:] = True  # agrees on 8 of the 32 target columns: 384 pixels, enough at 64x48
+    few = np.zeros((h, w), bool)
+    few[0, 16] = True  # agrees on one pixel: too few
+    p = ScriptedPerception([other, target, target], opinions=[few, right_half])
+    actions = _facing_a_close_wall(list(p.frames), MapConfig(), p)
+    assert actions[0] != STOP and actions[1] != STOP and actions[2] == STOP
+    assert p.asked == [3, 3]  # not on the first frame: it had no target to confirm
 
 
 def test_stop_needs_the_votes_to_confirm_the_target():

@@ -84,3 +84,17 @@ def test_mapped_target_within_reach_needs_a_clear_line():
     assert not mapped_target_within_reach(target, occupied, (20, 20), reach_cells=8)  # too far
     occupied[15:26, 25] = True  # a wall between the agent and the target
     assert not mapped_target_within_reach(target, occupied, (20, 20), reach_cells=12)
+
+
+def test_target_labels_on_the_floor_are_not_evidence():
+    # Looking down 60 deg, the centre of the frame at z-depth d is 0.88 - 0.866 d above the floor
+    # and 0.5 d ahead: at d = 1.016 m the floor 0.51 m ahead, at d = 0.8 m a point 0.19 m up.
+    rule = StopRule()
+    down = math.radians(-60)
+    assert not rule.should_stop(*frame(0.88 / math.sin(math.radians(60)), (21, 27, 22, 42)), target=5, pitch=down)
+    assert rule.should_stop(*frame(0.8, (21, 27, 22, 42)), target=5, pitch=down)
+    # without the height limit the floor counts (the rule of before)
+    assert StopRule(StopRuleConfig(min_height=0.0)).should_stop(
+        *frame(0.88 / math.sin(math.radians(60)), (21, 27, 22, 42)), target=5, pitch=down)
+    with pytest.raises(ValueError, match="min_height"):
+        StopRuleConfig(min_height=-0.1)

@@ -397,3 +397,25 @@ def test_records_say_why_episodes_failed(dataset, tmp_path):
     assert s["timeouts"] == {"stuck": 3} and s["successes"] == 0 and not s["wrong_stops"]
     s = summarize_failures(res.records + [{"success": 0.0}])
     assert s["unrecorded"] == 1 and sum(s["wrong_stops"].values()) == sum(1 for r in res.records if not r["success"])
+
+
+def test_records_carry_the_first_chance_to_stop_and_the_stop_decision_is_scored(dataset, tmp_path):
+    from beyond.eval.results import summarize_failures
+
+    res = evaluate("frontier", dataset, SMALL, tmp_path / "f.jsonl", progress=False)
+    # with ground-truth labels the frontier agent STOPs when the runner's rule fires too: its
+    # successes had their chance, on the step of the STOP at the latest
+    assert any(r["success"] for r in res.records)
+    for r in res.records:
+        if r["success"]:
+            assert r["first_chance"] is not None and r["first_chance"] <= r["num_steps"] - 1
+    s = summarize_failures(res.records)["stop"]
+    assert s["stops"] == len(res.records) and s["precision"] == pytest.approx(
+        sum(r["success"] for r in res.records) / len(res.records))
+    # synthetic: 3 STOPs of which 1 right, 2 episodes with a chance, one of them missed
+    records = [{"success": 1.0, "actions": [1, 0], "first_chance": 1, "failure": None},
+               {"success": 0.0, "actions": [0], "first_chance": None, "failure": {"kind": "wrong_stop"}},
+               {"success": 0.0, "actions": [1, 0], "first_chance": 0, "failure": {"kind": "wrong_stop"}},
+               {"success": 0.0, "actions": [1, 1], "first_chance": None, "failure": {"kind": "timeout", "mode": "x"}}]
+    s = summarize_failures(records)["stop"]
+    assert s == {"stops": 3, "precision": pytest.approx(1 / 3), "chances": 2, "recall": 0.5, "missed": 1}

@@ -160,10 +160,10 @@ def _favouring_class_1():
     return model, float(np.exp(5.0) / (np.exp(5.0) + NUM_CLASSES - 1))
 
 
-def test_stop_labels_need_confidence_and_agreement_with_the_mirror_image():
-    """A model that favours class 1 (task 0) only on the left half of the image (via a bias on a
-    left-half feature): the map labels keep it, while the stop labels need the mirrored frame to
-    agree, which it does not (mirrored, the left half is seen on the right)."""
+def test_stop_labels_need_confidence_and_the_second_opinion_is_the_mirror_image():
+    """Stop labels need the stop threshold; the second opinion (the mirrored frame) is read only
+    when asked: a model that labels the brighter half of the image class 1 (task 0) and the other
+    half class 2 sees task 1 everywhere in the mirror, so it confirms no task-0 pixel."""
     model, p1 = _favouring_class_1()
     obs = {"rgb": np.zeros((48, 64, 3), np.uint8), "depth": np.zeros((48, 64, 1), np.float32)}
     # Uniform output: mirror and frame agree; the stop threshold decides.
@@ -184,9 +184,19 @@ def test_stop_labels_need_confidence_and_agreement_with_the_mirror_image():
 
     rgb = np.zeros((48, 64, 3), np.uint8)
     rgb[:, :32] = 255  # the left half is bright: class 1 everywhere, but class 2 in the mirror
-    low, stop = LearnedPerception(model=HalfImage(), threshold=0.5, stop_threshold=0.9).segment(
-        {"rgb": rgb, "depth": obs["depth"]})
-    assert (low == 0).all() and (stop == -1).all()
+    calls = []
+    half = HalfImage()
+    half.register_forward_hook(lambda *a: calls.append(1))
+    perception = LearnedPerception(model=half, threshold=0.5, stop_threshold=0.9)
+    with pytest.raises(RuntimeError, match="segment"):
+        perception.second_opinion(0)
+    low, stop = perception.segment({"rgb": rgb, "depth": obs["depth"]})
+    assert (low == 0).all() and (stop == 0).all() and len(calls) == 1  # one pass per frame
+    assert not perception.second_opinion(0).any() and perception.second_opinion(1).all()
+    assert len(calls) == 2  # the mirror pass, once per frame however often it is asked
+    perception.segment({"rgb": rgb, "depth": obs["depth"]})
+    perception.second_opinion(0)
+    assert len(calls) == 4
     with pytest.raises(ValueError, match="stop_threshold"):
         LearnedPerception(model=model, threshold=0.6, stop_threshold=0.5)
 
@@ -199,3 +209,19 @@ def test_the_stop_confidence_is_the_best_class_probability_at_frame_size():
     perception.segment(obs)
     confidence = perception.stop_confidence()
     assert confidence.shape == (48, 64) and np.allclose(confidence, p1, atol=1e-5)
+
+
+def test_the_traced_network_gives_the_eager_logits_for_every_input_shape(one_torch_thread):
+    torch.manual_seed(0)
+    model = SegmentationNet(SegModelConfig(widths=(8, 8, 16, 16), decoder_widths=(8, 8)))
+    for bn in (m for m in model.modules() if isinstance(m, torch.nn.BatchNorm2d)):
+        bn.running_mean.uniform_(-0.5, 0.5)  # batch-norm statistics that folding must carry over
+        bn.running_var.uniform_(0.5, 2.0)
+    perception = LearnedPerception(model=model)
+    for shape in ((1, 4, 48, 64), (1, 4, 32, 32), (1, 4, 48, 64)):
+        x = torch.rand(shape).contiguous(memory_format=torch.channels_last)
+        with torch.inference_mode():
+            eager = model(x)
+            traced = perception._forward(x)
+        assert traced.shape == eager.shape and torch.allclose(traced, eager, atol=1e-4)
+    assert len(perception._compiled) == 2  # one trace per shape

@@ -223,16 +223,24 @@ class ModularAgent(Agent):
 
     # ---- the behaviours, in the order they are tried (None: not mine to decide) ---------------------
     def _stop_at_target(self, step: Step) -> int | None:
-        # The votes only take pixels away, so they are consulted only when the frame alone says STOP.
+        # The second opinion and the votes only take pixels away, so they are consulted only when
+        # the frame alone says STOP.
         rule = self.stop_rule
         t0 = time.perf_counter()
         try:
             frame = rule.evidence(step.depth, step.stop_labels, step.target, self.pitch)
             if frame is None:
                 return None
+            labels = step.stop_labels
+            opinion = self.perception.second_opinion(step.target)
+            if opinion is not None:
+                labels = np.where(frame & ~opinion, np.int16(-1), labels).astype(labels.dtype, copy=False)
+                frame = rule.evidence(step.depth, labels, step.target, self.pitch)
+                if frame is None:
+                    return None
             fired = frame
             if self.map.config.label_votes:
-                fired = rule.evidence(step.depth, self._confirmed_by_votes(step), step.target, self.pitch)
+                fired = rule.evidence(step.depth, self._confirmed_by_votes(step, labels), step.target, self.pitch)
                 if fired is None:
                     return None
             self.stop_evidence = {"mask": fired, "pixels": int(fired.sum()), "frame_pixels": int(frame.sum())}
@@ -243,20 +251,20 @@ class ModularAgent(Agent):
         finally:
             self.stage_seconds["stop_rule"] += time.perf_counter() - t0
 
-    def _confirmed_by_votes(self, step: Step) -> np.ndarray:
-        """The stop labels with the target's pixels kept only where the map's votes (this frame's
-        included) confirm the target: a neighbouring seat that the network calls a sofa in this
-        frame, but a seat in the other views of it, no longer counts as the sofa within reach.
-        Pixels nearer than the depth sensor's minimum have no point on the map and keep their label."""
-        mask = step.stop_labels == step.target
+    def _confirmed_by_votes(self, step: Step, labels: np.ndarray) -> np.ndarray:
+        """``labels`` (the stop labels) with the target's pixels kept only where the map's votes
+        (this frame's included) confirm the target: a neighbouring seat that the network calls a
+        sofa in this frame, but a seat in the other views of it, no longer counts as the sofa within
+        reach. Pixels nearer than the depth sensor's minimum have no point on the map and keep their label."""
+        mask = labels == step.target
         if not mask.any():
-            return step.stop_labels
+            return labels
         v, u, rows, cols = self.map.pixel_cells(step.depth, mask, step.gps, step.compass, self.pitch)
         n = self.map.config.size
         inside = (rows >= 0) & (rows < n) & (cols >= 0) & (cols < n)
         unconfirmed = np.ones(len(v), dtype=bool)
         unconfirmed[inside] = ~self.map.confirmed(step.target, rows[inside], cols[inside])
-        out = np.array(step.stop_labels, copy=True)
+        out = np.array(labels, copy=True)
         out[v[unconfirmed], u[unconfirmed]] = -1
         return out
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from beyond.mapping.semantic_map import camera_rays
+from beyond.mapping.semantic_map import camera_rays, focal_length
 from beyond.sim.config import SensorConfig
 
 
@@ -22,12 +22,18 @@ from beyond.sim.config import SensorConfig
 class StopRuleConfig:
     reach: float = 0.9  # metres; below the 1.0 m view-point radius (lattice spacing 0.1 m), for margin
     min_pixels: int = 30  # target pixels within reach needed (at 640x480; scaled by frame area)
+    # Pixels whose points lie lower than this above the floor are not evidence: every goal category
+    # stands higher, so a target label there is the floor in front of an object, labelled with it
+    # (learned labels spill over object edges; the floor within reach is not the object within reach).
+    min_height: float = 0.1
 
     def __post_init__(self):
         if not 0 < self.reach <= 1.0:
             raise ValueError(f"reach must be in (0, 1.0] metres, got {self.reach}")
         if self.min_pixels < 1:
             raise ValueError(f"min_pixels must be >= 1, got {self.min_pixels}")
+        if not 0.0 <= self.min_height < 1.0:
+            raise ValueError(f"min_height must be in [0, 1) metres, got {self.min_height}")
 
 
 def target_horizontal_distances(depth_m: np.ndarray, mask: np.ndarray, hfov_deg: float, pitch: float = 0.0) -> np.ndarray:
@@ -37,6 +43,16 @@ def target_horizontal_distances(depth_m: np.ndarray, mask: np.ndarray, hfov_deg:
     v, u = np.nonzero(mask)
     ahead, right = camera_rays(v, u, depth_m.shape, hfov_deg, pitch)
     return depth_m[v, u] * np.sqrt(ahead * ahead + right * right)
+
+
+def point_heights(depth_m: np.ndarray, mask: np.ndarray, hfov_deg: float, camera_height: float,
+                  pitch: float = 0.0) -> np.ndarray:
+    """Heights above the floor of the points seen by the pixels in ``mask`` (in ``np.nonzero``
+    order): the ray's vertical component is d (sin p + y_c cos p)."""
+    v, u = np.nonzero(mask)
+    h, w = depth_m.shape
+    y_c = (h / 2 - v - 0.5) / focal_length(w, hfov_deg)
+    return camera_height + depth_m[v, u] * (math.sin(pitch) + y_c * math.cos(pitch))
 
 
 class StopRule:
@@ -68,6 +84,8 @@ class StopRule:
         # A normalised 0 means "closer than min_depth": count it as min_depth (within reach).
         metres = sensor.min_depth + d * (sensor.max_depth - sensor.min_depth)
         near = target_horizontal_distances(metres, mask, sensor.hfov, pitch) <= c.reach
+        if c.min_height > 0:
+            near &= point_heights(metres, mask, sensor.hfov, sensor.sensor_height, pitch) >= c.min_height
         if int(np.count_nonzero(near)) < needed:
             return None
         out = np.zeros_like(mask)

@@ -16,6 +16,8 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Mapping
 
+from beyond.sim.actions import STOP
+
 METRICS = ("success", "spl", "softspl", "distance_to_goal", "num_steps", "num_collisions")
 TABLE_METRICS = (("success", "Success"), ("spl", "SPL"), ("softspl", "SoftSPL"),
                  ("distance_to_goal", "Distance to goal"))
@@ -284,12 +286,24 @@ def summarize_failures(records: Iterable[Mapping]) -> dict:
     n}, "timeout_collisions": {mode: mean collisions in the last window}, "unrecorded": n}``; the
     true category of a wrong STOP is the one under most of the pixels that fired it ("none": no
     goal category, "?": no pixels recorded). Records of older files without ``failure`` count as
-    unrecorded."""
+    unrecorded.
+
+    The stop decision as a classifier (``"stop"``): ``stops`` (episodes that ended in STOP),
+    ``precision`` (the share of them that succeeded) and, over the records that carry
+    ``first_chance``, ``chances`` (episodes in which the ground-truth stop rule saw the target
+    within reach at some step), ``recall`` (the share of those that succeeded) and ``missed``
+    (those that did not)."""
     out = {"episodes": 0, "successes": 0, "wrong_stops": {}, "timeouts": {}, "timeout_collisions": {},
            "unrecorded": 0}
     collisions: dict[str, list[int]] = {}
+    stops = chances = chance_successes = 0
     for r in records:
         out["episodes"] += 1
+        ended_in_stop = bool(r.get("actions")) and r["actions"][-1] == STOP
+        stops += ended_in_stop
+        if "first_chance" in r and r["first_chance"] is not None:
+            chances += 1
+            chance_successes += bool(r.get("success"))
         if r.get("success"):
             out["successes"] += 1
             continue
@@ -307,5 +321,8 @@ def summarize_failures(records: Iterable[Mapping]) -> dict:
         else:
             out["unrecorded"] += 1
     out["timeout_collisions"] = {m: sum(v) / len(v) for m, v in collisions.items()}
+    out["stop"] = {"stops": stops, "precision": out["successes"] / stops if stops else None,
+                   "chances": chances, "recall": chance_successes / chances if chances else None,
+                   "missed": chances - chance_successes}
     out["wrong_stops"] = dict(sorted(out["wrong_stops"].items(), key=lambda kv: (-kv[1], kv[0])))
     return out

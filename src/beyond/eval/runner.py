@@ -20,7 +20,11 @@ Results file (JSON lines, one object per line, flushed per line):
   "env": {"sensor": {...}, "task": {...}}, "shard": [i, n] | null}``;
 - then one record per finished episode, in completion order: ``{"kind": "episode",
   "episode_id", "episode_index", "episode_key", "scene_id", "object_category", "success", "spl", "softspl",
-  "distance_to_goal", "num_steps", "num_collisions", "time_s", "agent_seed", "actions": [...]}``.
+  "distance_to_goal", "num_steps", "num_collisions", "time_s", "agent_seed", "actions": [...],
+  "first_chance", "failure"}``: ``first_chance`` is the number of actions after which the target
+  was first in view and within reach by the ground-truth stop rule (None: never; measured by the
+  runner for the stop decision's recall, never shown to the agent), ``failure`` what ended an
+  unsuccessful episode (``failure_of``).
 
 Re-running the same evaluation on an existing file resumes it: the header must match (agent,
 its config and the SHA-256 of its weights, not their paths; seed, split, config, shard; otherwise
@@ -45,6 +49,7 @@ from pathlib import Path
 import numpy as np
 
 from beyond.agents.base import GroundTruthAgent
+from beyond.agents.stop_rule import StopRule, StopRuleConfig
 from beyond.agents.factory import AgentConfig, agent_record, build_agent, resolve_agent
 from beyond.sim.config import EnvConfig
 from beyond.sim.dataset import ObjectNavDataset
@@ -315,6 +320,15 @@ class EpisodeRunner:
             video = EpisodeVideo(partial, env, self.fps)
             video.add(obs, safe_debug_state(agent), info)
         actions: list[int] = []
+        # The first step after which the target was in view and within reach by the ground-truth
+        # stop rule (the chances the agent had to STOP right; for the stop decision's recall)
+        chance = StopRule(StopRuleConfig(), env.config.sensor)
+
+        def in_reach(o) -> bool:
+            return chance.should_stop(o["depth"], np.asarray(o["semantic_category"])[..., 0],
+                                      int(np.asarray(o["objectgoal"]).reshape(-1)[0]), env.task.agent_state.pitch)
+
+        first_chance = 0 if in_reach(obs) else None
         # (position, collisions) of the last STUCK_WINDOW steps, for the failure analysis
         trail = deque([(np.array(env.task.agent_state.position, dtype=np.float64), 0)], maxlen=STUCK_WINDOW + 1)
         complete = False
@@ -324,6 +338,8 @@ class EpisodeRunner:
                 action = parse_action(agent.act(self._agent_obs(obs))["action"])
                 obs, _, term, trunc, info = env.step(action)
                 actions.append(action)
+                if first_chance is None and not (term or trunc) and in_reach(obs):
+                    first_chance = len(actions)
                 trail.append((np.array(env.task.agent_state.position, dtype=np.float64), int(info["num_collisions"])))
                 if video is not None:
                     video.add(obs, safe_debug_state(agent), info)
@@ -344,7 +360,7 @@ class EpisodeRunner:
         for m in RECORD_METRICS:
             rec[m] = float(info[m])
         rec.update(num_steps=int(info["num_steps"]), num_collisions=int(info["num_collisions"]),
-                   time_s=time.perf_counter() - t0, agent_seed=aseed, actions=actions,
+                   time_s=time.perf_counter() - t0, agent_seed=aseed, actions=actions, first_chance=first_chance,
                    failure=None if info["success"] else failure_of(actions, obs, trail, info, agent))
         return rec
 

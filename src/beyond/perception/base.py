@@ -25,6 +25,13 @@ class Perception(ABC):
         or None where there is none (ground truth): what a wrong STOP rested on, for analysis."""
         return None
 
+    def second_opinion(self, target: int) -> np.ndarray | None:
+        """(H, W) bool: the pixels of the last ``segment``ed frame on which a second, independent
+        reading also finds ``target`` with the stop labels' confidence, or None where perception
+        has none (ground truth). The agent asks only when the stop labels alone would fire the stop
+        rule, so a costly second reading is paid on those few steps, not on every step."""
+        return None
+
     def segment(self, observations: dict) -> tuple[np.ndarray, np.ndarray]:
         """(labels for the map, labels for the stop decision). A wrong STOP ends the episode
         while a wrong map cell only costs a detour, so a perception may hold the stop decision

@@ -9,6 +9,7 @@ resolution.
 
 from __future__ import annotations
 
+import warnings
 from functools import lru_cache
 from pathlib import Path
 
@@ -22,8 +23,8 @@ from beyond.perception.seg_model import SegmentationNet
 from beyond.perception.seg_weights import SHIPPED_WEIGHTS, load_weights
 
 # A wrong STOP ends the episode: the stop decision only trusts pixels this confident, on which the
-# mirrored frame agrees (on the segmentation val frames the stop rule's precision is 0.66 with the
-# 0.55 labels and 0.97 with these; see docs/models/segmentation.md).
+# mirrored frame agrees (``second_opinion``; on the segmentation val frames the stop rule's
+# precision is 0.66 with the 0.55 labels and 0.97 with these; see docs/models/segmentation.md).
 DEFAULT_STOP_THRESHOLD = 0.9
 
 
@@ -80,10 +81,13 @@ class LearnedPerception(Perception):
             raise ValueError(f"stop_threshold must be in [threshold, 1], got {stop_threshold}")
         self.stop_threshold = float(stop_threshold)
         self._confidence = None  # the last segment's best class probability (low resolution)
+        self._last_input = None  # the last segment's network input and frame size (second_opinion)
+        self._mirror_labels = None  # the last segmented frame's mirror-pass stop labels, once computed
         if model is None:
             model = cached_weights(str(Path(weights if weights is not None else SHIPPED_WEIGHTS).resolve()))
         self.device = torch.device(device)
         self.model = model.eval().to(self.device).to(memory_format=torch.channels_last)
+        self._compiled: dict[tuple, torch.jit.ScriptModule] = {}  # per input shape (see _forward)
         self.threshold = float(threshold)
         self.scale = model.config.input_scale
         self.label_scale = self.scale if label_scale is None else int(label_scale)
@@ -103,13 +107,31 @@ class LearnedPerception(Perception):
         if mirrored:
             x = x.flip(-1)
         with torch.inference_mode():
-            logits = self.model(x.contiguous(memory_format=torch.channels_last)).float()
+            logits = self._forward(x.contiguous(memory_format=torch.channels_last)).float()
             if mirrored:
                 logits = logits.flip(-1)
             if self.label_scale != self.scale:
                 size = (frame_size[0] // self.label_scale, frame_size[1] // self.label_scale)
                 logits = F.interpolate(logits, size=size, mode="bilinear", align_corners=False)
             return torch.softmax(logits[0], dim=0)
+
+    def _forward(self, x: torch.Tensor) -> torch.Tensor:
+        """The network's logits. A ``SegmentationNet`` runs traced and frozen (batch norm folded
+        into the convolutions, convolution and ReLU fused: 15-16 against 24 ms a frame on one
+        core of an AMD EPYC, the same logits to 2e-5); traced once per input shape, on first use."""
+        if not isinstance(self.model, SegmentationNet):
+            return self.model(x)
+        key = (tuple(x.shape), x.dtype, str(x.device))
+        net = self._compiled.get(key)
+        if net is None:
+            with torch.no_grad(), warnings.catch_warnings():
+                # torch 2.13 marks TorchScript deprecated; it is still the fastest CPU path for this
+                # network here (torch.compile needs a C compiler at run time), and torch is pinned.
+                warnings.simplefilter("ignore", torch.jit.TracerWarning)
+                warnings.simplefilter("ignore", DeprecationWarning)
+                net = torch.jit.freeze(torch.jit.trace(self.model, x.clone()))
+            self._compiled[key] = net
+        return net(x)
 
     def _probabilities_of(self, observations: dict, mirrored_too: bool = False) -> list[np.ndarray]:
         """Probabilities of the observed frame (and of its mirror image): the frame is checked
@@ -137,13 +159,30 @@ class LearnedPerception(Perception):
         return self._full_size(labels_from_probabilities(probs, self.threshold))
 
     def segment(self, observations: dict) -> tuple[np.ndarray, np.ndarray]:
-        """Map labels at ``threshold`` (the paper's 0.55), and stop labels: pixels on which the
-        frame and its mirror image agree, both at ``stop_threshold`` or more (a second opinion
-        that costs one more forward pass and no step)."""
-        probs, mirror_probs = self._probabilities_of(observations, mirrored_too=True)
+        """Map labels at ``threshold`` (the paper's 0.55), and stop labels at ``stop_threshold``
+        (one forward pass; the mirror image is read only if ``second_opinion`` asks)."""
+        if "rgb" not in observations or "depth" not in observations:
+            raise KeyError("LearnedPerception needs the 'rgb' and 'depth' sensors")
+        rgb, depth = check_frame(observations["rgb"], observations["depth"], self.scale)
+        x = self._input(rgb, depth)
+        probs = self._probabilities(x, rgb.shape[:2], False).cpu().numpy()
+        self._last_input, self._mirror_labels = (x, rgb.shape[:2]), None
         self._confidence = probs.max(axis=0)  # at the label resolution; stop_confidence upsamples it
         low = labels_from_probabilities(probs, self.threshold)
         confident = labels_from_probabilities(probs, self.stop_threshold)
-        mirrored = labels_from_probabilities(mirror_probs, self.stop_threshold)
-        confident[confident != mirrored] = -1
         return self._full_size(low), self._full_size(confident)
+
+    def second_opinion(self, target: int) -> np.ndarray:
+        """The pixels of the last segmented frame that its mirror image, segmented and mirrored
+        back, also labels ``target`` at ``stop_threshold`` or more (one more forward pass, on the
+        steps that ask, and no step of the agent's)."""
+        if self._last_input is None:
+            raise RuntimeError("second_opinion() before segment()")
+        if self._mirror_labels is None:
+            x, size = self._last_input
+            mirror_probs = self._probabilities(x, size, True).cpu().numpy()
+            self._mirror_labels = labels_from_probabilities(mirror_probs, self.stop_threshold)
+        return self._full_size(self._mirror_labels == target)
+
+    def reset(self) -> None:
+        self._confidence = self._last_input = self._mirror_labels = None
