@@ -27,6 +27,28 @@ def test_seg_data_then_eval_seg_with_the_shipped_model(tmp_path, capsys, one_tor
     background = 1.0 - sum(row["pixels"] for row in result["per_category"])
     assert result["pixel_accuracy"] > background + 0.1
     assert result["miou"] > 0.4
+    # the confusion matrix comes along (rows: truth), and the stop decision per frame with --stop
+    conf = result["confusion"]
+    assert len(conf) == 22 and all(len(row) == 22 for row in conf)
+    code, text, _ = run(capsys, "eval-seg", "--data", str(out), "--json", "--quiet", "--stop")
+    stop = json.loads(text)["stop"]
+    wrong = json.loads(text)["wrong_stops"]
+    assert stop["chances"] > 0 and stop["right"] <= min(stop["fired"], stop["chances"])
+    assert stop["fired"] - stop["right"] == sum(w["frames"] for w in wrong)
+
+
+def test_top_confusions_name_what_a_category_is_taken_for():
+    import numpy as np
+
+    from beyond.perception.seg_eval import top_confusions
+
+    conf = np.zeros((22, 22), np.int64)
+    conf[8, 8], conf[8, 9], conf[8, 0] = 70, 20, 10  # chest_of_drawers: 20 % plant, 10 % none
+    conf[1, 1] = 5  # chair: always right
+    out = top_confusions(conf, k=2)
+    assert set(out) == {"chair", "chest_of_drawers"}
+    assert out["chest_of_drawers"] == [("plant", 0.2), ("none", 0.1)]
+    assert all(share == 0.0 for _, share in out["chair"])
 
 
 def test_seg_commands_name_bad_input(tmp_path, capsys):

@@ -442,10 +442,25 @@ def cmd_train_seg(args) -> int:
 def cmd_eval_seg(args) -> int:
     from beyond.perception.seg_eval import evaluate_segmentation, render_seg_table
 
+    stop_rule = truth_rule = None
+    if args.stop:
+        from beyond.agents.factory import LEARNED_STOP_MIN_PIXELS
+        from beyond.agents.stop_rule import StopRule, StopRuleConfig
+        from beyond.perception.seg_data import read_meta
+        from beyond.sim.config import SensorConfig
+
+        sensor = SensorConfig(**read_meta(args.data)["config"]["sensor"])  # the camera the frames were taken with
+        stop_rule = StopRule(StopRuleConfig(min_pixels=LEARNED_STOP_MIN_PIXELS), sensor)
+        truth_rule = StopRule(StopRuleConfig(), sensor)
     result = evaluate_segmentation(args.data, weights=args.weights, threshold=args.threshold,
-                                   max_frames=args.frames, progress=not args.quiet, label_scale=args.label_scale)
+                                   max_frames=args.frames, progress=not args.quiet, label_scale=args.label_scale,
+                                   stop_rule=stop_rule, truth_rule=truth_rule)
     if args.json:
-        print(json.dumps({k: v for k, v in result.items() if k != "confusion"}))
+        out = {k: v for k, v in result.items() if k not in ("confusion", "wrong_stops")}
+        out["confusion"] = result["confusion"].tolist()
+        if "wrong_stops" in result:
+            out["wrong_stops"] = [{"target": t, "true": c, "frames": n} for (t, c), n in result["wrong_stops"].items()]
+        print(json.dumps(out))
     else:
         render_seg_table(result)
     return 0
@@ -700,6 +715,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--frames", type=int, help="only the first N frames")
     s.add_argument("--label-scale", type=int, dest="label_scale",
                    help="threshold at frame size / this (default: the perception's)")
+    s.add_argument("--stop", action="store_true",
+                   help="also score the learned agent's stop decision per frame (precision, recall, wrong STOPs)")
     s.add_argument("--json", action="store_true")
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=cmd_eval_seg)

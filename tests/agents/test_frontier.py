@@ -208,3 +208,22 @@ def test_the_selector_is_updated_once_per_step_when_the_planner_retries():
 def test_goal_selector_is_abstract():
     with pytest.raises(TypeError):
         GoalSelector()
+
+
+def test_outvoted_target_cells_are_no_goal():
+    from beyond.agents.frontier import FrontierGoalSelector
+    from beyond.mapping.semantic_map import SemanticMap
+
+    m = SemanticMap(MapConfig(label_votes=True))
+    h, w = 48, 64
+    depth = np.full((h, w), (2.0 - 0.5) / 4.5, np.float32)
+    target = np.full((h, w), -1, np.int16)
+    target[:, 16:48] = 3
+    m.update(depth, target, np.zeros(2), 0.0)
+    selector = FrontierGoalSelector()
+    selector.update(m, 3)
+    assert selector.mapped_target is not None  # seen once as the target: a goal
+    for _ in range(3):  # three views of the same place without it
+        m.update(depth, np.full((h, w), -1, np.int16), np.zeros(2), 0.0)
+    selector.update(m, 3)
+    assert selector.mapped_target is None

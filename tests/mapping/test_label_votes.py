@@ -131,3 +131,20 @@ def test_pixel_cells_is_the_projection_of_update(pose):
 def test_vote_config_validation(kwargs):
     with pytest.raises(ValueError):
         MapConfig(**kwargs)
+
+
+def test_outvoted_cells_are_those_most_views_call_something_else():
+    m = SemanticMap(MapConfig(label_votes=True))
+    d = wall(2.013)
+    m.update(d, block(SOFA), [0.0, 0.0], 0.0)
+    sofa_cells = m.grid[category_channel(SOFA)] > 0
+    inner = sofa_cells & (m.votes[0] == 0)
+    # seen once, as a sofa: not confirmed (one frame) but not outvoted either
+    assert not m.target_mask(SOFA).any() and not m.outvoted_mask(SOFA)[inner].any()
+    m.update(d, block(BED), [0.0, 0.0], 0.0)
+    m.update(d, block(BED), [0.0, 0.0], 0.0)
+    assert not m.outvoted_mask(SOFA)[inner].any()  # 1 sofa vote against 2: half, not below it
+    m.update(d, block(BED), [0.0, 0.0], 0.0)
+    assert np.array_equal(m.outvoted_mask(SOFA), sofa_cells)  # 1 against 3
+    assert not m.outvoted_mask(BED)[inner].any()
+    assert not SemanticMap(MapConfig()).outvoted_mask(SOFA).any()  # no votes, nothing outvoted

@@ -49,7 +49,9 @@ class FrontierGoalSelector(GoalSelector):
     A mapped target the agent has stood next to for ``give_up_steps`` planning steps (``update``
     calls) without the stop rule firing (or without getting closer) was a false detection (learned segmentation makes
     some): the target cells within ``give_up_radius`` of it are set aside for the rest of the
-    episode."""
+    episode. With label votes, target cells that the other views of the place outvote
+    (``SemanticMap.outvoted_mask``) are no goal either: learned labels scatter one-off target cells
+    over a home, and walking to each in turn to give up on it ran episodes out of time."""
 
     def __init__(self, seen_radius: float = SEEN_RADIUS, escape_radius: float = 0.3, give_up_steps: int = 12,
                  give_up_radius: float = 1.0, near_goal: float = 1.4):
@@ -92,8 +94,9 @@ class FrontierGoalSelector(GoalSelector):
         self._mark_near_trajectory(semantic_map, start)
         grid, res = semantic_map.grid, semantic_map.config.resolution
         self._target_goal = None
+        outvoted = semantic_map.outvoted_mask(target)
         while True:
-            target_cells = (grid[category_channel(target)] > 0) & ~self._rejected
+            target_cells = (grid[category_channel(target)] > 0) & ~self._rejected & ~outvoted
             if not target_cells.any():
                 self._steps_at_target = 0
                 break

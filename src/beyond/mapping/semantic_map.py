@@ -479,6 +479,18 @@ class SemanticMap:
             return self.grid[ch] > 0
         return self._confirm(ch, self.votes)
 
+    def outvoted_mask(self, task_id: int) -> np.ndarray:
+        """(size, size) bool: the cells marked with goal category ``task_id`` whose votes for it
+        fall below ``vote_min_share`` times its strongest rival's: most views of the place saw
+        something else there (all False without label votes). Unlike an unconfirmed cell, a cell
+        seen once, as the category, is not outvoted."""
+        ch = category_channel(task_id)
+        if not self.config.label_votes:
+            return np.zeros(self.grid.shape[1:], dtype=bool)
+        mine = self.votes[ch].astype(np.int32)
+        rival = np.maximum(self.votes[:ch].max(axis=0, initial=0), self.votes[ch + 1:].max(axis=0, initial=0))
+        return (self.grid[ch] > 0) & (mine < self.config.vote_min_share * rival)
+
     def confirmed(self, task_id: int, rows, cols) -> np.ndarray:
         """Whether the votes confirm goal category ``task_id`` in cells (rows, cols), which must
         be on the map (module doc). Needs ``label_votes``."""

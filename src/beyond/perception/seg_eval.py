@@ -14,24 +14,79 @@ from beyond.perception.seg_model import NUM_CLASSES
 
 def evaluate_segmentation(data_dir, weights=None, threshold: float = DEFAULT_THRESHOLD, max_frames: int | None = None,
                           progress: bool = True, perception: LearnedPerception | None = None,
-                          label_scale: int | None = None) -> dict:
-    """mIoU over the categories present, pixel accuracy, per-category IoU, and the share of
-    pixels labelled with a goal category that are right (precision: false labels mislead the
-    map and the stop rule)."""
+                          label_scale: int | None = None, stop_rule=None, truth_rule=None) -> dict:
+    """mIoU over the categories present, pixel accuracy, per-category IoU, the share of pixels
+    labelled with a goal category that are right (precision: false labels mislead the map and the
+    stop rule) and the confusion matrix (rows: truth, columns: prediction; class 0 = none).
+
+    With ``stop_rule`` (the learned agent's ``StopRule``) and ``truth_rule`` (the ground-truth
+    agent's), the stop decision as a per-frame classifier: for every category in view (in the
+    truth or the stop labels), the learned agent's decision (stop labels, the mirror's second
+    opinion, ``stop_rule``) against ``truth_rule`` on the true labels: ``stop`` = {"fired",
+    "right", "chances", "precision", "recall"} and ``wrong_stops``, {(target, true category under
+    most of the fired pixels): frames}. The map's votes are not part of it (a frame has no map)."""
+    from beyond.sim.categories import CATEGORY_NAMES
+
     data = load_seg_data(data_dir, max_frames=max_frames)
     perception = perception or LearnedPerception(weights, threshold=threshold, label_scale=label_scale)
     conf = np.zeros((NUM_CLASSES, NUM_CLASSES), np.int64)
+    fired = right = chances = 0
+    wrong: dict[tuple[str, str], int] = {}
     n = len(data["labels"])
     for i in tqdm(range(n), desc="eval-seg", unit="frame", disable=not progress):
         obs = {"rgb": data["rgb"][i], "depth": data["depth"][i].astype(np.float32)[..., None]}
-        pred = perception.labels(obs)
-        conf += confusion_matrix(pred.astype(np.int64) + 1, data["labels"][i].astype(np.int64) + 1, NUM_CLASSES)
+        truth = data["labels"][i].astype(np.int16)
+        if stop_rule is None:
+            pred = perception.labels(obs)
+        else:
+            pred, stop_labels = perception.segment(obs)
+            pitch = float(data["poses"][i, 4])
+            for c in sorted(set(np.unique(truth).tolist()) | set(np.unique(stop_labels).tolist()) - {-1}):
+                if c < 0:
+                    continue
+                chance = truth_rule.should_stop(obs["depth"], truth, c, pitch)
+                chances += chance
+                frame = stop_rule.evidence(obs["depth"], stop_labels, c, pitch)
+                if frame is not None:
+                    agreed = np.where(frame & ~perception.second_opinion(c), np.int16(-1), stop_labels)
+                    frame = stop_rule.evidence(obs["depth"], agreed, c, pitch)
+                if frame is not None:
+                    fired += 1
+                    right += chance
+                    if not chance:
+                        under = truth[frame]
+                        ids, counts = np.unique(under, return_counts=True)
+                        top = int(ids[np.argmax(counts)])
+                        key = (CATEGORY_NAMES[c], CATEGORY_NAMES[top] if top >= 0 else "none")
+                        wrong[key] = wrong.get(key, 0) + 1
+        conf += confusion_matrix(pred.astype(np.int64) + 1, truth.astype(np.int64) + 1, NUM_CLASSES)
     labelled = conf[:, 1:].sum()
-    return {"frames": n, "resolution": list(data["labels"].shape[1:][::-1]), "threshold": perception.threshold,
-            "label_scale": perception.label_scale,
-            "miou": mean_iou(conf), "pixel_accuracy": float(np.trace(conf) / conf.sum()),
-            "label_precision": float(np.trace(conf[1:, 1:]) / labelled) if labelled else float("nan"),
-            "per_category": iou_table(conf), "confusion": conf}
+    out = {"frames": n, "resolution": list(data["labels"].shape[1:][::-1]), "threshold": perception.threshold,
+           "label_scale": perception.label_scale,
+           "miou": mean_iou(conf), "pixel_accuracy": float(np.trace(conf) / conf.sum()),
+           "label_precision": float(np.trace(conf[1:, 1:]) / labelled) if labelled else float("nan"),
+           "per_category": iou_table(conf), "confusion": conf}
+    if stop_rule is not None:
+        out["stop"] = {"fired": fired, "right": right, "chances": chances,
+                       "precision": right / fired if fired else None, "recall": right / chances if chances else None}
+        out["wrong_stops"] = dict(sorted(wrong.items(), key=lambda kv: (-kv[1], kv[0])))
+    return out
+
+
+def top_confusions(conf: np.ndarray, k: int = 2) -> dict[str, list[tuple[str, float]]]:
+    """Per category present in the truth: the ``k`` labels (another category or "none") its pixels
+    get most often besides its own, with the share of its pixels each takes."""
+    from beyond.sim.categories import CATEGORY_NAMES
+
+    names = ["none", *CATEGORY_NAMES]
+    out = {}
+    for c in range(1, conf.shape[0]):
+        total = conf[c].sum()
+        if total == 0:
+            continue
+        others = [(names[j], float(conf[c, j] / total)) for j in np.argsort(-conf[c], kind="stable") if j != c]
+        out[names[c]] = others[:k]
+    return out
 
 
 def render_seg_table(result: dict) -> None:
@@ -44,10 +99,22 @@ def render_seg_table(result: dict) -> None:
     t.add_column("category")
     t.add_column("IoU", justify="right")
     t.add_column("pixels %", justify="right")
+    t.add_column("its pixels most often labelled (share)")
+    confusions = top_confusions(result["confusion"])
     for row in result["per_category"]:
-        t.add_row(row["category"], "-" if row["iou"] is None else f"{row['iou']:.3f}", f"{100 * row['pixels']:.2f}")
+        mistaken = ", ".join(f"{name} {share:.2f}" for name, share in confusions.get(row["category"], []))
+        t.add_row(row["category"], "-" if row["iou"] is None else f"{row['iou']:.3f}", f"{100 * row['pixels']:.2f}",
+                  mistaken)
     t.add_section()
     t.add_row("mIoU", f"{result['miou']:.3f}", "")
     t.add_row("pixel accuracy", f"{result['pixel_accuracy']:.3f}", "")
     t.add_row("label precision", f"{result['label_precision']:.3f}", "")
     print_table(t)
+    stop = result.get("stop")
+    if stop:
+        p = "-" if stop["precision"] is None else f"{stop['precision']:.3f}"
+        r = "-" if stop["recall"] is None else f"{stop['recall']:.3f}"
+        print(f"stop decision per frame: precision {p} ({stop['right']} of {stop['fired']} fired), "
+              f"recall {r} (of {stop['chances']} chances)")
+        for (target, true), count in result["wrong_stops"].items():
+            print(f"  fired for {target} on {true}: {count}")
