@@ -49,6 +49,10 @@ def test_top_confusions_name_what_a_category_is_taken_for():
     assert set(out) == {"chair", "chest_of_drawers"}
     assert out["chest_of_drawers"] == [("plant", 0.2), ("none", 0.1)]
     assert all(share == 0.0 for _, share in out["chair"])
+    conf[0, 9] = 30  # 30 none pixels labelled plant: with plant's 20 right... its labels' false positives
+    conf[9, 9] = 20
+    by_label = top_confusions(conf, k=1, labelled=True)
+    assert by_label["plant"] == [("none", 30 / 70)] and by_label["chest_of_drawers"] == [("none", 0.0)]
 
 
 def test_seg_commands_name_bad_input(tmp_path, capsys):

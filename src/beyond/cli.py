@@ -686,9 +686,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--scenes-per-shard", type=int, default=5)
     s.add_argument("--scale", type=int, default=1,
                    help="store frames downsampled by this factor (default 1: the challenge's resolution)")
-    s.add_argument("--pose-mix", dest="pose_mix", type=float, nargs=3, default=[0.4, 0.3, 0.3],
-                   metavar=("RANDOM", "VIEW_POINT", "NEAR_OBJECT"),
-                   help="shares of the three pose kinds (default 0.4 0.3 0.3)")
+    s.add_argument("--pose-mix", dest="pose_mix", type=float, nargs=4, default=[0.4, 0.3, 0.3, 0.0],
+                   metavar=("RANDOM", "VIEW_POINT", "NEAR_OBJECT", "NEAR_CLUTTER"),
+                   help="shares of the four pose kinds (default 0.4 0.3 0.3 0; beyond.perception.seg_data)")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--workers", type=int, default=1, help="rendering processes")
     s.add_argument("--out", required=True, help="output directory (a rerun completes it)")

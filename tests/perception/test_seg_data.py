@@ -82,3 +82,27 @@ def test_config_validation():
         _config(scale=3)
     with pytest.raises(ValueError, match="pose_mix"):
         _config(pose_mix=(0.5, 0.5, 0.5))
+    with pytest.raises(ValueError, match="pose_mix"):
+        _config(pose_mix=(0.4, 0.3, 0.3))  # one share per kind, near_clutter included
+
+
+def test_near_clutter_poses_face_an_object_of_no_goal_category_from_close_by():
+    import math
+
+    from beyond.perception.seg_data import scene_poses
+
+    assets = load_assets(scene_id_for(3))
+    clutter = [o for o in assets.scene.objects if o.category == "clutter"]
+    assert clutter
+    poses = scene_poses(assets, 40, np.random.default_rng(0), (0.0, 0.0, 0.0, 1.0))
+    assert {p[0] for p in poses} == {"near_clutter"}
+    for _, x, z, yaw, _ in poses:
+        best = None
+        for o in clutter:  # the nearest clutter object the pose faces (within the jitter)
+            x0, z0, x1, z1 = o.footprint()
+            d = math.hypot(max(x0 - x, x - x1, 0.0), max(z0 - z, z - z1, 0.0))
+            facing = math.atan2(-((x0 + x1) / 2 - x), -((z0 + z1) / 2 - z))
+            off = abs((yaw - facing + math.pi) % (2 * math.pi) - math.pi)
+            if 0.3 - 1e-6 <= d <= 1.5 + 1e-6 and off <= math.radians(25) + 1e-6:
+                best = d
+        assert best is not None

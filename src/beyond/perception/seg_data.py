@@ -5,7 +5,11 @@ of pose, so that goal objects are well represented:
 
 - ``random``: a uniformly drawn navigable cell, any heading;
 - ``view_point``: one of a goal object's view points (within 1 m of it), facing it;
-- ``near_object``: a navigable cell 1-4 m from a goal object, facing it.
+- ``near_object``: a navigable cell 1-4 m from a goal object, facing it;
+- ``near_clutter``: a navigable cell 0.3-1.5 m from an object of no goal category (a nightstand,
+  a fridge, the frame of a clothes rack, a bookshelf), facing it: what the network must learn
+  *not* to call a goal, seen as closely as the agent sees it before a STOP (its wrong STOPs were
+  mostly such objects standing next to a goal object, taken for it).
 
 The category of the object is drawn uniformly among those present in the scene (rare categories
 are not drowned out by chairs). Headings get +-25 deg of jitter, the camera pitch is drawn from
@@ -41,7 +45,7 @@ from beyond.sim.renderer import Renderer
 from beyond.sim.splits import split_seeds
 
 FORMAT = "beyond-segdata-v1"
-POSE_KINDS = ("random", "view_point", "near_object")
+POSE_KINDS = ("random", "view_point", "near_object", "near_clutter")
 ARRAYS = ("rgb", "depth", "labels", "poses")
 PITCHES_DEG = (0.0, 30.0, -30.0, 60.0, -60.0)
 PITCH_PROBS = (0.6, 0.15, 0.15, 0.05, 0.05)
@@ -55,7 +59,7 @@ class SegDataConfig:
     frames_per_scene: int = 100
     scenes_per_shard: int = 10
     scale: int = 1  # store frames downsampled by this factor (1 = the challenge's resolution)
-    pose_mix: tuple[float, float, float] = (0.4, 0.3, 0.3)  # random, view_point, near_object
+    pose_mix: tuple[float, ...] = (0.4, 0.3, 0.3, 0.0)  # shares of POSE_KINDS
     seed: int = 0
     sensor: SensorConfig = field(default_factory=SensorConfig)
 
@@ -67,8 +71,9 @@ class SegDataConfig:
             raise ValueError(f"scale {self.scale} must be >= 1 and divide the resolution "
                              f"{self.sensor.width}x{self.sensor.height}")
         mix = np.asarray(self.pose_mix, dtype=float)
-        if mix.shape != (3,) or (mix < 0).any() or not math.isclose(mix.sum(), 1.0, abs_tol=1e-6):
-            raise ValueError(f"pose_mix must be 3 non-negative fractions summing to 1, got {self.pose_mix}")
+        if mix.shape != (len(POSE_KINDS),) or (mix < 0).any() or not math.isclose(mix.sum(), 1.0, abs_tol=1e-6):
+            raise ValueError(f"pose_mix must be {len(POSE_KINDS)} non-negative fractions ({', '.join(POSE_KINDS)}) "
+                             f"summing to 1, got {self.pose_mix}")
 
     @property
     def seeds(self) -> list[int]:
@@ -105,12 +110,27 @@ def _facing(x, z, tx, tz) -> float:
     return math.atan2(-(tx - x), -(tz - z))
 
 
+def _cell_facing(obj, cx_all, cz_all, lo: float, hi: float, rng, jitter: float, pitch: float, kind: str):
+    """A pose on a navigable cell ``lo``-``hi`` m from ``obj``'s footprint, facing its centre, or None."""
+    x0, z0, x1, z1 = obj.footprint()
+    dx = np.maximum(np.maximum(x0 - cx_all, cx_all - x1), 0.0)
+    dz = np.maximum(np.maximum(z0 - cz_all, cz_all - z1), 0.0)
+    d = np.hypot(dx, dz)
+    ok = np.flatnonzero((d >= lo) & (d <= hi))
+    if not len(ok):
+        return None
+    k = int(ok[rng.integers(len(ok))])
+    x, z = float(cx_all[k]), float(cz_all[k])
+    return (kind, x, z, _facing(x, z, (x0 + x1) / 2, (z0 + z1) / 2) + jitter, pitch)
+
+
 def scene_poses(assets, n: int, rng: np.random.Generator, pose_mix) -> list[tuple[str, float, float, float, float]]:
     """``n`` camera poses (kind, x, z, yaw, pitch) in one scene."""
     nav = np.argwhere(assets.navgrid.navigable)
     if len(nav) == 0:
         raise ValueError(f"scene {assets.scene.scene_id} has no navigable cell")
     goal_objects: dict[str, list] = {}
+    clutter = [obj for obj in assets.scene.objects if obj.category == "clutter"]
     for obj in assets.scene.objects:
         if obj.task_id >= 0:
             goal_objects.setdefault(obj.category, []).append(obj)
@@ -121,16 +141,20 @@ def scene_poses(assets, n: int, rng: np.random.Generator, pose_mix) -> list[tupl
     cx_all = ox + (nav[:, 0] + 0.5) * res
     cz_all = oz + (nav[:, 1] + 0.5) * res
     poses = []
-    kinds = rng.choice(3, size=n, p=np.asarray(pose_mix, dtype=float))
+    kinds = rng.choice(len(POSE_KINDS), size=n, p=np.asarray(pose_mix, dtype=float))
     for kind in kinds:
         pitch = math.radians(float(rng.choice(PITCHES_DEG, p=PITCH_PROBS)))
         jitter = math.radians(float(rng.uniform(-25.0, 25.0)))
         pose = None
-        if kind > 0 and categories:
+        if kind == 3:
+            if clutter:
+                obj = clutter[int(rng.integers(len(clutter)))]
+                pose = _cell_facing(obj, cx_all, cz_all, 0.3, 1.5, rng, jitter, pitch, "near_clutter")
+        elif kind > 0 and categories:
             obj = rng.choice(goal_objects[categories[int(rng.integers(len(categories)))]])
-            x0, z0, x1, z1 = obj.footprint()
-            tx, tz = (x0 + x1) / 2, (z0 + z1) / 2
             if kind == 1:
+                x0, z0, x1, z1 = obj.footprint()
+                tx, tz = (x0 + x1) / 2, (z0 + z1) / 2
                 if obj.instance_id not in vp_cache:
                     vp_cache[obj.instance_id] = object_view_points(assets, obj)
                 vps = vp_cache[obj.instance_id]
@@ -139,14 +163,7 @@ def scene_poses(assets, n: int, rng: np.random.Generator, pose_mix) -> list[tupl
                     x, z = vp.position[0], vp.position[2]
                     pose = ("view_point", x, z, _facing(x, z, tx, tz) + jitter, pitch)
             else:
-                dx = np.maximum(np.maximum(x0 - cx_all, cx_all - x1), 0.0)
-                dz = np.maximum(np.maximum(z0 - cz_all, cz_all - z1), 0.0)
-                d = np.hypot(dx, dz)
-                ok = np.flatnonzero((d >= 1.0) & (d <= 4.0))
-                if len(ok):
-                    k = int(ok[rng.integers(len(ok))])
-                    x, z = float(cx_all[k]), float(cz_all[k])
-                    pose = ("near_object", x, z, _facing(x, z, tx, tz) + jitter, pitch)
+                pose = _cell_facing(obj, cx_all, cz_all, 1.0, 4.0, rng, jitter, pitch, "near_object")
         if pose is None:
             k = int(rng.integers(len(nav)))
             pose = ("random", float(cx_all[k]), float(cz_all[k]), float(rng.uniform(-math.pi, math.pi)), pitch)

@@ -73,18 +73,21 @@ def evaluate_segmentation(data_dir, weights=None, threshold: float = DEFAULT_THR
     return out
 
 
-def top_confusions(conf: np.ndarray, k: int = 2) -> dict[str, list[tuple[str, float]]]:
+def top_confusions(conf: np.ndarray, k: int = 2, labelled: bool = False) -> dict[str, list[tuple[str, float]]]:
     """Per category present in the truth: the ``k`` labels (another category or "none") its pixels
-    get most often besides its own, with the share of its pixels each takes."""
+    get most often besides its own, with the share of its pixels each takes. ``labelled``: per
+    category the network labels, what the pixels it labels so really are (the columns: its false
+    positives), with their share of its labels."""
     from beyond.sim.categories import CATEGORY_NAMES
 
     names = ["none", *CATEGORY_NAMES]
+    m = np.asarray(conf).T if labelled else np.asarray(conf)
     out = {}
-    for c in range(1, conf.shape[0]):
-        total = conf[c].sum()
+    for c in range(1, m.shape[0]):
+        total = m[c].sum()
         if total == 0:
             continue
-        others = [(names[j], float(conf[c, j] / total)) for j in np.argsort(-conf[c], kind="stable") if j != c]
+        others = [(names[j], float(m[c, j] / total)) for j in np.argsort(-m[c], kind="stable") if j != c]
         out[names[c]] = others[:k]
     return out
 
@@ -99,12 +102,14 @@ def render_seg_table(result: dict) -> None:
     t.add_column("category")
     t.add_column("IoU", justify="right")
     t.add_column("pixels %", justify="right")
-    t.add_column("its pixels most often labelled (share)")
-    confusions = top_confusions(result["confusion"])
+    t.add_column("its pixels labelled (share)")
+    t.add_column("its labels on (share)")
+    missed = top_confusions(result["confusion"])
+    false = top_confusions(result["confusion"], labelled=True)
     for row in result["per_category"]:
-        mistaken = ", ".join(f"{name} {share:.2f}" for name, share in confusions.get(row["category"], []))
-        t.add_row(row["category"], "-" if row["iou"] is None else f"{row['iou']:.3f}", f"{100 * row['pixels']:.2f}",
-                  mistaken)
+        name = row["category"]
+        t.add_row(name, "-" if row["iou"] is None else f"{row['iou']:.3f}", f"{100 * row['pixels']:.2f}",
+                  *(", ".join(f"{n} {share:.2f}" for n, share in table.get(name, [])) for table in (missed, false)))
     t.add_section()
     t.add_row("mIoU", f"{result['miou']:.3f}", "")
     t.add_row("pixel accuracy", f"{result['pixel_accuracy']:.3f}", "")
