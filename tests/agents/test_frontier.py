@@ -227,3 +227,15 @@ def test_outvoted_target_cells_are_no_goal():
         m.update(depth, np.full((h, w), -1, np.int16), np.zeros(2), 0.0)
     selector.update(m, 3)
     assert selector.mapped_target is None
+    # set aside for good, even if a new view brings its votes back to half the rival's...
+    m.update(depth, target, np.zeros(2), 0.0)
+    assert not m.outvoted_mask(3).any()
+    selector.update(m, 3)
+    assert selector.mapped_target is None
+    # ...until nothing else is left to go to: then outvoted cells are goals again
+    selector.no_goal()
+    for _ in range(3):
+        m.update(depth, np.full((h, w), -1, np.int16), np.zeros(2), 0.0)
+    assert m.outvoted_mask(3).any()
+    selector.update(m, 3)
+    assert selector.mapped_target is not None

@@ -50,8 +50,10 @@ class FrontierGoalSelector(GoalSelector):
     calls) without the stop rule firing (or without getting closer) was a false detection (learned segmentation makes
     some): the target cells within ``give_up_radius`` of it are set aside for the rest of the
     episode. With label votes, target cells that the other views of the place outvote
-    (``SemanticMap.outvoted_mask``) are no goal either: learned labels scatter one-off target cells
-    over a home, and walking to each in turn to give up on it ran episodes out of time."""
+    (``SemanticMap.outvoted_mask``) are set aside too: learned labels scatter one-off target cells
+    over a home, and walking to each in turn to give up on it ran episodes out of time. When
+    nothing is left to go to, the set-aside cells are tried again (``no_goal``), outvoted ones
+    included (a real target can be outvoted by the frames that saw it badly)."""
 
     def __init__(self, seen_radius: float = SEEN_RADIUS, escape_radius: float = 0.3, give_up_steps: int = 12,
                  give_up_radius: float = 1.0, near_goal: float = 1.4):
@@ -69,6 +71,7 @@ class FrontierGoalSelector(GoalSelector):
         self._steps_at_target = 0
         self._last_start = None
         self._target_goal = None  # this step's mapped target cell, if any (set by update)
+        self._set_aside_outvoted = True  # until nothing else is left to go to (no_goal)
 
     def _aligned_masks(self, semantic_map: SemanticMap) -> None:
         """Creates the map-aligned masks, and shifts them with the map when it re-centres."""
@@ -94,9 +97,13 @@ class FrontierGoalSelector(GoalSelector):
         self._mark_near_trajectory(semantic_map, start)
         grid, res = semantic_map.grid, semantic_map.config.resolution
         self._target_goal = None
-        outvoted = semantic_map.outvoted_mask(target)
+        # Outvoted cells are set aside like given-up ones, for good: a cell near the rival's votes
+        # can be outvoted in one step and not in the next, and the agent turned back and forth
+        # between it and a frontier behind it until the step limit.
+        if self._set_aside_outvoted:
+            self._rejected |= semantic_map.outvoted_mask(target)
         while True:
-            target_cells = (grid[category_channel(target)] > 0) & ~self._rejected & ~outvoted
+            target_cells = (grid[category_channel(target)] > 0) & ~self._rejected
             if not target_cells.any():
                 self._steps_at_target = 0
                 break
@@ -120,7 +127,9 @@ class FrontierGoalSelector(GoalSelector):
 
     def no_goal(self) -> None:
         """Nothing left to explore and every mapped target set aside: the give-ups were premature
-        (a target approached from a side the stop rule could not confirm); try them again."""
+        (a target approached from a side the stop rule could not confirm), or the votes were
+        wrong; try them again, outvoted cells included from now on."""
+        self._set_aside_outvoted = False
         if self._rejected is not None and self._rejected.any():
             self._rejected[:] = False
 

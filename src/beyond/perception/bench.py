@@ -31,8 +31,10 @@ def _median_ms(fn, repeats: int) -> float:
 def bench_seg(repeats: int = 50, width: int = 640, height: int = 480, threads: int = 1,
               weights: str | None = None) -> dict:
     """Median milliseconds of ``LearnedPerception.labels`` (area-average, network, threshold,
-    upsample) on a rendered val frame, of ``segment`` (two passes: the frame and its mirror) and
-    of the network alone, with ``threads`` torch threads."""
+    upsample) on a rendered val frame, of ``segment`` (what the agent pays every step: map and
+    stop labels, one pass), of ``segment`` with the mirror's ``second_opinion`` (the steps on which
+    the stop labels alone would fire the stop rule) and of the network alone (traced and frozen,
+    as ``segment`` runs it), with ``threads`` torch threads."""
     previous = torch.get_num_threads()
     torch.set_num_threads(threads)
     try:
@@ -57,13 +59,18 @@ def bench_seg(repeats: int = 50, width: int = 640, height: int = 480, threads: i
 
         def network_only():
             with torch.inference_mode():
-                perception.model(x_in)
+                perception._forward(x_in)
+
+        def with_second_opinion():
+            perception.segment(obs)
+            perception.second_opinion(0)
 
         return {"benchmark": "seg", "weights": weights, "threads": threads, "resolution": [width, height],
                 "network_input": list(x_in.shape[-2:][::-1]), "repeats": repeats,
                 "labels_ms_median": round(_median_ms(lambda: perception.labels(obs), repeats), 2),
-                # what the modular agent pays per step: map labels and mirror-checked stop labels
+                # what the modular agent pays per step: map labels and stop labels
                 "segment_ms_median": round(_median_ms(lambda: perception.segment(obs), repeats), 2),
+                "segment_second_opinion_ms_median": round(_median_ms(with_second_opinion, repeats), 2),
                 "network_ms_median": round(_median_ms(network_only, repeats), 2),
                 "parameters": int(sum(p.numel() for p in model.parameters())), "target_ms": 40.0}
     finally:
