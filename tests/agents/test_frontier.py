@@ -239,3 +239,27 @@ def test_outvoted_target_cells_are_no_goal():
     assert m.outvoted_mask(3).any()
     selector.update(m, 3)
     assert selector.mapped_target is not None
+
+
+def test_a_target_the_agent_never_gets_closer_to_is_set_aside():
+    from beyond.agents.frontier import FrontierGoalSelector
+    from beyond.mapping.semantic_map import SemanticMap, category_channel
+
+    m = SemanticMap(MapConfig())
+    r, c = m.agent_cell()
+    m.grid[category_channel(3), r - 60, c] = 1  # 3 m ahead, behind a wall say
+    selector = FrontierGoalSelector(approach_patience=5)
+    # Stepping back and forth between two cells 5 cm apart: never next to the target, never
+    # standing still, never closer than the first time.
+    seen = []
+    for k in range(8):
+        m.pose = (0.0, 0.05 * (k % 2), 0.0)
+        selector.update(m, 3)
+        seen.append(selector.mapped_target)
+    assert seen[:6] == [(r - 60, c)] * 6 and seen[6] is None  # set aside after 5 steps without approach
+    # walking towards it keeps it
+    selector = FrontierGoalSelector(approach_patience=5)
+    for k in range(8):
+        m.pose = (0.1 * k, 0.0, 0.0)
+        selector.update(m, 3)
+        assert selector.mapped_target == (r - 60, c)

@@ -49,19 +49,21 @@ class FrontierGoalSelector(GoalSelector):
     A mapped target the agent has stood next to for ``give_up_steps`` planning steps (``update``
     calls) without the stop rule firing (or without getting closer) was a false detection (learned segmentation makes
     some): the target cells within ``give_up_radius`` of it are set aside for the rest of the
-    episode. With label votes, target cells that the other views of the place outvote
+    episode, as are those the agent has not come any closer to in ``approach_patience`` planning
+    steps. With label votes, target cells that the other views of the place outvote
     (``SemanticMap.outvoted_mask``) are set aside too: learned labels scatter one-off target cells
     over a home, and walking to each in turn to give up on it ran episodes out of time. When
     nothing is left to go to, the set-aside cells are tried again (``no_goal``), outvoted ones
     included (a real target can be outvoted by the frames that saw it badly)."""
 
     def __init__(self, seen_radius: float = SEEN_RADIUS, escape_radius: float = 0.3, give_up_steps: int = 12,
-                 give_up_radius: float = 1.0, near_goal: float = 1.4):
+                 give_up_radius: float = 1.0, near_goal: float = 1.4, approach_patience: int = 40):
         self.seen_radius = seen_radius
         self.escape_radius = escape_radius
         self.give_up_steps = give_up_steps
         self.give_up_radius = give_up_radius
         self.near_goal = near_goal
+        self.approach_patience = approach_patience
         self.reset()
 
     def reset(self) -> None:
@@ -72,6 +74,7 @@ class FrontierGoalSelector(GoalSelector):
         self._last_start = None
         self._target_goal = None  # this step's mapped target cell, if any (set by update)
         self._set_aside_outvoted = True  # until nothing else is left to go to (no_goal)
+        self._approach = None  # (goal cell, closest distance in cells so far, steps since it was reached)
 
     def _aligned_masks(self, semantic_map: SemanticMap) -> None:
         """Creates the map-aligned masks, and shifts them with the map when it re-centres."""
@@ -119,11 +122,28 @@ class FrontierGoalSelector(GoalSelector):
             else:
                 self._steps_at_target = 0
             self._last_start = start
-            if self._steps_at_target <= self.give_up_steps:
+            if self._steps_at_target <= self.give_up_steps and not self._no_approach(goal, float(np.sqrt(d2[k])), res):
                 self._target_goal = goal
                 break
             self._steps_at_target = 0
+            self._approach = None
             mark_disk(self._rejected, goal, int(np.ceil(self.give_up_radius / res)))
+
+    def _no_approach(self, goal, distance: float, res: float) -> bool:
+        """Whether the agent has gone ``approach_patience`` planning steps without coming closer
+        (by a cell) to this target than it has been: a target behind a wall whose paths from two
+        neighbouring cells lead opposite ways kept the agent stepping back and forth between them
+        (neither next to the target nor standing still) until the step limit."""
+        if self._approach is None or np.hypot(goal[0] - self._approach[0][0],
+                                              goal[1] - self._approach[0][1]) * res > self.give_up_radius:
+            self._approach = (goal, distance, 0)  # a new target
+            return False
+        _, closest, steps = self._approach
+        if distance < closest - 1.0:
+            self._approach = (goal, distance, 0)
+            return False
+        self._approach = (self._approach[0], closest, steps + 1)
+        return steps + 1 > self.approach_patience
 
     def no_goal(self) -> None:
         """Nothing left to explore and every mapped target set aside: the give-ups were premature
