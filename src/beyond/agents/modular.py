@@ -228,16 +228,10 @@ class ModularAgent(Agent):
         rule = self.stop_rule
         t0 = time.perf_counter()
         try:
-            frame = rule.evidence(step.depth, step.stop_labels, step.target, self.pitch)
+            frame, labels = rule.agreed_evidence(step.depth, step.stop_labels, step.target, self.pitch,
+                                                 self.perception.second_opinion)
             if frame is None:
                 return None
-            labels = step.stop_labels
-            opinion = self.perception.second_opinion(step.target)
-            if opinion is not None:
-                labels = np.where(frame & ~opinion, np.int16(-1), labels).astype(labels.dtype, copy=False)
-                frame = rule.evidence(step.depth, labels, step.target, self.pitch)
-                if frame is None:
-                    return None
             fired = frame
             if self.map.config.label_votes:
                 fired = rule.evidence(step.depth, self._confirmed_by_votes(step, labels), step.target, self.pitch)

@@ -94,6 +94,22 @@ class StopRule:
         return out
 
 
+    def agreed_evidence(self, depth: np.ndarray, labels: np.ndarray, target: int, pitch: float,
+                        second_opinion) -> tuple[np.ndarray | None, np.ndarray]:
+        """``evidence`` with a second opinion: when the frame alone says STOP, the target pixels
+        that ``second_opinion(target)`` (an (H, W) bool mask, or None for no opinion) does not
+        confirm are unlabelled and the rule is applied again. Returns (the evidence or None, the
+        labels it was taken from); the opinion is asked only when the frame alone would fire."""
+        frame = self.evidence(depth, labels, target, pitch)
+        if frame is None:
+            return None, labels
+        opinion = second_opinion(target)
+        if opinion is None:
+            return frame, labels
+        labels = np.where(frame & ~opinion, np.int16(-1), labels).astype(labels.dtype, copy=False)
+        return self.evidence(depth, labels, target, pitch), labels
+
+
 def mapped_target_within_reach(target_cells: np.ndarray, occupied: np.ndarray, agent_cell, reach_cells: float,
                                max_checks: int = 64) -> bool:
     """Whether a mapped cell of the target lies within ``reach_cells`` of the agent with a clear

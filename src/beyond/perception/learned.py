@@ -133,15 +133,12 @@ class LearnedPerception(Perception):
             self._compiled[key] = net
         return net(x)
 
-    def _probabilities_of(self, observations: dict, mirrored_too: bool = False) -> list[np.ndarray]:
-        """Probabilities of the observed frame (and of its mirror image): the frame is checked
-        and area-averaged once for both passes."""
+    def _frame_input(self, observations: dict) -> tuple[torch.Tensor, tuple[int, int]]:
+        """The observed frame, checked and area-averaged: (network input, frame size)."""
         if "rgb" not in observations or "depth" not in observations:
             raise KeyError("LearnedPerception needs the 'rgb' and 'depth' sensors")
         rgb, depth = check_frame(observations["rgb"], observations["depth"], self.scale)
-        x = self._input(rgb, depth)
-        passes = (False, True) if mirrored_too else (False,)
-        return [self._probabilities(x, rgb.shape[:2], m).cpu().numpy() for m in passes]
+        return self._input(rgb, depth), rgb.shape[:2]
 
     def _full_size(self, low: np.ndarray) -> np.ndarray:
         s = self.label_scale
@@ -155,18 +152,16 @@ class LearnedPerception(Perception):
         return None if self._confidence is None else self._full_size(self._confidence)
 
     def labels(self, observations: dict) -> np.ndarray:
-        (probs,) = self._probabilities_of(observations)
+        x, size = self._frame_input(observations)
+        probs = self._probabilities(x, size, False).cpu().numpy()
         return self._full_size(labels_from_probabilities(probs, self.threshold))
 
     def segment(self, observations: dict) -> tuple[np.ndarray, np.ndarray]:
         """Map labels at ``threshold`` (the paper's 0.55), and stop labels at ``stop_threshold``
         (one forward pass; the mirror image is read only if ``second_opinion`` asks)."""
-        if "rgb" not in observations or "depth" not in observations:
-            raise KeyError("LearnedPerception needs the 'rgb' and 'depth' sensors")
-        rgb, depth = check_frame(observations["rgb"], observations["depth"], self.scale)
-        x = self._input(rgb, depth)
-        probs = self._probabilities(x, rgb.shape[:2], False).cpu().numpy()
-        self._last_input, self._mirror_labels = (x, rgb.shape[:2]), None
+        x, size = self._frame_input(observations)
+        probs = self._probabilities(x, size, False).cpu().numpy()
+        self._last_input, self._mirror_labels = (x, size), None
         self._confidence = probs.max(axis=0)  # at the label resolution; stop_confidence upsamples it
         low = labels_from_probabilities(probs, self.threshold)
         confident = labels_from_probabilities(probs, self.stop_threshold)

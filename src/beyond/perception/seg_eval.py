@@ -41,15 +41,10 @@ def evaluate_segmentation(data_dir, weights=None, threshold: float = DEFAULT_THR
         else:
             pred, stop_labels = perception.segment(obs)
             pitch = float(data["poses"][i, 4])
-            for c in sorted(set(np.unique(truth).tolist()) | set(np.unique(stop_labels).tolist()) - {-1}):
-                if c < 0:
-                    continue
+            for c in sorted((set(np.unique(truth).tolist()) | set(np.unique(stop_labels).tolist())) - {-1}):
                 chance = truth_rule.should_stop(obs["depth"], truth, c, pitch)
                 chances += chance
-                frame = stop_rule.evidence(obs["depth"], stop_labels, c, pitch)
-                if frame is not None:
-                    agreed = np.where(frame & ~perception.second_opinion(c), np.int16(-1), stop_labels)
-                    frame = stop_rule.evidence(obs["depth"], agreed, c, pitch)
+                frame, _ = stop_rule.agreed_evidence(obs["depth"], stop_labels, c, pitch, perception.second_opinion)
                 if frame is not None:
                     fired += 1
                     right += chance
