@@ -218,12 +218,39 @@ def test_a_stall_between_flipping_goals_commits_to_one(open_room):
     stuck, stuck_far = _flipping_run(open_room, BeyondAgentConfig(target_handover=False, stall_steps=0))
     assert stuck.stalls == 0 and stuck_far < 0.75  # every decision turns it round
     agent, far = _flipping_run(open_room, BeyondAgentConfig(target_handover=False, stall_steps=20,
-                                                            commit_steps=20))
+                                                            commit_steps=20, stall_goal="policy"))
     assert agent.stalls >= 1 and far > 2.0
     assert agent.decisions < stuck.decisions
-    for bad in ({"stall_steps": -1}, {"commit_steps": 1.5}, {"stall_distance": 0.0}):
+    for bad in ({"stall_steps": -1}, {"commit_steps": 1.5}, {"stall_distance": 0.0}, {"stall_goal": "nearest"}):
         with pytest.raises(ValueError, match=next(iter(bad))):
             BeyondAgentConfig(**bad)
+
+
+def test_a_stall_can_hand_the_goal_to_the_nearest_frontier(open_room):
+    """With stall_goal "frontier" a stall sets the flipping decisions aside: the frontier
+    selector's goal leads for commit_steps steps, and no decision is taken meanwhile."""
+    config = BeyondAgentConfig(target_handover=False, stall_steps=20, commit_steps=20, stall_goal="frontier")
+    agent = build_beyond_agent(CFG, config, "gt", "greedy", None)
+    env = ObjectNavEnv(CFG, dataset=open_room(start_xz=(6.0, 6.0)), scene_dir=open_room.scene_dir)
+    agent.reset()
+    obs, _ = env.reset()
+    start = np.asarray(obs["gps"], dtype=np.float64)
+    flips, during = 0, []
+    for _ in range(90):
+        step = agent.perceive(obs)
+        if agent.wants_decision and agent.steps > agent.config.initial_turns:
+            agent.goal_selector.goal_point = (float(start[0] + (3.0 if flips % 2 == 0 else -3.0)), float(start[1]))
+            agent.decided_at, agent.goal_done = agent.steps, False
+            agent.goal_selector.use_frontier = False  # as a fresh decision (set_goal) does
+            flips += 1
+        if agent.stalls and agent.steps < agent._committed_until:
+            during.append((agent.goal_selector.use_frontier, agent.wants_decision))
+        obs, _, term, trunc, _ = env.step(agent.act_perceived(step)["action"])
+        if term or trunc:
+            break
+    assert agent.stalls >= 1 and during
+    frontier_led = [use for use, wants in during if not wants]
+    assert frontier_led and all(frontier_led)  # while committed, the frontier's goal leads
 
 
 def test_a_near_goal_the_path_stops_short_of_is_given_up_too(open_room):

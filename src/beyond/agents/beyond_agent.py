@@ -48,6 +48,7 @@ from beyond.sim.config import SensorConfig, TaskConfig
 from beyond.sim.geometry import episodic_polar, polar_to_episodic
 
 POLAR_PLANNING = ("direct", "astar")
+STALL_GOALS = ("policy", "frontier")  # BeyondAgentConfig.stall_goal
 
 
 class DecisionNeeded(Exception):
@@ -82,11 +83,15 @@ class BeyondAgentConfig:
     # An agent that has not moved stall_distance metres in stall_steps navigation steps (a
     # decision every step flipping between two goals on opposite sides, the agent turning to each
     # in turn) keeps its next goal for commit_steps steps, or until it is reached or its path ends.
-    # Off (0) by default: on val 0-9 with learned labels, 30 steps cost beyond-polar 3 episodes
-    # (0.840 / 0.458 against 0.870 / 0.472) and beyond one (docs/models/beyond_policy.md).
+    # With stall_goal "frontier" that goal is the frontier agent's (the nearest frontier by path)
+    # instead of the policy's next one: a policy flipping between two far cells is likely to pick
+    # one of the two again. Off (0) by default: on val 0-9 with learned labels, 30 steps kept on
+    # the policy's goal cost beyond-polar 3 episodes (0.840 / 0.458 against 0.870 / 0.472) and
+    # beyond one (docs/models/beyond_policy.md).
     stall_steps: int = 0
     stall_distance: float = 0.75
     commit_steps: int = 20
+    stall_goal: str = "frontier"
     # A decision within goal_reached of the agent says "nothing here to go to" (with no frontier
     # in reach the prior's best cell is the agent's own, and the agent turned on the spot there
     # for 150 steps on held-out episode 10): that decision goes to the frontier agent's goal instead,
@@ -116,6 +121,8 @@ class BeyondAgentConfig:
                 raise ValueError(f"beyond.{name} must be an integer >= 0 (0: off), got {value!r}")
         if not self.stall_distance > 0:
             raise ValueError(f"beyond.stall_distance must be > 0, got {self.stall_distance!r}")
+        if self.stall_goal not in STALL_GOALS:
+            raise ValueError(f"beyond.stall_goal must be one of {', '.join(STALL_GOALS)}, got {self.stall_goal!r}")
 
 
 class PolicyGoalSelector(GoalSelector):
@@ -386,8 +393,11 @@ class BeyondAgent(ModularAgent):
             return
         window.clear()
         self.stalls += 1
-        # The current goal is kept from here if it still stands, else the next one from its decision.
         self._committed_until = self.steps + b.commit_steps
+        if b.stall_goal == "frontier":  # the nearest frontier leads until the commitment ends
+            self.goal_selector.use_frontier = True
+            self.goal_done = False
+        # else the current goal is kept from here if it still stands, else the next decision's.
 
     def _goal_distance(self, step: Step) -> float:
         g = self.goal_selector.goal_point

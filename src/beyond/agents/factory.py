@@ -113,8 +113,16 @@ class AgentConfig:
     target_handover: bool = True  # BEyond: a mapped target takes over from the policy's goal
     polar_planning: str = "astar"  # beyond-polar: astar, or direct (the polar goal to the planner: the paper's)
     deterministic: bool = True  # BEyond: the Gaussian's mean; false samples it (seeded per episode)
+    # BEyond: navigation steps within 0.75 m of one spot after which the stall_goal leads for 20
+    # steps (frontier: the nearest frontier; policy: the policy's goal kept); 0 = off
+    stall_steps: int = 0
+    stall_goal: str = "frontier"
 
     def __post_init__(self):
+        if isinstance(self.stall_steps, bool) or not isinstance(self.stall_steps, int) or self.stall_steps < 0:
+            raise ValueError(f"agent.stall_steps must be an integer >= 0 (0: off), got {self.stall_steps!r}")
+        if self.stall_goal not in ("policy", "frontier"):
+            raise ValueError(f"agent.stall_goal must be policy or frontier, got {self.stall_goal!r}")
         if isinstance(self.decision_interval, bool) or not isinstance(self.decision_interval, int) \
                 or self.decision_interval < 1:
             raise ValueError(f"agent.decision_interval must be an integer >= 1, got {self.decision_interval!r}")
@@ -207,7 +215,7 @@ def _own_options(name: str, c: AgentConfig) -> AgentConfig:
         policy = GlobalPolicyWeightsConfig(_shipped_or(c.global_policy.weights, "policy", name))
         out = replace(out, global_policy=policy,
                       decision_interval=c.decision_interval, target_handover=c.target_handover,
-                      deterministic=c.deterministic,
+                      deterministic=c.deterministic, stall_steps=c.stall_steps, stall_goal=c.stall_goal,
                       polar_planning=c.polar_planning if name == "beyond-polar" else default.polar_planning)
     return out
 
@@ -445,7 +453,8 @@ def build_agent(spec: str, seed: int = 0, env: EnvConfig = EnvConfig(), config: 
         policy = cached_global_policy(decoding, key)
         beyond = BeyondAgentConfig(decoding=decoding, target_handover=c.target_handover,
                                    decision_interval=c.decision_interval, polar_planning=c.polar_planning,
-                                   deterministic=c.deterministic)
+                                   deterministic=c.deterministic, stall_steps=c.stall_steps,
+                                   stall_goal=c.stall_goal)
         return build_beyond_agent(env, beyond, c.perception.kind, c.local_planner.kind, policy,
                                   perception_weights=c.perception.weights, planner_weights=c.local_planner.weights,
                                   seed=seed)
