@@ -49,6 +49,6 @@ agent:
   target_handover: true      # BEyond: a mapped target takes over from the policy's goal (false: +nohandover)
   polar_planning: astar      # beyond-polar: A* to the polar goal; direct: the goal to the local planner (+direct)
   deterministic: true        # BEyond: the Gaussian's mean; false samples it, seeded per episode (+sample)
-  stall_steps: 0             # BEyond: navigation steps within 0.75 m of one spot after which the
+  stall_steps: 40            # BEyond: navigation steps within 0.75 m of one spot after which the
                              #   stall_goal leads for 20 steps; 0 = off
   stall_goal: frontier       # BEyond: frontier (the nearest frontier by path) or policy (its goal kept)

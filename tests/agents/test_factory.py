@@ -50,6 +50,16 @@ def test_options_an_agent_lacks_do_not_change_it():
     assert gt.perception.weights == "shipped"  # ground truth runs no network
 
 
+def test_the_stall_keys_reach_the_beyond_agent_and_are_checked():
+    odd = AgentConfig(stall_steps=12, stall_goal="policy")
+    assert resolve_agent("frontier", odd).config.stall_steps == AgentConfig().stall_steps  # no stall rule there
+    agent = build_agent("beyond", env=CFG, config=replace(odd, global_policy=GlobalPolicyWeightsConfig("prior")))
+    assert (agent.beyond.stall_steps, agent.beyond.stall_goal) == (12, "policy")
+    for bad in ({"stall_steps": -1}, {"stall_steps": 2.5}, {"stall_goal": "nearest"}):
+        with pytest.raises(ValueError, match=f"agent.{next(iter(bad))}"):
+            AgentConfig(**bad)
+
+
 @pytest.mark.parametrize("bad", ["beyond+planner", "frontier+greedy", "ddppo+greedy", "beyond+k0", "beyond+k3+k4",
                                  "frontier+k10", "beyond+direct", "beyond-polar+direct+direct", "oracle+learned",
                                  "frontier+fast", "nobody"])

@@ -114,8 +114,10 @@ class AgentConfig:
     polar_planning: str = "astar"  # beyond-polar: astar, or direct (the polar goal to the planner: the paper's)
     deterministic: bool = True  # BEyond: the Gaussian's mean; false samples it (seeded per episode)
     # BEyond: navigation steps within 0.75 m of one spot after which the stall_goal leads for 20
-    # steps (frontier: the nearest frontier; policy: the policy's goal kept); 0 = off
-    stall_steps: int = 0
+    # steps (frontier: the nearest frontier; policy: the policy's goal kept); 0 = off. On val 0-19
+    # with learned labels 40 changed nothing (0.880 / 0.472 against 0.880 / 0.471, no stuck
+    # time-out either way); it ended 4 of the 14 time-outs of held-out val 20-39 in success.
+    stall_steps: int = 40
     stall_goal: str = "frontier"
 
     def __post_init__(self):
