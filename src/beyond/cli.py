@@ -412,6 +412,18 @@ def cmd_seg_data(args) -> int:
     return 0
 
 
+def cmd_hard_frames(args) -> int:
+    from beyond.perception.rollout_frames import RolloutFramesConfig, collect_rollout_frames
+
+    cfg = RolloutFramesConfig(agent=args.agent, scale=args.scale, max_per_episode=args.max_per_episode,
+                              min_gap=args.min_gap, seed=args.seed)
+    counts = collect_rollout_frames(args.dataset, args.out, cfg, episodes=args.episodes, progress=not args.quiet,
+                                    agent_config=_agent_config(args), env_config=_env_config(args),
+                                    workers=args.workers)
+    print(f"{sum(counts.values())} hard frames ({', '.join(f'{v} {k}' for k, v in counts.items())}) in {args.out}")
+    return 0
+
+
 DEFAULT_SEG_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "segmentation.yaml"
 
 
@@ -695,6 +707,24 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--quiet", action="store_true")
     _add_config_args(s)
     s.set_defaults(func=cmd_seg_data)
+
+    s = sub.add_parser("hard-frames", help="frames of an agent's false and missed stops on an episode dataset "
+                       "(train scenes), with ground-truth labels, for train-seg's hard_data")
+    s.add_argument("--dataset", required=True, help="episode dataset (beyond generate --split train ...)")
+    s.add_argument("--out", required=True, help="output directory (a rerun completes it)")
+    s.add_argument("--agent", default="frontier+learned", help="the agent whose rollouts are mined (default "
+                   "frontier+learned)")
+    s.add_argument("--episodes", type=int, help="only the first N episodes")
+    s.add_argument("--scale", type=int, default=4, help="store frames downsampled by this factor (default 4)")
+    s.add_argument("--max-per-episode", dest="max_per_episode", type=int, default=4,
+                   help="frames of each kind kept per episode (default 4)")
+    s.add_argument("--min-gap", dest="min_gap", type=int, default=5, help="steps between two kept frames of one "
+                   "kind (default 5)")
+    s.add_argument("--workers", type=int, default=1, help="processes (the frames do not depend on it)")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--quiet", action="store_true")
+    _add_config_args(s)
+    s.set_defaults(func=cmd_hard_frames)
 
     s = sub.add_parser("train-seg", help="train the segmentation network (seeded, resumable, TensorBoard)")
     s.add_argument("--config", help="YAML config (default: configs/segmentation.yaml)")

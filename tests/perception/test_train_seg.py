@@ -89,3 +89,27 @@ def test_cuda_without_a_gpu_is_a_clear_error(data_dir, tmp_path):
         pytest.skip("a GPU is present")
     with pytest.raises(ValueError, match="no CUDA"):
         train_segmentation(_config(data_dir), tmp_path, device="cuda", progress=False)
+
+
+def test_hard_frames_fill_their_share_of_every_batch(data_dir, tmp_path, one_torch_thread, monkeypatch):
+    import beyond.perception.train_seg as train_seg
+
+    hard_dir = tmp_path / "hard"
+    generate_seg_data(SegDataConfig(split="train", num_scenes=1, first_scene=5, frames_per_scene=6,
+                                    sensor=SensorConfig(width=128, height=96)), hard_dir, progress=False)
+    sizes = []
+    original = train_seg.make_batch
+
+    def recording(data, idx, flip, in_channels, device):
+        sizes.append((len(data["labels"]), len(idx)))
+        return original(data, idx, flip, in_channels, device)
+
+    monkeypatch.setattr(train_seg, "make_batch", recording)
+    cfg = _config(data_dir, steps=4, eval_every=100, checkpoint_every=100, val_frames=0, batch_size=8,
+                  hard_data=str(hard_dir), hard_fraction=0.25)
+    train_segmentation(cfg, tmp_path / "run", device="cpu", progress=False)
+    assert sizes == [(32, 6), (6, 2)] * 4  # 32 train frames, 6 hard ones: 6 + 2 a batch
+    _, card = load_weights(tmp_path / "run" / "model.pt")
+    assert card["hard_frames"] == 6
+    with pytest.raises(ValueError, match="hard_fraction"):
+        _config(data_dir, hard_fraction=1.0)

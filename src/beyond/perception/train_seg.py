@@ -52,6 +52,10 @@ class TrainSegConfig:
     threshold: float = DEFAULT_THRESHOLD
     seed: int = 0
     init_weights: str = ""  # start from these weights (a weights file) instead of a random init
+    # hard frames (beyond hard-frames: the agent's false and missed stops on train scenes) and the
+    # share of each batch drawn from them; "" = none
+    hard_data: str = ""
+    hard_fraction: float = 0.25
     model: SegModelConfig = field(default_factory=SegModelConfig)
 
     def __post_init__(self):
@@ -62,6 +66,8 @@ class TrainSegConfig:
             raise ValueError("lr must be > 0, weight_decay and warmup_steps >= 0")
         if self.val_frames < 0 or self.max_train_frames < 0 or self.class_weight_power < 0:
             raise ValueError("val_frames, max_train_frames and class_weight_power must be >= 0")
+        if not 0.0 <= self.hard_fraction < 1.0:
+            raise ValueError(f"hard_fraction must be in [0, 1), got {self.hard_fraction}")
         if not 0.0 <= self.threshold <= 1.0:
             raise ValueError(f"threshold must be in [0, 1], got {self.threshold}")
 
@@ -158,6 +164,10 @@ def train_segmentation(config: TrainSegConfig, out: str | Path, device: str = "a
     dev = pick_device(device)
     mc = config.model
     train = network_data(config.train_data, mc.input_scale, config.max_train_frames or None)
+    hard = network_data(config.hard_data, mc.input_scale) if config.hard_data else None
+    if hard is not None and len(hard["labels"]) == 0:
+        raise ValueError(f"hard_data {config.hard_data} holds no frame")
+    hard_per_batch = 0 if hard is None else int(round(config.batch_size * config.hard_fraction))
     val = (network_data(config.val_data, mc.input_scale, config.val_frames)
            if config.val_frames else None)
     ckpt_path = out / "checkpoint.pt"
@@ -204,9 +214,13 @@ def train_segmentation(config: TrainSegConfig, out: str | Path, device: str = "a
     try:
         for step in range(start, end):
             model.train()
-            idx = rng.integers(n, size=config.batch_size)
+            idx = rng.integers(n, size=config.batch_size - hard_per_batch)
             flip = rng.random(config.batch_size) < 0.5 if config.flip else np.zeros(config.batch_size, bool)
-            x, y = make_batch(train, idx, flip, mc.in_channels, dev)
+            x, y = make_batch(train, idx, flip[:len(idx)], mc.in_channels, dev)
+            if hard_per_batch:
+                hard_idx = rng.integers(len(hard["labels"]), size=hard_per_batch)
+                xh, yh = make_batch(hard, hard_idx, flip[len(idx):], mc.in_channels, dev)
+                x, y = torch.cat([x, xh]).contiguous(memory_format=torch.channels_last), torch.cat([y, yh])
             lr = lr_at(step, config)
             for g in optimizer.param_groups:
                 g["lr"] = lr
@@ -243,7 +257,8 @@ def train_segmentation(config: TrainSegConfig, out: str | Path, device: str = "a
         writer.close()
     finished = step + 1 >= config.steps or start >= config.steps
     if finished:
-        save_weights(model, out / "model.pt", card={"steps": config.steps, "train_frames": n, **{
+        save_weights(model, out / "model.pt", card={"steps": config.steps, "train_frames": n,
+                                                    "hard_frames": 0 if hard is None else len(hard["labels"]), **{
             k: v for k, v in last.items() if k != "confusion"}})
     return {"step": min(end, config.steps), "finished": finished, "train_frames": n, **last}
 
