@@ -64,6 +64,14 @@ def test_seg_commands_name_bad_input(tmp_path, capsys):
     assert code == 2 and "--frames" in err
     code, _, err = run(capsys, "train-seg", "--set", "steps=0", "--out", str(tmp_path / "run"))
     assert code == 2 and "steps" in err
+    code, _, err = run(capsys, "hard-frames", "--dataset", str(tmp_path / "none.json.gz"), "--out",
+                       str(tmp_path / "hard"), "--max-per-episode", "0")
+    assert code == 2 and "max_per_episode" in err
+    code, _, err = run(capsys, "hard-frames", "--dataset", str(tmp_path / "none.json.gz"), "--out",
+                       str(tmp_path / "hard"))
+    assert code == 2 and "none.json.gz" in err
+    code, _, err = run(capsys, "train-seg", "--set", "hard_fraction=1.5", "--out", str(tmp_path / "run"))
+    assert code == 2 and "hard_fraction" in err
 
 
 def test_bench_seg_reports_latency(capsys):

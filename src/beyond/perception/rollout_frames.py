@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from beyond.perception.seg_data import FORMAT, downsample_frame, shard_name
+from beyond.perception.seg_data import FORMAT, downsample_frame, run_shards, shard_name, write_meta
 from beyond.sim.dataset import scene_seed
 
 KINDS = ("false_stop", "missed_stop", "false_target")
@@ -141,7 +141,6 @@ def collect_rollout_frames(dataset: str | Path, out: str | Path, config: Rollout
     with ``agent_config`` (``beyond.agents.factory.AgentConfig``; None: the defaults) for
     ``env_config``, in ``workers`` processes (the frames do not depend on it); returns the frame
     counts by kind."""
-    import multiprocessing
     from dataclasses import asdict
 
     from beyond.agents.factory import resolve_agent
@@ -175,20 +174,9 @@ def collect_rollout_frames(dataset: str | Path, out: str | Path, config: Rollout
             bar.update(min(per, n - first))
         else:
             jobs.append((str(out), gi, first, min(first + per, n), str(dataset), config, agent_config, env_config))
-    if workers > 1 and len(jobs) > 1:
-        pool = multiprocessing.get_context("spawn").Pool(min(workers, len(jobs)))
-        results = pool.imap_unordered(_collect_shard, jobs)
-    else:
-        pool, results = None, map(_collect_shard, jobs)
-    try:
-        for gi, entry in results:
-            meta["shards"][shard_name(gi)] = entry
-            tmp_meta = out / "meta.json.tmp"
-            tmp_meta.write_text(json.dumps(meta, indent=1))
-            os.replace(tmp_meta, meta_path)
-            bar.update(entry["episodes"][1] - entry["episodes"][0])
-    finally:
-        if pool is not None:
-            pool.terminate()
+    for gi, entry in run_shards(_collect_shard, jobs, workers):
+        meta["shards"][shard_name(gi)] = entry
+        write_meta(meta, out)
+        bar.update(entry["episodes"][1] - entry["episodes"][0])
     bar.close()
     return {kind: sum(s[kind] for s in meta["shards"].values()) for kind in KINDS}

@@ -241,23 +241,32 @@ def generate_seg_data(config: SegDataConfig, out: str | Path, progress: bool = T
         else:
             todo.append(gi)
     jobs = [(out, gi, groups[gi], config) for gi in todo]
-    if workers > 1 and len(jobs) > 1:
-        pool = multiprocessing.get_context("spawn").Pool(min(workers, len(jobs)))
-        results = pool.imap(_render_shard, jobs)
-    else:
-        pool, results = None, map(_render_shard, jobs)
-    try:
-        for gi, frames in zip(todo, results):
-            meta["shards"][shard_name(gi)] = {"frames": int(frames), "scenes": [int(s) for s in groups[gi]]}
-            tmp_meta = out / "meta.json.tmp"
-            tmp_meta.write_text(json.dumps(meta, indent=1))
-            os.replace(tmp_meta, meta_path)
-            bar.update(frames)
-    finally:
-        if pool is not None:
-            pool.terminate()
+    for gi, frames in zip(todo, run_shards(_render_shard, jobs, workers)):
+        meta["shards"][shard_name(gi)] = {"frames": int(frames), "scenes": [int(s) for s in groups[gi]]}
+        write_meta(meta, out)
+        bar.update(frames)
     bar.close()
     return out
+
+
+def run_shards(work, jobs: list, workers: int):
+    """``work(job)`` for each job, in order: in ``workers`` spawned processes when there are
+    several jobs (each writes its own shard, so that frames never travel between processes)."""
+    if workers > 1 and len(jobs) > 1:
+        pool = multiprocessing.get_context("spawn").Pool(min(workers, len(jobs)))
+        try:
+            yield from pool.imap(work, jobs)
+        finally:
+            pool.terminate()
+    else:
+        yield from map(work, jobs)
+
+
+def write_meta(meta: dict, directory: Path) -> None:
+    """Writes ``directory/meta.json`` atomically (after each shard: a rerun trusts what it lists)."""
+    tmp = directory / "meta.json.tmp"
+    tmp.write_text(json.dumps(meta, indent=1))
+    os.replace(tmp, directory / "meta.json")
 
 
 def read_meta(directory: str | Path) -> dict:
