@@ -37,6 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from beyond.agents.factory import POLAR_PLANNING, STALL_GOALS
 from beyond.agents.frontier import FrontierGoalSelector
 from beyond.agents.modular import GoalSelector, ModularAgent, ModularAgentConfig, Step
 from beyond.agents.stop_rule import StopRuleConfig
@@ -47,8 +48,6 @@ from beyond.sim.actions import STOP, TURN_LEFT
 from beyond.sim.config import SensorConfig, TaskConfig
 from beyond.sim.geometry import episodic_polar, polar_to_episodic
 
-POLAR_PLANNING = ("direct", "astar")
-STALL_GOALS = ("policy", "frontier")  # BeyondAgentConfig.stall_goal
 
 
 class DecisionNeeded(Exception):

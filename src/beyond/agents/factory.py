@@ -30,7 +30,8 @@ BEYOND_AGENTS = {"beyond": "cartesian", "beyond-polar": "polar"}  # name -> the 
 PERCEPTIONS = ("gt", "learned")
 LOCAL_PLANNERS = ("greedy", "learned")
 LOCAL_PLANNER_CHOICES = ("default", *LOCAL_PLANNERS)  # default: the agent's own (PERCEIVING_AGENTS)
-POLAR_PLANNING = ("astar", "direct")
+POLAR_PLANNING = ("astar", "direct")  # AgentConfig.polar_planning, BeyondAgentConfig.polar_planning
+STALL_GOALS = ("policy", "frontier")  # AgentConfig.stall_goal, BeyondAgentConfig.stall_goal
 # Agents built of the modular parts, and the local planner each has unless told otherwise: the
 # frontier agent the greedy controller, the BEyond agents the learned planner (the paper's).
 PERCEIVING_AGENTS = {"frontier": "greedy", "beyond": "learned", "beyond-polar": "learned"}
@@ -123,8 +124,8 @@ class AgentConfig:
     def __post_init__(self):
         if isinstance(self.stall_steps, bool) or not isinstance(self.stall_steps, int) or self.stall_steps < 0:
             raise ValueError(f"agent.stall_steps must be an integer >= 0 (0: off), got {self.stall_steps!r}")
-        if self.stall_goal not in ("policy", "frontier"):
-            raise ValueError(f"agent.stall_goal must be policy or frontier, got {self.stall_goal!r}")
+        if self.stall_goal not in STALL_GOALS:
+            raise ValueError(f"agent.stall_goal must be one of {', '.join(STALL_GOALS)}, got {self.stall_goal!r}")
         if isinstance(self.decision_interval, bool) or not isinstance(self.decision_interval, int) \
                 or self.decision_interval < 1:
             raise ValueError(f"agent.decision_interval must be an integer >= 1, got {self.decision_interval!r}")

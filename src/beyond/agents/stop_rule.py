@@ -93,7 +93,6 @@ class StopRule:
         out[v[near], u[near]] = True
         return out
 
-
     def agreed_evidence(self, depth: np.ndarray, labels: np.ndarray, target: int, pitch: float,
                         second_opinion) -> tuple[np.ndarray | None, np.ndarray]:
         """``evidence`` with a second opinion: when the frame alone says STOP, the target pixels
