@@ -765,7 +765,7 @@ def build_parser() -> argparse.ArgumentParser:
         s.add_argument("--max-restarts", type=int, default=3, dest="max_restarts",
                        help="with --nproc > 1: times torchrun restarts the ranks after one dies; the run resumes "
                             "from its last checkpoint (default 3)")
-        s.add_argument("--device", default="cpu", help="cpu (gloo across ranks); the RL trainers refuse cuda for now")
+        s.add_argument("--device", default="cpu", help="cpu (gloo across ranks) or cuda / cuda:K (NCCL across ranks, one GPU per rank; default cpu)")
         s.add_argument("--out", default=out, help=f"run directory (a rerun resumes it; default "
                                                   f"{out or 'runs/policy_<decoding>'})")
         if name == "train-policy":

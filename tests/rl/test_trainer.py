@@ -252,10 +252,69 @@ def test_a_resume_keeps_the_metrics_up_to_its_checkpoint(tmp_path):
     drop_metrics_after(tmp_path / "missing.jsonl", 2)  # a fresh run: nothing to do
 
 
-def test_the_rl_trainers_refuse_a_device_they_do_not_support_yet(tmp_path):
+def test_the_rl_trainers_name_a_device_they_cannot_use(tmp_path, monkeypatch):
     from beyond.rl.trainer import train
 
     task = SimpleNamespace(name="fake", oracle_actions=None)
-    with pytest.raises(ValueError, match="--device cuda: the RL trainers run on the CPU for now"):
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    with pytest.raises(ValueError, match="--device cuda: no CUDA device is available"):
         train(task, SimpleNamespace(bc_frames=0), tmp_path / "r", device="cuda")
+    with pytest.raises(ValueError, match="run on cpu or cuda"):
+        train(task, SimpleNamespace(bc_frames=0), tmp_path / "r", device="meta")
+    with pytest.raises(ValueError, match="not a device name"):
+        train(task, SimpleNamespace(bc_frames=0), tmp_path / "r", device="gpu0")
     assert not (tmp_path / "r").exists()
+
+
+# ---- the rollout loop on a device other than the CPU ----------------------------------------------
+class OnDevice(torch.nn.Module):
+    """A policy whose parameters live on ``device`` and that refuses any input elsewhere (a CPU
+    tensor left in the loop fails here, as it would on a GPU)."""
+
+    def __init__(self, device, discrete: bool):
+        super().__init__()
+        self.w = torch.nn.Parameter(torch.ones(1, device=device))
+        self.discrete = discrete
+        self.seen = []
+
+    def _check(self, *tensors):
+        for t in tensors:
+            for x in t.values() if isinstance(t, dict) else [t]:
+                assert x.device == self.w.device, f"a {x.device} input to a policy on {self.w.device}"
+        self.seen.append(len(tensors))
+
+    def forward(self, obs, hidden, masks):
+        self._check(obs, hidden, masks)
+        return None, obs["x"].float() * self.w, hidden * self.w
+
+    def sample(self, obs, hidden, masks, generator=None):
+        self._check(obs, hidden, masks)
+        n = obs["x"].shape[0]
+        shape = (n,) if self.discrete else (n, 2)
+        action = torch.zeros(shape, dtype=torch.long if self.discrete else torch.float32, device=self.w.device)
+        return action, obs["x"].float() * 0, obs["x"].float() * self.w, hidden * self.w
+
+
+@pytest.mark.parametrize("discrete", [True, False])
+@pytest.mark.parametrize("dagger", [False, True])
+def test_the_rollout_loop_keeps_the_policy_and_its_storage_on_their_device(monkeypatch, discrete, dagger):
+    """The meta device stands in for a GPU: tensors there have no data, and any op mixing them with
+    CPU tensors raises. Only the copy of the actions to the envs (which the meta device cannot
+    give) is replaced by zeros; the truncation's bootstrap and the DAgger labels run as usual."""
+    import beyond.rl.trainer as trainer
+
+    monkeypatch.setattr(trainer, "actions_to_host", lambda a: torch.zeros(a.shape, dtype=a.dtype))
+    dev = torch.device("meta")
+    shape, dtype = ((), torch.long) if discrete else ((2,), torch.float32)
+    labels = (lambda envs: torch.ones((2, *shape), dtype=dtype)) if dagger else None
+    task = SimpleNamespace(policy_obs=lambda o, prev: {"x": torch.as_tensor(o["x"])}, oracle_actions=labels)
+    storage = RolloutStorage(3, 2, {"x": ((), torch.long)}, (1,), shape, dtype, device=dev)
+    storage.reset({"x": torch.tensor([1, 1])})
+    config = SimpleNamespace(rollout_steps=3, sync_frac=1.0, ppo=SimpleNamespace(gamma=0.9))
+    rank = SimpleNamespace(distributed=False, world_size=1)
+    policy = OnDevice(dev, discrete)
+    ro = collect_rollout(task, TwoEnvs(), policy, storage, SimpleNamespace(done=lambda update: None), 0, config,
+                         rank, torch.Generator(), expert_beta=0.5 if dagger else None)
+    assert ro.steps == 6 and storage.step == 3
+    assert policy.seen.count(3) == 6  # 3 samples and, for the truncated env of each step, 1 final value
+    assert all(v.device == dev for v in (storage.rewards, storage.values, storage.hidden, storage.actions))

@@ -162,6 +162,7 @@ def collect_rollout(task: TrainTask, envs, policy, storage: RolloutStorage, coun
     stats = RolloutStats()
     min_steps = max(1, config.rollout_steps // 4)
     need = preemption_threshold(rank.world_size, config.sync_frac)
+    dev = storage.device
     while storage.step < config.rollout_steps:
         if rank.distributed and storage.step >= min_steps and counter.count(update) >= need:
             break
@@ -170,24 +171,25 @@ def collect_rollout(task: TrainTask, envs, policy, storage: RolloutStorage, coun
             action, logprob, value, next_hidden = policy.sample(obs, hidden, masks, generator)
         executed = action
         if expert_beta is not None:
-            label = task.oracle_actions(envs)
-            take = torch.rand(envs.num_envs, generator=generator) < expert_beta
-            take = take.view(-1, *([1] * (action.ndim - 1)))  # per env, for discrete and vector actions
+            label = task.oracle_actions(envs).to(dev)
+            take = torch.rand(envs.num_envs, generator=generator, device=generator.device) < expert_beta
+            take = take.to(dev).view(-1, *([1] * (action.ndim - 1)))  # per env, for discrete and vector actions
             action, executed = label, torch.where(take, label, action)
+        executed = actions_to_host(executed)  # the envs step on the CPU
         env_obs, rewards, terms, truncs, info = envs.step(executed.numpy())
         dones = torch.from_numpy(terms | truncs)
         # the previous action input of discrete policies (0 at an episode's start, else id + 1)
         prev = torch.where(dones, torch.zeros_like(executed), executed + 1) if executed.ndim == 1 else None
-        rewards = torch.from_numpy(rewards).float()
+        rewards = torch.from_numpy(rewards).float().to(dev)
         # a global decision lasts the simulator steps it spanned: discounted by gamma ** that many
         durations = torch.ones(envs.num_envs)
         if "sim_steps" in info:
             durations = torch.from_numpy(np.maximum(np.asarray(info["sim_steps"], dtype=np.float32), 1.0))
         cut = truncs & ~terms
         if cut.any():  # the time limit, not the task, ended these: bootstrap from their final observation
-            rewards = bootstrap_truncations(rewards, torch.from_numpy(terms), torch.from_numpy(truncs),
+            rewards = bootstrap_truncations(rewards, torch.from_numpy(terms).to(dev), torch.from_numpy(truncs).to(dev),
                                             _final_values(task, policy, info, cut, executed, next_hidden),
-                                            config.ppo.gamma ** durations)
+                                            (config.ppo.gamma ** durations).to(dev))
         storage.insert(action, logprob, value, rewards, dones, task.policy_obs(env_obs, prev), next_hidden,
                        durations)
         stats.steps += envs.num_envs
@@ -205,21 +207,34 @@ def collect_rollout(task: TrainTask, envs, policy, storage: RolloutStorage, coun
     return stats
 
 
+def actions_to_host(actions: torch.Tensor) -> torch.Tensor:
+    """The policy's actions as the CPU tensor the envs step with (a copy from the device, if any)."""
+    return actions.cpu()
+
+
+def to_device(obs: dict, device: torch.device) -> dict:
+    """A policy input (a dict of tensors) on ``device``."""
+    return {k: v.to(device) for k, v in obs.items()}
+
+
 def _final_values(task: TrainTask, policy, info: dict, cut, executed: torch.Tensor,
                   next_hidden: torch.Tensor) -> torch.Tensor:
-    """V(final observation) [N] of the sub-environments ``cut`` (NaN elsewhere), from the state
-    the policy carries out of the step (``next_hidden``, no episode start)."""
+    """V(final observation) [N] of the sub-environments ``cut`` (NaN elsewhere), on the policy's
+    device, from the state the policy carries out of the step (``next_hidden``, no episode start);
+    ``executed``: the step's actions, on the CPU."""
     if "final_obs" not in info:
         raise ValueError("a truncated episode's final observation is missing: the trainers need the batched env's "
                          "autoreset='same_step' (info['final_obs'])")
+    dev = next_hidden.device
     idx = torch.from_numpy(np.flatnonzero(cut))
     finals = [info["final_obs"][int(i)] for i in idx]
     batch = {k: np.stack([np.asarray(f[k]) for f in finals]) for k in finals[0]}
     prev = executed[idx] + 1 if executed.ndim == 1 else None
     with torch.no_grad():
-        _, v, _ = policy(task.policy_obs(batch, prev), next_hidden[idx], torch.ones(len(idx)))
-    out = torch.full((len(cut),), float("nan"))
-    out[idx] = v.float()
+        _, v, _ = policy(to_device(task.policy_obs(batch, prev), dev), next_hidden[idx.to(dev)],
+                         torch.ones(len(idx), device=dev))
+    out = torch.full((len(cut),), float("nan"), device=dev)
+    out[idx.to(dev)] = v.float()
     return out
 
 
@@ -314,6 +329,30 @@ def keep_if_best(task: TrainTask, model, out: Path, ev: dict, best: dict, update
     return best
 
 
+def training_device(device: str | torch.device) -> torch.device:
+    """``--device`` of the RL trainers: cpu, cuda or cuda:K (an error names what is missing)."""
+    try:
+        dev = torch.device(device)
+    except RuntimeError as e:
+        raise ValueError(f"--device {device!r} is not a device name (cpu, cuda, cuda:0, ...)") from e
+    if dev.type not in ("cpu", "cuda"):
+        raise ValueError(f"--device {device}: the RL trainers run on cpu or cuda")
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"--device {device}: no CUDA device is available on this machine; use --device cpu")
+    return dev
+
+
+def cpu_copy(model: torch.nn.Module) -> torch.nn.Module:
+    """``model`` itself if it is on the CPU, else a CPU copy: validation runs the agents, and
+    saves weights, on the CPU whatever device trains."""
+    first = next(model.parameters(), None)
+    if first is None or first.device.type == "cpu":
+        return model
+    import copy
+
+    return copy.deepcopy(model).to("cpu")
+
+
 class _Evaluator(torch.nn.Module):
     """The PPO update's forward pass as a module, so DistributedDataParallel can wrap it."""
 
@@ -337,11 +376,12 @@ def train(task: TrainTask, config, out: str | Path, device: str = "cpu", progres
     out = Path(out)
     if config.bc_frames > 0 and task.oracle_actions is None:
         raise ValueError(f"bc_frames={config.bc_frames}: the {task.name} task has no teacher for behaviour cloning")
-    dev = torch.device(device)
-    if dev.type != "cpu":
-        raise ValueError(f"--device {device}: the RL trainers run on the CPU for now (the rollout storage, the "
-                         "policy's inputs and the collectives are not moved to the device yet); use --device cpu")
+    dev = training_device(device)
     rank = init_distributed(dev)
+    if dev.type == "cuda" and dev.index is None:  # one GPU per rank of the node
+        dev = torch.device("cuda", rank.local_rank % torch.cuda.device_count())
+    if dev.type == "cuda":
+        torch.cuda.set_device(dev)
     if rank.distributed:
         torch.set_num_threads(1)  # one core per rank
     try:
@@ -350,14 +390,15 @@ def train(task: TrainTask, config, out: str | Path, device: str = "cpu", progres
         model = task.make_model().to(dev)
         evaluator = _Evaluator(model)
         if rank.distributed:
-            evaluator = DistributedDataParallel(evaluator)
+            evaluator = DistributedDataParallel(evaluator, device_ids=[dev.index] if dev.type == "cuda" else None)
         optimizer = torch.optim.Adam(model.parameters(), lr=config.ppo.lr, eps=1e-5)
-        generators = {"actions": torch.Generator().manual_seed(config.seed * 7919 + rank.rank),
+        # The actions are drawn on the policy's device; the minibatches are shuffled on the CPU.
+        generators = {"actions": torch.Generator(device=dev).manual_seed(config.seed * 7919 + rank.rank),
                       "minibatches": torch.Generator().manual_seed(config.seed * 104729 + rank.rank)}
         envs = task.make_envs(rank.rank, rank.world_size)
         first, _ = envs.reset(seed=config.seed * 1000 + rank.rank)
         storage = RolloutStorage(config.rollout_steps, config.num_envs, task.obs_spec, (task.hidden_size,),
-                                 task.action_shape, task.action_dtype, device="cpu")
+                                 task.action_shape, task.action_dtype, device=dev)
         storage.reset(task.policy_obs(first, torch.zeros(config.num_envs, dtype=torch.long)))
         start, frames, best, total_sim_steps = load_checkpoint(out, task, rank, model, optimizer, storage, envs,
                                                                generators)
@@ -375,8 +416,9 @@ def train(task: TrainTask, config, out: str | Path, device: str = "cpu", progres
                        disable=not progress)
         best_at_start = dict(best)  # the same on every rank (the checkpoint's)
         if rank.is_main and task.evaluate_initial and start == 0 and not best:
-            ev = task.evaluate(model)
-            best = keep_if_best(task, model, out, ev, best, 0, 0)
+            on_cpu = cpu_copy(model)
+            ev = task.evaluate(on_cpu)
+            best = keep_if_best(task, on_cpu, out, ev, best, 0, 0)
             metrics_file.write(json.dumps({"update": 0, "frames": 0, "sim_steps": 0,
                                           **{f"val/{k}": v for k, v in ev.items()}}) + "\n")
             metrics_file.flush()
@@ -411,7 +453,7 @@ def train(task: TrainTask, config, out: str | Path, device: str = "cpu", progres
                                    generators["minibatches"], update)
             storage.after_update()
             steps, episodes, success, spl, reward, sim_steps = all_sum(
-                [ro.steps, ro.episodes, ro.success, ro.spl, ro.reward, ro.sim_steps], rank, torch.device("cpu"))
+                [ro.steps, ro.episodes, ro.success, ro.spl, ro.reward, ro.sim_steps], rank, dev)
             frames += int(steps)
             total_sim_steps += int(sim_steps)
             dt = time.perf_counter() - t0
@@ -425,9 +467,10 @@ def train(task: TrainTask, config, out: str | Path, device: str = "cpu", progres
             last = frames >= config.total_frames
             validating = (update + 1) % config.eval_every == 0 or last
             if rank.is_main and validating:
-                ev = task.evaluate(model)
+                on_cpu = cpu_copy(model)
+                ev = task.evaluate(on_cpu)
                 record |= {f"val/{k}": v for k, v in ev.items()}
-                best = keep_if_best(task, model, out, ev, best, update + 1, frames)
+                best = keep_if_best(task, on_cpu, out, ev, best, update + 1, frames)
             if rank.distributed and validating:
                 # The other ranks wait through the store: a validation may take longer than the
                 # collectives' timeout, and waiting in the next all-reduce would end the run.
@@ -454,7 +497,7 @@ def train(task: TrainTask, config, out: str | Path, device: str = "cpu", progres
                 break
         finished = frames >= config.total_frames
         if rank.is_main:
-            task.save_weights(model, out / "model.pt", {"frames": frames, "config": task.config_dict})
+            task.save_weights(cpu_copy(model), out / "model.pt", {"frames": frames, "config": task.config_dict})
             bar.close()
             writer.close()
             metrics_file.close()
