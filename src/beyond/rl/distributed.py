@@ -62,9 +62,18 @@ def init_distributed(device: torch.device, timeout_s: float | None = None) -> Ra
     if world == 1:
         return Rank(rank, world, local)
     backend = "nccl" if device.type == "cuda" else "gloo"
+    timeout = datetime.timedelta(seconds=timeout_s)
+    store = None
+    if os.environ.get("TORCHELASTIC_USE_AGENT_STORE") == "True":
+        # torchrun's store outlives a restart of the ranks, and the default rendezvous in it reads
+        # the dead attempt's addresses (the restarted ranks then time out connecting to them):
+        # each attempt forms its group in its own keys.
+        attempt = os.environ.get("TORCHELASTIC_RESTART_COUNT", "0")
+        agent = dist.TCPStore(os.environ["MASTER_ADDR"], int(os.environ["MASTER_PORT"]), is_master=False,
+                              timeout=timeout)
+        store = dist.PrefixStore(f"beyond_group_{attempt}", agent)
     try:
-        dist.init_process_group(backend, rank=rank, world_size=world,
-                                timeout=datetime.timedelta(seconds=timeout_s))
+        dist.init_process_group(backend, rank=rank, world_size=world, timeout=timeout, store=store)
     except Exception as e:  # noqa: BLE001 - torch raises several kinds for a rendezvous that fails
         raise RuntimeError(f"rank {rank} of {world}: the process group did not form within {timeout_s:.0f} s "
                            f"({type(e).__name__}: {e})") from e
