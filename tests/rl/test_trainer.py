@@ -8,6 +8,7 @@ import torch
 
 from beyond.rl.rollout import RolloutStorage
 from beyond.rl.trainer import collect_rollout
+from tests.rl.elastic_worker import Net as FakeNet
 
 
 class ValueIsTenX(torch.nn.Module):
@@ -151,26 +152,6 @@ def test_every_rank_trains_on_its_own_scenes():
 
 
 # ---- a 2-rank run whose validation outlasts the collectives' timeout -------------------------------
-class FakeNet(torch.nn.Module):
-    def __init__(self):
-        super().__init__()
-        self.pi, self.v = torch.nn.Linear(1, 2), torch.nn.Linear(1, 1)
-
-    def forward(self, obs, hidden, masks):
-        x = obs["x"].float().view(-1, 1)
-        return self.pi(x), self.v(x).squeeze(1), hidden
-
-    def sample(self, obs, hidden, masks, generator=None):
-        logits, v, h = self(obs, hidden, masks)
-        a = torch.multinomial(torch.softmax(logits, 1), 1, generator=generator)[:, 0]
-        return a, torch.log_softmax(logits, 1).gather(1, a[:, None])[:, 0], v, h
-
-    def evaluate_actions(self, obs, hidden, masks, actions):
-        x = obs["x"].float().view(-1, 1)
-        d = torch.distributions.Categorical(logits=self.pi(x))
-        return d.log_prob(actions.long()), d.entropy(), self.v(x).squeeze(1)
-
-
 class FakeEnvs:
     num_envs = 2
 
