@@ -62,3 +62,14 @@ def test_polar_goal_sign_convention(yaw):
     assert math.isclose(rho, 3.0, rel_tol=1e-6) and abs(phi) < 1e-6
     rho, phi = polar_goal((0.0, 0.0), yaw, (-lx, -lz))  # to the right: negative angle
     assert math.isclose(phi, -math.pi / 2, rel_tol=1e-5)
+
+
+def test_episodic_to_world_inverts_episodic_gps():
+    from beyond.sim.geometry import episodic_gps, episodic_to_world
+
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        start, yaw = rng.uniform(-5, 5, 2), rng.uniform(-np.pi, np.pi)
+        forward, right = rng.uniform(-5, 5, 2)
+        x, z = episodic_to_world(start, yaw, forward, right)
+        np.testing.assert_allclose(episodic_gps(start, yaw, (x, z)), [forward, right], atol=1e-5)

@@ -25,7 +25,7 @@ from typing import NamedTuple
 from beyond.agents.base import Agent
 from beyond.sim.config import EnvConfig
 
-AGENT_NAMES = ("random", "oracle", "frontier", "ddppo", "beyond", "beyond-polar")
+AGENT_NAMES = ("random", "oracle", "frontier", "frontier-oracle", "ddppo", "beyond", "beyond-polar")
 BEYOND_AGENTS = {"beyond": "cartesian", "beyond-polar": "polar"}  # name -> the policy's decoding
 PERCEPTIONS = ("gt", "learned")
 LOCAL_PLANNERS = ("greedy", "learned")
@@ -34,7 +34,8 @@ POLAR_PLANNING = ("astar", "direct")  # AgentConfig.polar_planning, BeyondAgentC
 STALL_GOALS = ("policy", "frontier")  # AgentConfig.stall_goal, BeyondAgentConfig.stall_goal
 # Agents built of the modular parts, and the local planner each has unless told otherwise: the
 # frontier agent the greedy controller, the BEyond agents the learned planner (the paper's).
-PERCEIVING_AGENTS = {"frontier": "greedy", "beyond": "learned", "beyond-polar": "learned"}
+# frontier-oracle: the frontier agent exploring towards the goal by ground truth (a measurement).
+PERCEIVING_AGENTS = {"frontier": "greedy", "frontier-oracle": "greedy", "beyond": "learned", "beyond-polar": "learned"}
 SHIPPED, PRIOR = "shipped", "prior"
 LEARNED_STOP_MIN_PIXELS = 1000  # at 640x480; chosen on the segmentation val frames (model card)
 # The learned planner's local goal, metres along the A* path (the greedy controller's is
@@ -441,12 +442,14 @@ def build_agent(spec: str, seed: int = 0, env: EnvConfig = EnvConfig(), config: 
         from beyond.agents.oracle_agent import OracleAgent
 
         return OracleAgent()
-    elif name == "frontier":
+    elif name in ("frontier", "frontier-oracle"):
         from beyond.agents.frontier import FrontierAgent
+        from beyond.agents.frontier_oracle import OracleInformedFrontierAgent
 
-        return FrontierAgent(sensor=env.sensor, task=env.task,
-                             **modular_parts(c.perception.kind, c.local_planner.kind, c.perception.weights,
-                                             c.local_planner.weights))
+        cls = FrontierAgent if name == "frontier" else OracleInformedFrontierAgent
+        return cls(sensor=env.sensor, task=env.task,
+                   **modular_parts(c.perception.kind, c.local_planner.kind, c.perception.weights,
+                                   c.local_planner.weights))
     elif name in BEYOND_AGENTS:
         from beyond.agents.beyond_agent import BeyondAgentConfig
 

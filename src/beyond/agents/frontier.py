@@ -174,6 +174,11 @@ class FrontierGoalSelector(GoalSelector):
         c0, c1 = max(start[1] - margin, 0), start[1] + margin + 1
         free[r0:r1, c0:c1] |= grid[OCCUPIED, r0:r1, c0:c1] == 0
         frontier = frontier_cells((semantic_map.explored > 0) | self._near, free)
+        return self._explore_goal(semantic_map, frontier, free, start)
+
+    def _explore_goal(self, semantic_map: SemanticMap, frontier: np.ndarray, free: np.ndarray, start):
+        """Where to explore while no target is mapped: the nearest ``frontier`` cell by BFS over
+        ``free`` from ``start``, or None when none is reachable."""
         r, c = _nearest_by_bfs(free, frontier, start[0], start[1])
         if r < 0:
             return None

@@ -52,6 +52,14 @@ def episodic_gps(start_xz, start_yaw: float, xz) -> np.ndarray:
     return np.array(_in_frame(start_xz, start_yaw, xz), dtype=np.float32)
 
 
+def episodic_to_world(start_xz, start_yaw: float, forward, right):
+    """World (x, z) of episodic point(s) (metres forward, metres right of the start): the
+    inverse of ``episodic_gps``. Scalars or arrays."""
+    fx, fz = forward_vector(start_yaw)
+    forward, right = np.asarray(forward, dtype=np.float64), np.asarray(right, dtype=np.float64)
+    return start_xz[0] + forward * fx - right * fz, start_xz[1] + forward * fz + right * fx
+
+
 def episodic_compass(start_yaw: float, yaw: float) -> np.ndarray:
     """Yaw relative to the start, in [-pi, pi], positive = turned left (float32, shape (1,))."""
     return np.array([wrap_angle(yaw - start_yaw)], dtype=np.float32)

@@ -1,0 +1,82 @@
+"""The oracle-informed frontier agent: ground truth, for measurement only.
+
+It is the frontier agent with one change: while the target is not on its map, it goes to the
+frontier (of its own map, reachable on that map) from which the nearest goal view point is
+geodesically closest in the real home, instead of the nearest frontier. Everything else (its
+perception, map, planner, stop rule, the mapped target once seen) is the frontier agent's, so
+its success and SPL beside the frontier agent's on the same episodes measure how much better
+goal choice alone could do: the headroom of a learned global policy (issue 24).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from beyond.agents.base import GroundTruthAgent
+from beyond.agents.frontier import FrontierAgent, FrontierGoalSelector
+from beyond.mapping.semantic_map import SemanticMap
+from beyond.sim.geometry import episodic_to_world
+
+
+@njit(cache=True)
+def reachable_cells(free, sr, sc):
+    """The cells 4-connected to (sr, sc) through ``free`` (the start included), as a bool mask."""
+    h, w = free.shape
+    seen = np.zeros((h, w), np.bool_)
+    qr = np.empty(h * w, np.int32)
+    qc = np.empty(h * w, np.int32)
+    qr[0], qc[0] = sr, sc
+    seen[sr, sc] = True
+    head, tail = 0, 1
+    while head < tail:
+        r, c = qr[head], qc[head]
+        head += 1
+        for dr, dc in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+            nr, nc = r + dr, c + dc
+            if 0 <= nr < h and 0 <= nc < w and not seen[nr, nc] and free[nr, nc]:
+                seen[nr, nc] = True
+                qr[tail], qc[tail] = nr, nc
+                tail += 1
+    return seen
+
+
+class OracleInformedSelector(FrontierGoalSelector):
+    """``FrontierGoalSelector`` whose exploration goal is the reachable frontier cell with the
+    smallest ground-truth geodesic distance to a goal view point (ties: the nearest to the agent);
+    ``bind(task)`` gives it the episode's ``ObjectNavTask`` (its goal field and start pose)."""
+
+    def bind(self, task) -> None:
+        self._task = task
+
+    def _explore_goal(self, semantic_map: SemanticMap, frontier: np.ndarray, free: np.ndarray, start):
+        task = getattr(self, "_task", None)
+        if task is None:
+            raise RuntimeError("OracleInformedSelector needs bind(task) before select()")
+        rr, cc = np.nonzero(frontier & reachable_cells(free | frontier, start[0], start[1]))
+        if len(rr) == 0:
+            return None
+        forward, right = semantic_map.cell_to_episodic(rr, cc)
+        x, z = episodic_to_world(task.start_xz, task.start_yaw, forward, right)
+        d = task.goal_field.distances(np.stack([x, z], axis=1))
+        d = np.where(np.isfinite(d), d, np.inf)
+        if not np.isfinite(d).any():  # no frontier on the real navigable floor: the nearest one
+            return super()._explore_goal(semantic_map, frontier, free, start)
+        near = (rr - start[0]) ** 2 + (cc - start[1]) ** 2
+        k = int(np.lexsort((near, d))[0])
+        return int(rr[k]), int(cc[k])
+
+
+class OracleInformedFrontierAgent(FrontierAgent, GroundTruthAgent):
+    """``frontier-oracle``: the frontier agent exploring towards the frontier nearest the goal by
+    ground truth (module docstring). Built like the frontier agent (perception, planner, options)."""
+
+    name = "frontier-oracle"
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.goal_selector = OracleInformedSelector()
+
+    def bind_ground_truth(self, task) -> None:
+        # Only the selector reads it: ``self.task`` is the modular agent's TaskConfig.
+        self.goal_selector.bind(task)
