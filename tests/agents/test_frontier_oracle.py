@@ -5,7 +5,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from beyond.agents.frontier_oracle import OracleInformedSelector, reachable_cells
+from beyond.agents.frontier_oracle import OracleInformedSelector
 
 
 class GoalToTheRight:
@@ -45,7 +45,6 @@ def test_a_frontier_it_cannot_reach_on_its_map_is_not_chosen():
     assert choose(free, frontier) == (10, 3)
     frontier[10, 3] = False
     assert choose(free, frontier) is None
-    assert reachable_cells(free, 10, 10)[:, :15].all() and not reachable_cells(free, 10, 10)[:, 15:].any()
 
 
 def test_it_needs_the_episode_bound():

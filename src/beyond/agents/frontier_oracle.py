@@ -11,34 +11,12 @@ goal choice alone could do: the headroom of a learned global policy (issue 24).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from beyond.agents.base import GroundTruthAgent
 from beyond.agents.frontier import FrontierAgent, FrontierGoalSelector
+from beyond.mapping.frontier import bfs_steps
 from beyond.mapping.semantic_map import SemanticMap
 from beyond.sim.geometry import episodic_to_world
-
-
-@njit(cache=True)
-def reachable_cells(free, sr, sc):
-    """The cells 4-connected to (sr, sc) through ``free`` (the start included), as a bool mask."""
-    h, w = free.shape
-    seen = np.zeros((h, w), np.bool_)
-    qr = np.empty(h * w, np.int32)
-    qc = np.empty(h * w, np.int32)
-    qr[0], qc[0] = sr, sc
-    seen[sr, sc] = True
-    head, tail = 0, 1
-    while head < tail:
-        r, c = qr[head], qc[head]
-        head += 1
-        for dr, dc in ((1, 0), (-1, 0), (0, 1), (0, -1)):
-            nr, nc = r + dr, c + dc
-            if 0 <= nr < h and 0 <= nc < w and not seen[nr, nc] and free[nr, nc]:
-                seen[nr, nc] = True
-                qr[tail], qc[tail] = nr, nc
-                tail += 1
-    return seen
 
 
 class OracleInformedSelector(FrontierGoalSelector):
@@ -53,7 +31,7 @@ class OracleInformedSelector(FrontierGoalSelector):
         task = getattr(self, "_task", None)
         if task is None:
             raise RuntimeError("OracleInformedSelector needs bind(task) before select()")
-        rr, cc = np.nonzero(frontier & reachable_cells(free | frontier, start[0], start[1]))
+        rr, cc = np.nonzero(frontier & (bfs_steps(free | frontier, start[0], start[1]) >= 0))
         if len(rr) == 0:
             return None
         forward, right = semantic_map.cell_to_episodic(rr, cc)
