@@ -82,3 +82,13 @@ def test_generate_pointnav_episodes(tmp_path, capsys):
     code, _, err = run(capsys, "generate", "--task", "pointnav", "--geodesic", "5", "--split", "val",
                        "--out", str(tmp_path / "x"), "--quiet")
     assert code == 2 and "--geodesic must be A:B" in err
+
+
+def test_generate_episodes_in_large_homes(tmp_path, capsys):
+    code, out, _ = run(capsys, "generate", "--split", "val", "--scenes", "2", "--first-scene", "20",
+                       "--episodes-per-scene", "3", "--preset", "large", "--out", str(tmp_path), "--quiet")
+    assert code == 0
+    ds = ObjectNavDataset.load(tmp_path / "val.json.gz")
+    assert len(ds.episodes) == 6 and all(e.scene_id.startswith("val/apt_large_10000") for e in ds.episodes)
+    code, out, _ = run(capsys, "scene", "--seed", "12", "--preset", "large", "--out", str(tmp_path / "s.json"))
+    assert code == 0 and json.loads(out)["scene_id"] == "apt_large_0000012" and json.loads(out)["rooms"] >= 8

@@ -48,7 +48,7 @@ def cmd_scene(args) -> int:
         seed = split_seeds(args.split, 1, args.index)[0]
     else:
         seed = args.seed
-    scene = generate_apartment(seed, split_of_seed(seed) or "")
+    scene = generate_apartment(seed, split_of_seed(seed) or "", preset=args.preset)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     scene.to_json(out)
@@ -82,7 +82,8 @@ def cmd_generate(args) -> int:
                   num_scenes=args.scenes if args.scenes is not None else cfg.num_scenes,
                   first_scene=args.first_scene if args.first_scene is not None else cfg.first_scene,
                   episodes_per_scene=(args.episodes_per_scene if args.episodes_per_scene is not None
-                                      else cfg.episodes_per_scene))
+                                      else cfg.episodes_per_scene),
+                  preset=args.preset if args.preset is not None else cfg.preset)
     seeds = parse_seed_range(args.seeds) if args.seeds else None
     path = Path(args.out) / f"{cfg.split}.json.gz"
     if args.task == "pointnav":
@@ -91,7 +92,7 @@ def cmd_generate(args) -> int:
         lo, hi = _geodesic_range(args.geodesic) if args.geodesic else (cfg.min_geodesic, cfg.max_geodesic)
         ds = generate_pointnav_dataset(cfg.split, cfg.num_scenes, first_scene=cfg.first_scene,
                                        episodes_per_scene=cfg.episodes_per_scene, min_geodesic=lo, max_geodesic=hi,
-                                       seed=cfg.seed, seeds=seeds, progress=not args.quiet)
+                                       seed=cfg.seed, seeds=seeds, progress=not args.quiet, preset=cfg.preset)
         ds.save(path)
         print(json.dumps({"out": str(path), "task": "pointnav", "episodes": len(ds.episodes),
                           "scenes": len(ds.scene_ids()), "geodesic": [lo, hi]}))
@@ -645,6 +646,8 @@ def cmd_bench(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from beyond.sim.apartment import PRESETS
+
     p = argparse.ArgumentParser(prog="beyond", description="BEyond ObjectNav: simulator, agents and tools")
     sub = p.add_subparsers(dest="command", required=True)
 
@@ -654,6 +657,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--split", default="val", help="split to take the scene from when no --seed (default val)")
     s.add_argument("--index", type=int, default=0, help="index of the scene within the split")
     s.add_argument("--out", required=True, help="output scene.json")
+    s.add_argument("--preset", default="standard", choices=list(PRESETS),
+                   help="the homes: standard (3-10 rooms, 30-250 m2) or large (8-20 rooms, 150-400 m2)")
     s.add_argument("--png", help="also write a top-down picture")
     s.set_defaults(func=cmd_scene)
 
@@ -666,6 +671,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--first-scene", type=int, help="index of the first scene within the split")
     s.add_argument("--seeds", help="explicit scene seeds instead: 'A:B', 'N' or 'A,B,C'")
     s.add_argument("--episodes-per-scene", type=int)
+    s.add_argument("--preset", choices=list(PRESETS),
+                   help="the homes (default: the config's, standard): standard or large (8-20 rooms, 150-400 m2, "
+                        "a long corridor, more clutter)")
     s.add_argument("--out", required=True, help="output directory; writes <split>.json.gz")
     s.add_argument("--quiet", action="store_true")
     _add_config_args(s)

@@ -158,3 +158,52 @@ def test_a_shared_wall_just_long_enough_for_a_door():
     assert len(scene.rooms) >= 3
     grid = NavGrid.build(scene)
     assert grid.component_sizes.max() > 0.9 * grid.navigable.sum()
+
+
+# ---- the large preset ---------------------------------------------------------------------------
+@lru_cache(maxsize=None)
+def large_scene(seed: int) -> Scene:
+    return generate_apartment(seed, preset="large")
+
+
+@pytest.mark.parametrize("seed", SEEDS[:6])
+def test_the_large_preset_has_more_rooms_off_a_corridor(seed):
+    big, small = large_scene(seed), scene(seed)
+    assert 8 <= len(big.rooms) <= 20
+    area = sum((r.rect[2] - r.rect[0]) * (r.rect[3] - r.rect[1]) for r in big.rooms)
+    assert 150 <= area <= 400 + 50  # rooms of 150-400 m2 plus the corridor along the long side
+    assert "hallway" in {r.room_type for r in big.rooms}
+    assert big.scene_id == f"apt_large_{seed:07d}" and small.scene_id == f"apt_{seed:07d}"
+
+
+def test_large_homes_have_more_clutter_per_room():
+    def per_room(s):
+        return sum(o.category == "clutter" for o in s.objects) / len(s.rooms)
+
+    assert np.mean([per_room(large_scene(k)) for k in SEEDS[:6]]) > 1.2 * np.mean([per_room(scene(k)) for k in SEEDS[:6]])
+
+
+def test_every_room_of_a_large_home_is_reachable():
+    s = large_scene(3)
+    grid = NavGrid.build(s.compile())
+    main = grid.largest_component()
+    for r in s.rooms:
+        x0, z0, x1, z1 = r.rect
+        i0, i1 = int((x0 - grid.origin[0]) / grid.resolution), int((x1 - grid.origin[0]) / grid.resolution)
+        j0, j1 = int((z0 - grid.origin[1]) / grid.resolution), int((z1 - grid.origin[1]) / grid.resolution)
+        comps = grid.components[i0:i1, j0:j1]
+        assert (comps == main).sum() >= 0.5 * (comps >= 0).sum() > 0, f"room {r.room_id} is cut off"
+
+
+def test_the_preset_is_read_back_from_the_scene_id():
+    from beyond.sim.assets import load_assets, scene_id_for
+    from beyond.sim.dataset import scene_preset, scene_seed
+
+    sid = scene_id_for(1_000_020, "large")
+    assert sid == "val/apt_large_1000020" and scene_preset(sid) == "large" and scene_seed(sid) == 1_000_020
+    assert scene_preset("val/apt_1000020") == "standard"
+    assert load_assets(sid).scene.scene_id == "apt_large_1000020"
+    with pytest.raises(ValueError, match="unknown apartment preset 'huge'"):
+        generate_apartment(1, preset="huge")
+    with pytest.raises(ValueError, match="not a procedural apartment id"):
+        scene_preset("val/apt_Large_12")

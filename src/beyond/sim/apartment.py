@@ -135,15 +135,46 @@ def _shared_segment(a, b):
     return None
 
 
-def _floor_plan(rng: np.random.Generator):
-    n_rooms = int(rng.integers(3, 11))
-    area = float(np.clip(n_rooms * rng.uniform(10.0, 22.0), 30.0, 250.0))
-    aspect = rng.uniform(1.0, 1.7)
+@dataclass(frozen=True)
+class ApartmentPreset:
+    """The size and layout of the generated homes (``PRESETS``)."""
+
+    name: str
+    rooms: tuple[int, int]  # the number of rooms, both ends included (a hallway counts as one)
+    room_area: tuple[float, float]  # m2 per room, before the total is clipped to ``area``
+    area: tuple[float, float]  # m2, the floor plan's total
+    aspect: tuple[float, float]  # the plan's long side over its short side
+    hallway_min_rooms: int  # plans with at least this many rooms may have a hallway strip ...
+    hallway_probability: float  # ... with this probability
+    extra_clutter: int = 0  # up to this many more clutter pieces a room (crates, lamps, plants, shelves)
+
+
+PRESETS: dict[str, ApartmentPreset] = {
+    # Today's homes: 3-10 rooms, 30-250 m2 (about 5.6 m from start to goal by path).
+    "standard": ApartmentPreset("standard", (3, 10), (10.0, 22.0), (30.0, 250.0), (1.0, 1.7), 5, 0.6),
+    # Closer to the paper's MP3D homes: more rooms off a long corridor, more clutter.
+    "large": ApartmentPreset("large", (8, 20), (14.0, 24.0), (150.0, 400.0), (1.3, 2.2), 8, 1.0, extra_clutter=3),
+}
+EXTRA_CLUTTER = (("crate", "wall"), ("lamp", "corner"), ("plant", "corner"), ("wall_shelf", "mount"),
+                 ("crate", "centre"), ("radiator", "wall"))
+
+
+def preset_named(name: str) -> ApartmentPreset:
+    if name not in PRESETS:
+        raise ValueError(f"unknown apartment preset {name!r}; expected one of {', '.join(PRESETS)}")
+    return PRESETS[name]
+
+
+def _floor_plan(rng: np.random.Generator, preset: ApartmentPreset = PRESETS["standard"]):
+    p = preset
+    n_rooms = int(rng.integers(p.rooms[0], p.rooms[1] + 1))
+    area = float(np.clip(n_rooms * rng.uniform(*p.room_area), *p.area))
+    aspect = rng.uniform(*p.aspect)
     width = snap(np.sqrt(area * aspect))
     depth = snap(area / width)
     rooms: list[PlanRoom] = []
     pending = [(0.0, 0.0, width, depth)]
-    if n_rooms >= 5 and rng.uniform() < 0.6:
+    if n_rooms >= p.hallway_min_rooms and rng.uniform() < p.hallway_probability:
         # A hallway strip along the long side, rooms on both sides of it.
         hw = snap(rng.uniform(*HALLWAY_WIDTH))
         if width >= depth:
@@ -823,18 +854,21 @@ def _unreachable_rooms(bounds, rooms, wall_pieces, placers, doors) -> set[int]:
 # ------------------------------------------------------------------------------------------
 # The generator
 # ------------------------------------------------------------------------------------------
-def scene_name(seed: int) -> str:
-    """The scene id of the apartment generated from ``seed``."""
-    return f"apt_{int(seed):07d}"
+def scene_name(seed: int, preset: str = "standard") -> str:
+    """The scene id of the apartment generated from ``seed`` with ``preset``: apt_<seed> for the
+    standard homes, apt_<preset>_<seed> for the others."""
+    preset_named(preset)
+    return f"apt_{int(seed):07d}" if preset == "standard" else f"apt_{preset}_{int(seed):07d}"
 
 
-def generate_apartment(seed: int, split: str = "", scene_id: str | None = None) -> Scene:
-    """A procedurally generated single-floor apartment, a pure function of ``seed``."""
+def generate_apartment(seed: int, split: str = "", scene_id: str | None = None, preset: str = "standard") -> Scene:
+    """A procedurally generated single-floor apartment, a pure function of ``seed`` and ``preset``."""
     if not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"scene seed must be a non-negative integer, got {seed!r}")
+    layout = preset_named(preset)
     rng = np.random.default_rng([int(seed), 0xBE70D])
     for _attempt in range(20):
-        plan, bounds = _floor_plan(rng)
+        plan, bounds = _floor_plan(rng, layout)
         _assign_room_types(plan, rng)
         doors = _doors(plan, rng)
         if _connected(len(plan), doors):
@@ -846,7 +880,8 @@ def generate_apartment(seed: int, split: str = "", scene_id: str | None = None) 
     wall_height = snap(rng.uniform(2.5, 3.0))
     margin = 0.1
     bounds = (bounds[0] - margin, bounds[1] - margin, bounds[2] + margin, bounds[3] + margin)
-    b = SceneBuilder(scene_id or scene_name(seed), int(seed), tuple(snap(v) for v in bounds), wall_height, split)
+    b = SceneBuilder(scene_id or scene_name(seed, preset), int(seed), tuple(snap(v) for v in bounds), wall_height,
+                     split)
     b.ceiling_material = palette.material(sat=(0, 0.1), val=(0.8, 0.97), patterns=[Pattern.PLAIN, Pattern.NOISE], scale=(0.3, 1.0))
 
     floor_patterns = {"bathroom": [Pattern.CHECKER], "kitchen": [Pattern.CHECKER, Pattern.PLAIN, Pattern.NOISE],
@@ -876,6 +911,9 @@ def generate_apartment(seed: int, split: str = "", scene_id: str | None = None) 
         room_doors = [d for d in doors if k in d.rooms]
         pl = RoomPlacer(k, r.rect, wall_height, room_doors, rng, f)
         _place_room_furniture(pl, r.room_type, rng, f)
+        for _ in range(int(rng.integers(0, layout.extra_clutter + 1)) if layout.extra_clutter else 0):
+            template, placement = EXTRA_CLUTTER[int(rng.integers(len(EXTRA_CLUTTER)))]
+            pl.try_place(getattr(f, template)(), placement)
         placers.append(pl)
     # Remove floor pieces (most recent first) until every room's floor is reachable.
     for _ in range(200):

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from beyond.sim.apartment import generate_apartment, scene_name
-from beyond.sim.dataset import scene_basename, scene_seed
+from beyond.sim.dataset import scene_basename, scene_preset, scene_seed
 from beyond.sim.navigation import NavGrid, obstacle_rects
 from beyond.sim.scene import CompiledScene, Scene
 from beyond.sim.splits import split_of_seed
@@ -23,9 +23,10 @@ class SceneAssets:
     obstacles: np.ndarray  # (K, 4) obstacle footprints x0, z0, x1, z1
 
 
-def scene_id_for(seed: int) -> str:
-    """The dataset scene id of a procedural apartment: '<split>/apt_<seed>'."""
-    return f"{split_of_seed(seed) or 'custom'}/{scene_name(seed)}"
+def scene_id_for(seed: int, preset: str = "standard") -> str:
+    """The dataset scene id of a procedural apartment: '<split>/apt_<seed>' (standard preset) or
+    '<split>/apt_<preset>_<seed>'."""
+    return f"{split_of_seed(seed) or 'custom'}/{scene_name(seed, preset)}"
 
 
 def build_assets(scene: Scene, agent_radius: float = 0.18, agent_height: float = 0.88) -> SceneAssets:
@@ -44,4 +45,5 @@ def load_assets(scene_id: str, scene_dir: str | None = None, agent_radius: float
         if path.is_file():
             return build_assets(Scene.from_json(path), agent_radius, agent_height)
     seed = scene_seed(scene_id)
-    return build_assets(generate_apartment(seed, split_of_seed(seed) or ""), agent_radius, agent_height)
+    return build_assets(generate_apartment(seed, split_of_seed(seed) or "", preset=scene_preset(scene_id)),
+                        agent_radius, agent_height)

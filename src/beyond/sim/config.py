@@ -73,8 +73,12 @@ class EpisodeConfig:
     max_geodesic: float = 30.0
     categories: tuple[str, ...] = ()  # empty = all 21
     seed: int = 0
+    preset: str = "standard"  # the homes: beyond.sim.apartment.PRESETS (standard, large)
 
     def __post_init__(self):
+        from beyond.sim.apartment import preset_named
+
+        preset_named(self.preset)
         if self.split not in SPLITS:
             raise ValueError(f"unknown split {self.split!r}; expected one of {', '.join(SPLITS)}")
         if self.num_scenes < 1 or self.episodes_per_scene < 1:

@@ -79,15 +79,25 @@ def scene_basename(scene_id: str) -> str:
     return os.path.basename(scene_id)
 
 
-_SEED_RE = re.compile(r"^apt_(\d+)$")
+_SEED_RE = re.compile(r"^apt_(?:([a-z]+)_)?(\d+)$")  # apt_<seed>, or apt_<preset>_<seed>
+
+
+def _procedural_id(scene_id: str) -> re.Match:
+    m = _SEED_RE.match(scene_basename(scene_id))
+    if not m:
+        raise ValueError(f"scene id {scene_id!r} is not a procedural apartment id (expected .../apt_<seed> or "
+                         f".../apt_<preset>_<seed>)")
+    return m
 
 
 def scene_seed(scene_id: str) -> int:
     """The generator seed encoded in a procedural scene id."""
-    m = _SEED_RE.match(scene_basename(scene_id))
-    if not m:
-        raise ValueError(f"scene id {scene_id!r} is not a procedural apartment id (expected .../apt_<seed>)")
-    return int(m.group(1))
+    return int(_procedural_id(scene_id).group(2))
+
+
+def scene_preset(scene_id: str) -> str:
+    """The apartment preset encoded in a procedural scene id ("standard" for apt_<seed>)."""
+    return _procedural_id(scene_id).group(1) or "standard"
 
 
 @dataclass

@@ -73,9 +73,9 @@ def generate_dataset(config: EpisodeConfig, seeds=None, progress: bool = True) -
     """The episodes of ``config`` (its split's first scenes, or the explicit scene ``seeds``)."""
     seeds = list(seeds) if seeds is not None else split_seeds(config.split, config.num_scenes, config.first_scene)
     episodes, goals = [], {}
-    for seed in tqdm(seeds, desc=f"episodes ({config.split})", disable=not progress, unit="scene"):
+    for seed in tqdm(seeds, desc=f"episodes ({config.split}, {config.preset})", disable=not progress, unit="scene"):
         rng = np.random.default_rng([config.seed, int(seed)])
-        eps, g = scene_episodes(scene_id_for(seed), config.episodes_per_scene, rng, config.min_geodesic,
+        eps, g = scene_episodes(scene_id_for(seed, config.preset), config.episodes_per_scene, rng, config.min_geodesic,
                                 config.max_geodesic, config.categories)
         for e in eps:
             episodes.append(ObjectNavEpisode(f"{len(episodes)}", e.scene_id, e.start_position, e.start_rotation,

@@ -290,7 +290,7 @@ def generate_pointnav_dataset(split: str, num_scenes: int, first_scene: int = 0,
                               min_geodesic: float = STANDARD[0], max_geodesic: float = STANDARD[1], seed: int = 0,
                               seeds=None, progress: bool = True,
                               geodesic_to_euclid_ratio: float | None = GEODESIC_TO_EUCLID_RATIO,
-                              episodes_per_goal: int = 1) -> PointNavDataset:
+                              episodes_per_goal: int = 1, preset: str = "standard") -> PointNavDataset:
     """PointNav episodes of ``split``'s scenes ``first_scene .. first_scene + num_scenes - 1`` (or of
     the explicit scene ``seeds``), ``episodes_per_scene`` each, geodesic start distance in
     [min_geodesic, max_geodesic] (``LOCAL`` or ``STANDARD``, e.g. ``min_geodesic, max_geodesic =
@@ -315,10 +315,10 @@ def generate_pointnav_dataset(split: str, num_scenes: int, first_scene: int = 0,
     short = []
     for s in tqdm(seeds, desc=f"pointnav episodes ({split})", disable=not progress, unit="scene"):
         rng = np.random.default_rng([int(seed), int(s)])
-        eps = scene_pointnav_episodes(scene_id_for(int(s)), episodes_per_scene, rng, min_geodesic, max_geodesic,
+        eps = scene_pointnav_episodes(scene_id_for(int(s), preset), episodes_per_scene, rng, min_geodesic, max_geodesic,
                                       geodesic_to_euclid_ratio, episodes_per_goal)
         if len(eps) < episodes_per_scene:
-            short.append(f"{scene_id_for(int(s))} ({len(eps)})")
+            short.append(f"{scene_id_for(int(s), preset)} ({len(eps)})")
         for e in eps:
             episodes.append(PointNavEpisode(str(len(episodes)), e.scene_id, e.start_position, e.start_rotation,
                                             e.goals, e.info))
