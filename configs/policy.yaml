@@ -18,6 +18,7 @@ train:
   seed: 0
   bc_frames: 0
   bc_lr: 0.001
+  teacher: frontier          # behaviour cloning's: frontier (the prior) or oracle (the frontier nearest the goal, ground truth)
   decision_interval: 1       # simulator steps per decision in training (the paper's every step)
   target_handover: true
   local_planner: learned     # or greedy

@@ -22,11 +22,12 @@ def test_each_reward_term_on_a_scripted_step():
     assert paper_reward(3.0, 3.0, False, True, PaperReward(agreement=0.0)) == pytest.approx(r.slack)  # the ablation
 
 
-def make_env(open_room, start=(10.0, 10.0), yaw=0.0, interval=5, handover=False, reward=PaperReward()):
+def make_env(open_room, start=(10.0, 10.0), yaw=0.0, interval=5, handover=False, reward=PaperReward(),
+             teacher="frontier"):
     cfg = BeyondAgentConfig(decision_interval=interval, target_handover=handover)
     return GlobalPolicyEnv(CFG, open_room(start_xz=start, yaw=yaw),
                            lambda: build_beyond_agent(CFG, cfg, "gt", "greedy"), shuffle=False, reward=reward,
-                           scene_dir=open_room.scene_dir)
+                           scene_dir=open_room.scene_dir, teacher=teacher)
 
 
 def test_one_step_is_one_decision_over_k_simulator_steps(open_room):
@@ -189,7 +190,8 @@ def test_the_frontier_teacher_points_at_the_mapped_target(open_room):
     assert near.any()
 
 
-def test_a_resume_inside_behaviour_cloning_restores_the_teacher(open_room):
+@pytest.mark.parametrize("teacher", ["frontier", "oracle"])
+def test_a_resume_inside_behaviour_cloning_restores_the_teacher(open_room, teacher):
     """The teacher is asked before every decision while cloning; its selector remembers where the
     agent has been, so a resumed env must give the labels an uninterrupted one gives."""
     def run(env, decisions, labels):
@@ -199,14 +201,14 @@ def test_a_resume_inside_behaviour_cloning_restores_the_teacher(open_room):
             _, _, term, trunc, _ = env.step(u)
             assert not (term or trunc)
 
-    a = make_env(open_room, interval=3)
+    a = make_env(open_room, interval=3, teacher=teacher)
     a.reset()
     straight = []
     run(a, 5, straight)
     state = a.get_state()
     assert state["teacher_calls"] == [1] * 5
     run(a, 4, straight)
-    b = make_env(open_room, interval=3)
+    b = make_env(open_room, interval=3, teacher=teacher)
     b.reset()
     b.set_state(state)
     resumed = []
@@ -233,3 +235,15 @@ def test_episodes_that_end_in_the_look_around_are_counted(open_room):
     _, _, _, _, info = env.step(np.zeros(2))
     assert info["look_around_episodes"] == 0  # counted once
     assert state["look_around_ended"] == [{"success": 1.0, "spl": 0.5}]  # a resume keeps the count
+
+
+def test_the_oracle_teacher_reads_the_episode_s_ground_truth(open_room):
+    from beyond.agents.frontier_oracle import OracleInformedSelector
+
+    env = make_env(open_room, start=(10.0, 10.0), teacher="oracle")
+    env.reset()
+    u = env.teacher_action()
+    assert u.shape == (2,) and np.all(np.isfinite(u))
+    assert isinstance(env._teacher, OracleInformedSelector) and env._teacher._task is env.task
+    with pytest.raises(ValueError, match="teacher must be one of frontier, oracle"):
+        make_env(open_room, teacher="human")

@@ -53,3 +53,8 @@ def test_a_resume_inside_behaviour_cloning_gives_the_uninterrupted_parameters(tm
 
     config = replace(TINY, bc_frames=3 * 6)  # updates 0-2 clone the frontier teacher; the kill after update 1
     check_exact_resume(train_policy, config, tmp_path, datasets, stop_after=1, updates=4)
+
+
+def test_the_teacher_is_checked():
+    with pytest.raises(ValueError, match="teacher must be one of frontier, oracle"):
+        PolicyTrainConfig(teacher="oracles")

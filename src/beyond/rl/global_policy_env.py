@@ -68,6 +68,9 @@ def sigmoid(u) -> np.ndarray:
     return 1.0 / (1.0 + np.exp(-u))
 
 
+TEACHERS = ("frontier", "oracle")  # GlobalPolicyEnv.teacher_action's (PolicyTrainConfig.teacher)
+
+
 class GlobalPolicyEnv(gym.Env):
     """``agent_factory()`` builds the ``BeyondAgent`` (policy None) once; ``env_config`` is the
     simulator's (the ground-truth ``semantic_category`` sensor is switched on when the agent's
@@ -77,9 +80,12 @@ class GlobalPolicyEnv(gym.Env):
     metadata = {"render_modes": []}
 
     def __init__(self, env_config, dataset, agent_factory, shuffle: bool = True,
-                 reward: PaperReward = PaperReward(), scene_dir: str | None = None):
+                 reward: PaperReward = PaperReward(), scene_dir: str | None = None, teacher: str = "frontier"):
         from beyond.sim.env import ObjectNavEnv
 
+        if teacher not in TEACHERS:
+            raise ValueError(f"teacher must be one of {', '.join(TEACHERS)}, got {teacher!r}")
+        self.teacher = teacher
         self.agent = agent_factory()
         if self.agent.policy is not None:
             raise ValueError("the training environment makes the decisions: build the agent with policy=None")
@@ -195,19 +201,25 @@ class GlobalPolicyEnv(gym.Env):
 
     # ---- a teacher for behaviour cloning ---------------------------------------------------------
     def teacher_action(self) -> np.ndarray:
-        """The pre-sigmoid output that puts the goal on the frontier agent's choice: the nearest
-        mapped target cell if any, else the nearest frontier (``FrontierGoalSelector``; the agent's
-        own map only, no ground truth), as a crop cell; the crop's centre when there is none. A
-        warm start for PPO (``train.bc_frames``), as DAgger from the greedy oracle is the planner's."""
+        """The pre-sigmoid output that puts the goal on the teacher's choice, as a crop cell (the
+        crop's centre when there is none). Both teachers go to the nearest mapped target cell if
+        any; while none is mapped, "frontier" (``FrontierGoalSelector``, the agent's own map only)
+        to the nearest frontier, "oracle" (``OracleInformedSelector``, ground truth) to the frontier
+        nearest the goal by path in the real home: what the map shows (the rooms, the objects)
+        must then predict where the target is. A warm start for PPO (``train.bc_frames``), as
+        DAgger from the greedy oracle is the planner's."""
         from beyond.agents.frontier import FrontierGoalSelector
+        from beyond.agents.frontier_oracle import OracleInformedSelector
         from beyond.mapping.semantic_map import OCCUPIED
         from beyond.planning.astar import inflate
         from beyond.sim.geometry import episodic_polar
 
         agent, m = self.agent, self.agent.map
         self._teacher_pending += 1
-        if self._teacher is None:
-            self._teacher = FrontierGoalSelector()  # its own: the agent's selector is updated once a step
+        if self._teacher is None:  # its own: the agent's selector is updated once a step
+            self._teacher = FrontierGoalSelector() if self.teacher == "frontier" else OracleInformedSelector()
+            if self.teacher == "oracle":
+                self._teacher.bind(self.env.task)
         frontier = self._teacher
         frontier.update(m, self._step.target)
         obstacles = inflate(m.grid[OCCUPIED] > 0, agent.config.inflation / m.config.resolution)

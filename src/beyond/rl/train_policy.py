@@ -46,6 +46,9 @@ class PolicyTrainConfig:
     seed: int = 0
     bc_frames: int = 0  # 0: PPO from the start, as the paper; > 0: DAgger from the frontier teacher first
     bc_lr: float = 1e-3
+    # The behaviour-cloning teacher: "frontier" (the nearest frontier, the policy's own prior) or
+    # "oracle" (the frontier nearest the goal by ground truth: a signal the prior does not have).
+    teacher: str = "frontier"
     decision_interval: int = 1  # simulator steps per decision in training (the paper's every step)
     target_handover: bool = True
     local_planner: str = "learned"
@@ -59,6 +62,10 @@ class PolicyTrainConfig:
             object.__setattr__(self, "net", replace(self.net, decoding=self.decoding))
         if self.local_planner not in ("learned", "greedy"):
             raise ValueError(f"local_planner must be 'learned' or 'greedy', got {self.local_planner!r}")
+        from beyond.rl.global_policy_env import TEACHERS
+
+        if self.teacher not in TEACHERS:
+            raise ValueError(f"teacher must be one of {', '.join(TEACHERS)}, got {self.teacher!r}")
         if self.decision_interval < 1:
             raise ValueError(f"decision_interval must be >= 1, got {self.decision_interval}")
         if not (self.agreement_reward >= 0 and math.isfinite(self.agreement_reward)):
@@ -95,7 +102,8 @@ def make_env(config: PolicyTrainConfig, dataset, shuffle: bool = True):
     return GlobalPolicyEnv(env_cfg, dataset,
                            lambda: build_beyond_agent(env_cfg, beyond_config_for(config), "gt", config.local_planner,
                                                       policy_config=config.net),
-                           shuffle=shuffle, reward=PaperReward(agreement=config.agreement_reward))
+                           shuffle=shuffle, reward=PaperReward(agreement=config.agreement_reward),
+                           teacher=config.teacher)
 
 
 @torch.no_grad()
