@@ -109,7 +109,7 @@ def test_eval_shards_and_video(dataset_file, tmp_path, capsys):
 
 
 @pytest.mark.parametrize("extra,message", [
-    (["--agent", "walker"], "unknown agent 'walker'; expected one of random, oracle, frontier, ddppo, beyond, beyond-polar"),
+    (["--agent", "walker"], "unknown agent 'walker'; expected one of random, oracle, frontier, frontier-oracle, ddppo, beyond, beyond-polar"),
     (["--agent", "oracle", "--shard", "2/2"], "shard"),
     (["--agent", "oracle", "--agent", "oracle"], "twice"),
     (["--agent", "oracle", "--workers", "0"], "workers"),

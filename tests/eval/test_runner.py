@@ -41,11 +41,11 @@ def run(agent, dataset, path, **kw):
 
 # ---- factory ------------------------------------------------------------------------------------
 def test_factory_builds_named_agents():
-    assert AGENT_NAMES == ("random", "oracle", "frontier", "ddppo", "beyond", "beyond-polar")
+    assert AGENT_NAMES == ("random", "oracle", "frontier", "frontier-oracle", "ddppo", "beyond", "beyond-polar")
     a = build_agent("random", seed=7)
     assert isinstance(a, RandomAgent) and a.seed == 7
     assert isinstance(build_agent("oracle"), OracleAgent)
-    with pytest.raises(ValueError, match="random, oracle, frontier, ddppo, beyond, beyond-polar"):
+    with pytest.raises(ValueError, match="random, oracle, frontier, frontier-oracle, ddppo, beyond, beyond-polar"):
         build_agent("walker")
     from beyond.agents.ddppo_agent import DDPPOAgent
 
