@@ -24,20 +24,24 @@ class OracleInformedSelector(FrontierGoalSelector):
     smallest ground-truth geodesic distance to a goal view point (ties: the nearest to the agent);
     ``bind(task)`` gives it the episode's ``ObjectNavTask`` (its goal field and start pose)."""
 
+    def __init__(self, *args, **kwargs):
+        self._task = None  # the episode's ObjectNavTask (bind); it outlives reset, which is per episode
+        super().__init__(*args, **kwargs)
+
     def bind(self, task) -> None:
         self._task = task
 
     def _explore_goal(self, semantic_map: SemanticMap, frontier: np.ndarray, free: np.ndarray, start):
-        task = getattr(self, "_task", None)
+        task = self._task
         if task is None:
             raise RuntimeError("OracleInformedSelector needs bind(task) before select()")
-        rr, cc = np.nonzero(frontier & (bfs_steps(free | frontier, start[0], start[1]) >= 0))
+        # frontier cells are free cells (frontier_cells), so reachability over free covers them
+        rr, cc = np.nonzero(frontier & (bfs_steps(free, start[0], start[1]) >= 0))
         if len(rr) == 0:
             return None
         forward, right = semantic_map.cell_to_episodic(rr, cc)
         x, z = episodic_to_world(task.start_xz, task.start_yaw, forward, right)
-        d = task.goal_field.distances(np.stack([x, z], axis=1))
-        d = np.where(np.isfinite(d), d, np.inf)
+        d = task.goal_field.distances(np.stack([x, z], axis=1))  # inf off the navigable grid
         if not np.isfinite(d).any():  # no frontier on the real navigable floor: the nearest one
             return super()._explore_goal(semantic_map, frontier, free, start)
         near = (rr - start[0]) ** 2 + (cc - start[1]) ** 2

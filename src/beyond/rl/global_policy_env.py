@@ -217,9 +217,11 @@ class GlobalPolicyEnv(gym.Env):
         agent, m = self.agent, self.agent.map
         self._teacher_pending += 1
         if self._teacher is None:  # its own: the agent's selector is updated once a step
-            self._teacher = FrontierGoalSelector() if self.teacher == "frontier" else OracleInformedSelector()
             if self.teacher == "oracle":
+                self._teacher = OracleInformedSelector()
                 self._teacher.bind(self.env.task)
+            else:
+                self._teacher = FrontierGoalSelector()
         frontier = self._teacher
         frontier.update(m, self._step.target)
         obstacles = inflate(m.grid[OCCUPIED] > 0, agent.config.inflation / m.config.resolution)

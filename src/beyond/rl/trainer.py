@@ -227,14 +227,15 @@ def _final_values(task: TrainTask, policy, info: dict, cut, executed: torch.Tens
                          "autoreset='same_step' (info['final_obs'])")
     dev = next_hidden.device
     idx = torch.from_numpy(np.flatnonzero(cut))
+    idx_dev = idx.to(dev)
     finals = [info["final_obs"][int(i)] for i in idx]
     batch = {k: np.stack([np.asarray(f[k]) for f in finals]) for k in finals[0]}
     prev = executed[idx] + 1 if executed.ndim == 1 else None
     with torch.no_grad():
-        _, v, _ = policy(to_device(task.policy_obs(batch, prev), dev), next_hidden[idx.to(dev)],
+        _, v, _ = policy(to_device(task.policy_obs(batch, prev), dev), next_hidden[idx_dev],
                          torch.ones(len(idx), device=dev))
     out = torch.full((len(cut),), float("nan"), device=dev)
-    out[idx.to(dev)] = v.float()
+    out[idx_dev] = v.float()
     return out
 
 

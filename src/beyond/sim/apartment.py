@@ -139,7 +139,6 @@ def _shared_segment(a, b):
 class ApartmentPreset:
     """The size and layout of the generated homes (``PRESETS``)."""
 
-    name: str
     rooms: tuple[int, int]  # the number of rooms, both ends included (a hallway counts as one)
     room_area: tuple[float, float]  # m2 per room, before the total is clipped to ``area``
     area: tuple[float, float]  # m2, the floor plan's total
@@ -150,10 +149,10 @@ class ApartmentPreset:
 
 
 PRESETS: dict[str, ApartmentPreset] = {
-    # Today's homes: 3-10 rooms, 30-250 m2 (about 5.6 m from start to goal by path).
-    "standard": ApartmentPreset("standard", (3, 10), (10.0, 22.0), (30.0, 250.0), (1.0, 1.7), 5, 0.6),
+    # Today's homes: 3-10 rooms, 30-250 m2 (5.5 m from start to goal by path on val 20-39).
+    "standard": ApartmentPreset((3, 10), (10.0, 22.0), (30.0, 250.0), (1.0, 1.7), 5, 0.6),
     # Closer to the paper's MP3D homes: more rooms off a long corridor, more clutter.
-    "large": ApartmentPreset("large", (8, 20), (14.0, 24.0), (150.0, 400.0), (1.3, 2.2), 8, 1.0, extra_clutter=3),
+    "large": ApartmentPreset((8, 20), (14.0, 24.0), (150.0, 400.0), (1.3, 2.2), 8, 1.0, extra_clutter=3),
 }
 EXTRA_CLUTTER = (("crate", "wall"), ("lamp", "corner"), ("plant", "corner"), ("wall_shelf", "mount"),
                  ("crate", "centre"), ("radiator", "wall"))
@@ -911,9 +910,10 @@ def generate_apartment(seed: int, split: str = "", scene_id: str | None = None, 
         room_doors = [d for d in doors if k in d.rooms]
         pl = RoomPlacer(k, r.rect, wall_height, room_doors, rng, f)
         _place_room_furniture(pl, r.room_type, rng, f)
-        for _ in range(int(rng.integers(0, layout.extra_clutter + 1)) if layout.extra_clutter else 0):
-            template, placement = EXTRA_CLUTTER[int(rng.integers(len(EXTRA_CLUTTER)))]
-            pl.try_place(getattr(f, template)(), placement)
+        if layout.extra_clutter:  # drawn only where there is some: the standard homes' draws stay as they were
+            for _ in range(int(rng.integers(0, layout.extra_clutter + 1))):
+                template, placement = EXTRA_CLUTTER[int(rng.integers(len(EXTRA_CLUTTER)))]
+                pl.try_place(getattr(f, template)(), placement)
         placers.append(pl)
     # Remove floor pieces (most recent first) until every room's floor is reachable.
     for _ in range(200):
