@@ -50,8 +50,13 @@ def cmd_scene(args) -> int:
         seed = args.seed
     scene = generate_apartment(seed, split_of_seed(seed) or "", preset=args.preset)
     out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    scene.to_json(out)
+    if args.format == "glb":
+        from beyond.sim.mesh_export import export_scene
+
+        out = export_scene(scene, out, scene.scene_id)
+    else:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        scene.to_json(out)
     summary = {"scene_id": scene.scene_id, "seed": seed, "split": scene.split, "rooms": len(scene.rooms),
                "objects": len(scene.objects), "boxes": sum(len(o.boxes) for o in scene.objects),
                "area_m2": scene.metadata.get("area_m2"), "categories": scene.goal_categories_present(),
@@ -69,9 +74,12 @@ def cmd_scene(args) -> int:
 
 # ---- beyond generate ---------------------------------------------------------------------------
 def cmd_generate(args) -> int:
-    from beyond.sim.episodes import generate_dataset
+    from beyond.sim.episodes import generate_dataset, generate_mesh_dataset, mesh_scene_ids
     from beyond.sim.splits import parse_seed_range
 
+    mesh_dir = args.scenes if isinstance(args.scenes, Path) else None
+    if mesh_dir is not None:
+        args.scenes = None
     for flag, value in (("--scenes", args.scenes), ("--episodes-per-scene", args.episodes_per_scene)):
         if value is not None and value < 1:
             raise ValueError(f"{flag} must be >= 1, got {value}")
@@ -92,7 +100,9 @@ def cmd_generate(args) -> int:
         lo, hi = _geodesic_range(args.geodesic) if args.geodesic else (cfg.min_geodesic, cfg.max_geodesic)
         ds = generate_pointnav_dataset(cfg.split, cfg.num_scenes, first_scene=cfg.first_scene,
                                        episodes_per_scene=cfg.episodes_per_scene, min_geodesic=lo, max_geodesic=hi,
-                                       seed=cfg.seed, seeds=seeds, progress=not args.quiet, preset=cfg.preset)
+                                       seed=cfg.seed, seeds=seeds, progress=not args.quiet, preset=cfg.preset,
+                                       scene_dir=None if mesh_dir is None else str(mesh_dir),
+                                       scene_ids=None if mesh_dir is None else mesh_scene_ids(mesh_dir))
         ds.save(path)
         print(json.dumps({"out": str(path), "task": "pointnav", "episodes": len(ds.episodes),
                           "scenes": len(ds.scene_ids()), "geodesic": [lo, hi]}))
@@ -100,11 +110,25 @@ def cmd_generate(args) -> int:
     if args.geodesic:
         lo, hi = _geodesic_range(args.geodesic)
         cfg = replace(cfg, min_geodesic=lo, max_geodesic=hi)
-    ds = generate_dataset(cfg, seeds=seeds, progress=not args.quiet)
+    if mesh_dir is not None:
+        ds = generate_mesh_dataset(cfg, mesh_dir, progress=not args.quiet)
+    else:
+        ds = generate_dataset(cfg, seeds=seeds, progress=not args.quiet)
     ds.save(path)
     print(json.dumps({"out": str(path), "task": "objectnav", "episodes": len(ds.episodes),
                       "scenes": len(ds.scene_ids()), "goal_sets": len(ds.goals_by_category)}))
     return 0
+
+
+def _scenes_arg(text: str) -> int | Path:
+    """``--scenes``: a count of procedural scenes, or (anything that is not an integer) a folder."""
+    try:
+        return int(text)
+    except ValueError:
+        path = Path(text)
+        if not path.is_dir():
+            raise argparse.ArgumentTypeError(f"{text!r} is neither a number of scenes nor a folder of mesh scenes")
+        return path
 
 
 def _geodesic_range(text: str) -> tuple[float, float]:
@@ -651,12 +675,15 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="beyond", description="BEyond ObjectNav: simulator, agents and tools")
     sub = p.add_subparsers(dest="command", required=True)
 
-    s = sub.add_parser("scene", help="export a procedural apartment as JSON")
+    s = sub.add_parser("scene", help="export a procedural apartment (scene JSON, or HM3D-layout glb for habitat-sim)")
     g = s.add_mutually_exclusive_group()
     g.add_argument("--seed", type=int, help="scene seed (any non-negative integer)")
     s.add_argument("--split", default="val", help="split to take the scene from when no --seed (default val)")
     s.add_argument("--index", type=int, default=0, help="index of the scene within the split")
-    s.add_argument("--out", required=True, help="output scene.json")
+    s.add_argument("--out", required=True, help="output scene.json (json), or the folder to export into (glb)")
+    s.add_argument("--format", choices=["json", "glb"], default="json",
+                   help="json: the box scene; glb: <out>/<id>/<id>.glb, .semantic.glb, .semantic.txt, stage config, "
+                        "and <out>/beyond.scene_dataset_config.json, category_mapping.tsv (docs/scenes.md)")
     s.add_argument("--preset", default="standard", choices=list(PRESETS),
                    help="the homes: standard (3-10 rooms, 30-250 m2) or large (8-20 rooms, 150-400 m2)")
     s.add_argument("--png", help="also write a top-down picture")
@@ -667,7 +694,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--task", choices=["objectnav", "pointnav"], default="objectnav")
     s.add_argument("--geodesic", help="geodesic start-to-goal range A:B in metres (PointNav: local 0.5:5, "
                                       "standard 1:30; default the config's 1:30)")
-    s.add_argument("--scenes", type=int, help="number of scenes (the split's first ones)")
+    s.add_argument("--scenes", type=_scenes_arg,
+                   help="number of scenes (the split's first ones), or a folder of mesh scenes (.glb; docs/scenes.md)")
     s.add_argument("--first-scene", type=int, help="index of the first scene within the split")
     s.add_argument("--seeds", help="explicit scene seeds instead: 'A:B', 'N' or 'A,B,C'")
     s.add_argument("--episodes-per-scene", type=int)

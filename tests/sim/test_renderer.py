@@ -397,7 +397,7 @@ def test_dropped_frames_are_recycled():
     r = Renderer(cs, 64, 48, 79.0)
     for yaw in np.linspace(0, 6, 20):
         r.render((2.0, 0.88, 3.0), yaw)
-    assert [len(p) for p in r._pools] == [1, 1, 1]  # no fresh (page-faulting) allocation per frame
+    assert [len(p) for p in r._frames._pools] == [1, 1, 1]  # no fresh (page-faulting) allocation per frame
 
 
 def test_bad_arguments():

@@ -13,7 +13,6 @@ from beyond.perception.seg_model import SegmentationNet
 from beyond.perception.seg_weights import SHIPPED_WEIGHTS, load_weights
 from beyond.sim.assets import load_assets, scene_id_for
 from beyond.sim.config import SensorConfig
-from beyond.sim.renderer import Renderer
 from beyond.sim.splits import split_seeds
 
 
@@ -50,7 +49,7 @@ def bench_seg(repeats: int = 50, width: int = 640, height: int = 480, threads: i
         i, j = np.argwhere(assets.navgrid.navigable)[0]
         x, z = assets.navgrid.cell_to_world(i, j)
         sensor = SensorConfig(width=width, height=height)
-        frame = Renderer(assets.compiled, width, height, sensor.hfov).render(
+        frame = assets.renderer(width, height, sensor.hfov).render(
             np.array([x, sensor.sensor_height, z]), 0.3, 0.0)
         depth = normalised_depth(frame.depth, sensor)[..., None]
         obs = {"rgb": frame.rgb, "depth": depth}

@@ -41,7 +41,6 @@ from tqdm import tqdm
 from beyond.sim.assets import load_assets, scene_id_for
 from beyond.sim.config import SensorConfig
 from beyond.sim.goals import object_view_points
-from beyond.sim.renderer import Renderer
 from beyond.sim.splits import split_seeds
 
 FORMAT = "beyond-segdata-v1"
@@ -177,7 +176,7 @@ def render_scene_frames(seed: int, config: SegDataConfig) -> dict[str, np.ndarra
     assets = load_assets(scene_id_for(seed))
     rng = np.random.default_rng([config.seed, seed])
     poses = scene_poses(assets, config.frames_per_scene, rng, config.pose_mix)
-    renderer = Renderer(assets.compiled, sensor.width, sensor.height, sensor.hfov)
+    renderer = assets.renderer(sensor.width, sensor.height, sensor.hfov)
     h, w = config.frame_shape
     n = len(poses)
     out = {"rgb": np.empty((n, h, w, 3), np.uint8), "depth": np.empty((n, h, w), np.float16),

@@ -96,3 +96,6 @@ class EnvConfig:
     sensor: SensorConfig = SensorConfig()
     task: TaskConfig = TaskConfig()
     episodes: EpisodeConfig = EpisodeConfig()
+    # Where mesh scenes live: a dataset's scene id that ends in .glb is a path under this folder
+    # (Habitat's dataset.scenes_dir). Procedural scenes need none.
+    scenes_dir: str = ""

@@ -4,6 +4,8 @@ same connected component at a geodesic distance in the configured range."""
 from __future__ import annotations
 
 import math
+import zlib
+from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
@@ -18,9 +20,10 @@ from beyond.sim.splits import split_seeds
 
 
 def scene_episodes(scene_id: str, num_episodes: int, rng: np.random.Generator, min_geodesic: float = 1.0,
-                   max_geodesic: float = 30.0, categories=(), sensor_height: float = 0.88):
-    """Episodes and goals (dict goals_key -> goals) of one scene."""
-    assets = load_assets(scene_id)
+                   max_geodesic: float = 30.0, categories=(), sensor_height: float = 0.88, scene_dir: str | None = None):
+    """Episodes and goals (dict goals_key -> goals) of one scene (a mesh scene's id is its path
+    under ``scene_dir``)."""
+    assets = load_assets(scene_id, scene_dir)
     grid = assets.navgrid
     wanted = [c for c in (categories or CATEGORY_NAMES) if c in assets.scene.goal_categories_present()]
     goals, fields = {}, {}
@@ -60,7 +63,7 @@ def scene_episodes(scene_id: str, num_episodes: int, rng: np.random.Generator, m
         euclid = math.hypot(best.position[0] - x, best.position[2] - z)
         episodes.append(ObjectNavEpisode(
             episode_id=f"{len(episodes)}", scene_id=scene_id,
-            start_position=(round(float(x), 4), 0.0, round(float(z), 4)),
+            start_position=(round(float(x), 4), round(float(grid.plan.floor_y), 4), round(float(z), 4)),
             start_rotation=tuple(round(v, 8) for v in yaw_to_quaternion(yaw)),
             object_category=category,
             info={"geodesic_distance": round(geo, 4), "euclidean_distance": round(euclid, 4),
@@ -77,6 +80,39 @@ def generate_dataset(config: EpisodeConfig, seeds=None, progress: bool = True) -
         rng = np.random.default_rng([config.seed, int(seed)])
         eps, g = scene_episodes(scene_id_for(seed, config.preset), config.episodes_per_scene, rng, config.min_geodesic,
                                 config.max_geodesic, config.categories)
+        for e in eps:
+            episodes.append(ObjectNavEpisode(f"{len(episodes)}", e.scene_id, e.start_position, e.start_rotation,
+                                             e.object_category, e.info))
+        goals.update(g)
+    return ObjectNavDataset(episodes, goals)
+
+
+def mesh_scene_ids(scene_dir: str | Path) -> list[str]:
+    """The mesh scenes under ``scene_dir`` (every ``.glb`` but the semantic ones, and a
+    ``.basis.glb`` only where no plain ``.glb`` stands beside it), as paths relative to it, sorted."""
+    root = Path(scene_dir)
+    if not root.is_dir():
+        raise FileNotFoundError(f"scene folder {root} does not exist")
+    found = set()
+    for p in root.rglob("*.glb"):
+        if p.name.endswith(".semantic.glb"):
+            continue
+        if p.name.endswith(".basis.glb") and p.with_name(p.name[: -len(".basis.glb")] + ".glb").is_file():
+            continue
+        found.add(p.relative_to(root).as_posix())
+    if not found:
+        raise FileNotFoundError(f"no .glb scene under {root}")
+    return sorted(found)
+
+
+def generate_mesh_dataset(config: EpisodeConfig, scene_dir: str | Path, progress: bool = True) -> ObjectNavDataset:
+    """``config.episodes_per_scene`` episodes in each mesh scene under ``scene_dir``
+    (``mesh_scene_ids``); a scene's episodes depend only on ``config.seed`` and its id."""
+    episodes, goals = [], {}
+    for scene_id in tqdm(mesh_scene_ids(scene_dir), desc="episodes (mesh scenes)", disable=not progress, unit="scene"):
+        rng = np.random.default_rng([config.seed, zlib.crc32(scene_id.encode())])
+        eps, g = scene_episodes(scene_id, config.episodes_per_scene, rng, config.min_geodesic, config.max_geodesic,
+                                config.categories, scene_dir=str(scene_dir))
         for e in eps:
             episodes.append(ObjectNavEpisode(f"{len(episodes)}", e.scene_id, e.start_position, e.start_rotation,
                                              e.object_category, e.info))

@@ -14,7 +14,6 @@ import numpy as np
 
 from beyond.sim.dataset import ObjectGoal, ViewPoint
 from beyond.sim.geometry import yaw_to_quaternion
-from beyond.sim.renderer import cast_rays
 
 VIEW_RADIUS = 1.0
 LATTICE_STEP = 2  # navigable-grid cells between view points (0.1 m at 0.05 m cells)
@@ -64,9 +63,10 @@ def object_view_points(assets, obj, sensor_height: float = 0.88, radius: float =
     if len(xs) == 0:
         return []
     samples = object_sample_points(obj)
-    origins = np.repeat(np.stack([xs, np.full_like(xs, sensor_height), zs], 1), len(samples), axis=0)
+    floor_y = grid.plan.floor_y
+    origins = np.repeat(np.stack([xs, np.full_like(xs, floor_y + sensor_height), zs], 1), len(samples), axis=0)
     targets = np.tile(samples, (len(xs), 1))
-    t, inst = cast_rays(assets.compiled, origins, targets - origins, 1.0 + 1e-6)
+    t, inst = assets.cast_rays(origins, targets - origins, 1.0 + 1e-6)
     seen = (inst == obj.instance_id).reshape(len(xs), len(samples))
     frac = seen.mean(axis=1)
     cx, cz = (x0 + x1) / 2, (z0 + z1) / 2
@@ -74,7 +74,8 @@ def object_view_points(assets, obj, sensor_height: float = 0.88, radius: float =
     for x, z, f in zip(xs, zs, frac):
         if f > 0:
             yaw = math.atan2(-(cx - x), -(cz - z))
-            out.append(ViewPoint((round(float(x), 4), 0.0, round(float(z), 4)), tuple(yaw_to_quaternion(yaw)), round(float(f), 4)))
+            out.append(ViewPoint((round(float(x), 4), round(float(floor_y), 4), round(float(z), 4)),
+                                 tuple(yaw_to_quaternion(yaw)), round(float(f), 4)))
     return out
 
 

@@ -14,6 +14,7 @@ Grid convention (``NavGrid``): index i along x, j along z, cell (i, j) centred a
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
@@ -29,7 +30,7 @@ CONTACT_EPS = 1e-4  # metres: move_forward stops this far (along the heading) sh
 
 __all__ = [
     "AGENT_RADIUS", "AGENT_HEIGHT", "FLOOR_CLEARANCE", "CONTACT_EPS",
-    "obstacle_rects", "is_navigable_point", "move_forward", "NavGrid", "DistanceField",
+    "FloorPlan", "floor_plan", "obstacle_rects", "is_navigable_point", "move_forward", "NavGrid", "DistanceField",
 ]
 
 
@@ -47,6 +48,30 @@ def obstacle_rects(scene: CompiledScene | Scene, agent_height: float = AGENT_HEI
     sel = (bmin[:, 1] < agent_height) & (bmax[:, 1] > floor_clearance)
     rects = np.stack([bmin[sel, 0], bmin[sel, 2], bmax[sel, 0], bmax[sel, 2]], axis=1)
     return np.ascontiguousarray(rects, dtype=np.float64).reshape(-1, 4)
+
+
+@dataclass(frozen=True, eq=False)
+class FloorPlan:
+    """What navigation needs of a scene, whatever it is made of: the floor plan's ``bounds``
+    (x0, z0, x1, z1), the floor raster ``floor_room`` (nx, nz) int (>= 0 where there is floor;
+    cell (i, j) covers x in [fx0 + i res, fx0 + (i + 1) res), same for z) with ``floor_origin``
+    (fx0, fz0) and ``floor_resolution`` res, and ``rects`` (K, 4) the obstacle footprints (x0, z0,
+    x1, z1; a zero width is a wall face seen edge-on); ``floor_y`` the height of the floor."""
+
+    bounds: tuple[float, float, float, float]
+    floor_room: np.ndarray
+    floor_origin: np.ndarray
+    floor_resolution: float
+    rects: np.ndarray
+    floor_y: float = 0.0
+
+
+def floor_plan(scene: CompiledScene | Scene, agent_height: float = AGENT_HEIGHT,
+               floor_clearance: float = FLOOR_CLEARANCE) -> FloorPlan:
+    """The floor plan of a box scene: its rooms' floors and its obstacle boxes' footprints."""
+    cs = _compiled(scene)
+    return FloorPlan(tuple(float(v) for v in cs.scene.bounds), cs.floor_room, cs.floor_origin,
+                     float(cs.floor_resolution), obstacle_rects(cs, agent_height, floor_clearance))
 
 
 def _compiled(scene) -> CompiledScene:
@@ -98,9 +123,10 @@ def _on_floor(floor_room, fox, foz, fres, x, z):
 
 
 def is_navigable_point(rects, x: float, z: float, radius: float = AGENT_RADIUS,
-                       scene: CompiledScene | None = None) -> bool:
+                       scene: CompiledScene | FloorPlan | None = None) -> bool:
     """True iff an agent of ``radius`` at (x, z) overlaps no obstacle (distance to every rect
-    >= radius) and, when ``scene`` is given, (x, z) lies on a room floor (``scene.floor_room``)."""
+    >= radius) and, when ``scene`` (a compiled scene or a floor plan) is given, (x, z) lies on its
+    floor (``scene.floor_room``)."""
     _check_finite("position", x, z)
     rects = _check_rects(rects)
     if scene is not None and not _on_floor(scene.floor_room, scene.floor_origin[0], scene.floor_origin[1],
@@ -759,7 +785,8 @@ def _seed_sources(nav, ox, oz, res, pts):
 class NavGrid:
     """Navigable cells of a scene for an agent of ``radius`` (see module docstring for indexing).
 
-    Attributes: ``scene`` (CompiledScene), ``rects`` (obstacle_rects), ``radius``, ``origin``
+    Attributes: ``plan`` (the FloorPlan), ``rects`` (its obstacles), ``scene`` (the CompiledScene
+    it was built from; None for a floor plan of a mesh), ``radius``, ``origin``
     (x0, z0), ``resolution``, ``navigable`` bool (nx, nz), ``components`` int32 (nx, nz) (-1 off the
     navigable area; 8-connected, a diagonal step only when both orthogonal neighbours are
     navigable), ``component_sizes`` int64 (n_components,) in cells.
@@ -778,8 +805,9 @@ class NavGrid:
     NODE_CELL_REACH = 3  # cells
     NODE_NODE_REACH = 0.3  # metres
 
-    def __init__(self, scene: CompiledScene, rects: np.ndarray, radius: float, origin, resolution: float,
-                 navigable: np.ndarray):
+    def __init__(self, plan: FloorPlan, rects: np.ndarray, radius: float, origin, resolution: float,
+                 navigable: np.ndarray, scene: CompiledScene | None = None):
+        self.plan = plan
         self.scene = scene
         self.rects = rects
         self.radius = float(radius)
@@ -791,24 +819,26 @@ class NavGrid:
         self._flat_nav = np.flatnonzero(navigable.ravel())
 
     @staticmethod
-    def build(scene: CompiledScene | Scene, resolution: float = 0.05, radius: float = AGENT_RADIUS,
+    def build(scene: CompiledScene | Scene | FloorPlan, resolution: float = 0.05, radius: float = AGENT_RADIUS,
               agent_height: float = AGENT_HEIGHT, floor_clearance: float = FLOOR_CLEARANCE) -> "NavGrid":
-        """Rasterises the navigable area: a cell is navigable iff its centre is on a room floor and
-        at distance >= radius from every obstacle footprint."""
-        cs = _compiled(scene)
+        """Rasterises the navigable area: a cell is navigable iff its centre is on the floor and at
+        distance >= radius from every obstacle footprint. ``scene``: a box scene (its floor plan is
+        taken for ``agent_height`` and ``floor_clearance``) or a ``FloorPlan`` (a mesh scene's)."""
+        compiled = None if isinstance(scene, FloorPlan) else _compiled(scene)
+        plan = scene if compiled is None else floor_plan(compiled, agent_height, floor_clearance)
         if not (resolution > 0 and math.isfinite(resolution)):
             raise ValueError(f"resolution must be a positive number, got {resolution}")
         if not (radius >= 0 and math.isfinite(radius)):
             raise ValueError(f"radius must be >= 0, got {radius}")
-        rects = obstacle_rects(cs, agent_height, floor_clearance)
-        x0, z0, x1, z1 = (float(v) for v in cs.scene.bounds)
+        rects = _check_rects(plan.rects)
+        x0, z0, x1, z1 = (float(v) for v in plan.bounds)
         nx = int(math.ceil((x1 - x0) / resolution - 1e-6))
         nz = int(math.ceil((z1 - z0) / resolution - 1e-6))
         if nx <= 0 or nz <= 0:
-            raise ValueError(f"scene bounds {cs.scene.bounds} are empty")
-        nav = _nav_mask(rects, float(radius), cs.floor_room, float(cs.floor_origin[0]), float(cs.floor_origin[1]),
-                        float(cs.floor_resolution), x0, z0, float(resolution), nx, nz)
-        return NavGrid(cs, rects, radius, (x0, z0), resolution, nav)
+            raise ValueError(f"scene bounds {plan.bounds} are empty")
+        nav = _nav_mask(rects, float(radius), plan.floor_room, float(plan.floor_origin[0]), float(plan.floor_origin[1]),
+                        float(plan.floor_resolution), x0, z0, float(resolution), nx, nz)
+        return NavGrid(plan, rects, radius, (x0, z0), resolution, nav, compiled)
 
     # ---- geometry ------------------------------------------------------------------------
     @property
@@ -830,7 +860,7 @@ class NavGrid:
 
     def is_navigable(self, x: float, z: float) -> bool:
         """Exact continuous test: the agent fits at (x, z) and stands on a room floor."""
-        return is_navigable_point(self.rects, x, z, self.radius, self.scene)
+        return is_navigable_point(self.rects, x, z, self.radius, self.plan)
 
     def component_at(self, x: float, z: float) -> int:
         """Component of the navigable cell nearest to (x, z) within one cell of its cell, or -1."""
@@ -867,7 +897,7 @@ class NavGrid:
     def graph(self):
         """(masks, corner_nodes, eptr, edst, ew): the distance-field graph (built on first use)."""
         if self._graph is None:
-            cs, (ox, oz), res, r = self.scene, self.origin, self.resolution, self.radius
+            cs, (ox, oz), res, r = self.plan, self.origin, self.resolution, self.radius
             fo = (cs.floor_room, float(cs.floor_origin[0]), float(cs.floor_origin[1]), float(cs.floor_resolution))
             nx, nz = self.shape
             floor_ok = _nav_mask(np.zeros((0, 4)), 0.0, *fo, ox, oz, res, nx, nz)

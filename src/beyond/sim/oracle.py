@@ -28,7 +28,7 @@ from numba import njit
 
 from beyond.heap import heap_pop, heap_push
 from beyond.sim.actions import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
-from beyond.sim.navigation import DistanceField, NavGrid, _compiled, _field_at, _move_forward
+from beyond.sim.navigation import DistanceField, NavGrid, _field_at, _move_forward
 from beyond.sim.scene import CompiledScene, Scene
 
 MIN_PROGRESS = 1e-3  # metres: a forward step "makes progress" if it reduces the distance by more
@@ -319,7 +319,7 @@ class GreedyOracle:
     def __init__(self, scene: CompiledScene | Scene, navgrid: NavGrid, field: DistanceField, goal_radius: float = 0.1,
                  step: float = 0.25, turn_deg: float = 30, turn_penalty: float = 0.002,
                  collision_penalty: float = 0.05, per_action: bool = False):
-        self.scene = _compiled(scene)
+        self.scene = scene.compile() if isinstance(scene, Scene) else scene
         if field.navgrid is not navgrid:
             raise ValueError("field was not computed on this navgrid")
         if not goal_radius > 0:

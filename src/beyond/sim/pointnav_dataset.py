@@ -18,6 +18,7 @@ one distance field per goal. Positions are cell centres of the 5 cm navigable gr
 from __future__ import annotations
 
 import math
+import zlib
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -246,6 +247,7 @@ def scene_pointnav_episodes(scene_id: str, num_episodes: int, rng: np.random.Gen
     res, (ox, oz) = grid.resolution, grid.origin
     cx = np.round(ox + (cells[:, 0] + 0.5) * res, 4)
     cz = np.round(oz + (cells[:, 1] + 0.5) * res, 4)
+    floor_y = round(float(grid.plan.floor_y), 4)
     episodes: list[PointNavEpisode] = []
     failures = 0
     while len(episodes) < num_episodes and failures < GOAL_TRIES:
@@ -276,8 +278,8 @@ def scene_pointnav_episodes(scene_id: str, num_episodes: int, rng: np.random.Gen
             yaw = float(rng.uniform(-math.pi, math.pi))
             episodes.append(PointNavEpisode(
                 episode_id=str(len(episodes)), scene_id=scene_id,
-                start_position=(sx, 0.0, sz), start_rotation=tuple(round(v, 8) for v in yaw_to_quaternion(yaw)),
-                goals=(PointGoal((gx, 0.0, gz), GOAL_RADIUS),),
+                start_position=(sx, floor_y, sz), start_rotation=tuple(round(v, 8) for v in yaw_to_quaternion(yaw)),
+                goals=(PointGoal((gx, floor_y, gz), GOAL_RADIUS),),
                 info={"geodesic_distance": round(float(geo), 4),
                       "euclidean_distance": round(math.hypot(sx - gx, sz - gz), 4)},
             ))
@@ -290,7 +292,8 @@ def generate_pointnav_dataset(split: str, num_scenes: int, first_scene: int = 0,
                               min_geodesic: float = STANDARD[0], max_geodesic: float = STANDARD[1], seed: int = 0,
                               seeds=None, progress: bool = True,
                               geodesic_to_euclid_ratio: float | None = GEODESIC_TO_EUCLID_RATIO,
-                              episodes_per_goal: int = 1, preset: str = "standard") -> PointNavDataset:
+                              episodes_per_goal: int = 1, preset: str = "standard", scene_dir: str | None = None,
+                              scene_ids=None) -> PointNavDataset:
     """PointNav episodes of ``split``'s scenes ``first_scene .. first_scene + num_scenes - 1`` (or of
     the explicit scene ``seeds``), ``episodes_per_scene`` each, geodesic start distance in
     [min_geodesic, max_geodesic] (``LOCAL`` or ``STANDARD``, e.g. ``min_geodesic, max_geodesic =
@@ -298,7 +301,9 @@ def generate_pointnav_dataset(split: str, num_scenes: int, first_scene: int = 0,
     ``geodesic_to_euclid_ratio=None`` keeps near-straight-line episodes (see the module docstring).
     ``episodes_per_goal`` > 1 gives that many consecutive episodes (distinct starts) one goal: an
     env's reset then reuses the goal's distance field (most of a reset's cost) when they are run
-    one after the other, as ``PointNavEnv``'s shuffled order keeps them (1, Habitat's way, by default)."""
+    one after the other, as ``PointNavEnv``'s shuffled order keeps them (1, Habitat's way, by default).
+    ``scene_ids`` (mesh scenes under ``scene_dir``) replace the split's scenes; scene i then draws
+    from ``default_rng([seed, crc32(id)])``."""
     from beyond.sim.assets import scene_id_for
     from beyond.sim.splits import split_seeds
 
@@ -310,15 +315,18 @@ def generate_pointnav_dataset(split: str, num_scenes: int, first_scene: int = 0,
         raise ValueError(f"episodes_per_goal must be a positive integer, got {episodes_per_goal!r}")
     if geodesic_to_euclid_ratio is not None and not geodesic_to_euclid_ratio > 0:
         raise ValueError(f"geodesic_to_euclid_ratio must be positive or None, got {geodesic_to_euclid_ratio}")
-    seeds = list(seeds) if seeds is not None else split_seeds(split, num_scenes, first_scene)
+    if scene_ids is not None:
+        scenes = [(sid, np.random.default_rng([int(seed), zlib.crc32(sid.encode())])) for sid in scene_ids]
+    else:
+        seeds = list(seeds) if seeds is not None else split_seeds(split, num_scenes, first_scene)
+        scenes = [(scene_id_for(int(s), preset), np.random.default_rng([int(seed), int(s)])) for s in seeds]
     episodes: list[PointNavEpisode] = []
     short = []
-    for s in tqdm(seeds, desc=f"pointnav episodes ({split})", disable=not progress, unit="scene"):
-        rng = np.random.default_rng([int(seed), int(s)])
-        eps = scene_pointnav_episodes(scene_id_for(int(s), preset), episodes_per_scene, rng, min_geodesic, max_geodesic,
-                                      geodesic_to_euclid_ratio, episodes_per_goal)
+    for scene_id, rng in tqdm(scenes, desc=f"pointnav episodes ({split})", disable=not progress, unit="scene"):
+        eps = scene_pointnav_episodes(scene_id, episodes_per_scene, rng, min_geodesic, max_geodesic,
+                                      geodesic_to_euclid_ratio, episodes_per_goal, scene_dir)
         if len(eps) < episodes_per_scene:
-            short.append(f"{scene_id_for(int(s), preset)} ({len(eps)})")
+            short.append(f"{scene_id} ({len(eps)})")
         for e in eps:
             episodes.append(PointNavEpisode(str(len(episodes)), e.scene_id, e.start_position, e.start_rotation,
                                             e.goals, e.info))

@@ -81,7 +81,8 @@ from numba import njit
 
 from beyond.sim.scene import CompiledScene, Scene
 
-__all__ = ["AccelerationGrid", "RenderOutput", "Renderer", "acceleration_grid", "cast_rays"]
+__all__ = ["AccelerationGrid", "FramePool", "RenderOutput", "Renderer", "acceleration_grid", "camera_axes", "cast_rays",
+           "material_palette", "material_texture"]
 
 # No 'nnan'/'ninf': +-inf is used as a sentinel and must survive.
 _FM = {"nsz", "arcp", "contract", "afn"}
@@ -147,6 +148,23 @@ def _build_textures() -> np.ndarray:
 
 
 _TEXTURES = _build_textures()
+
+
+def material_palette(color, color2) -> np.ndarray:
+    """(M, NUM_LEVELS, 3) uint8 colours of the palette levels of M materials (level k < 16 blends
+    ``color`` -> ``color2`` by k / 15; level 16, the seam, is their mean darkened by 0.7)."""
+    c1, c2 = np.asarray(color, dtype=np.float64).reshape(-1, 3), np.asarray(color2, dtype=np.float64).reshape(-1, 3)
+    w = np.arange(NUM_LEVELS, dtype=np.float64) / 15.0
+    w[16] = 0.5
+    pal = c1[:, None, :] + (c2 - c1)[:, None, :] * w[None, :, None]
+    pal[:, 16] *= 0.7
+    return np.clip(np.rint(pal), 0, 255).astype(np.uint8)
+
+
+def material_texture(color, color2, pattern: int) -> np.ndarray:
+    """(TEX_SIZE, TEX_SIZE, 3) uint8 image of one material's tile, indexed [a texel, b texel]
+    (one period is TEX_PER_PERIOD texels; the surface coordinates a, b are the shader's)."""
+    return material_palette(color, color2)[0][_TEXTURES[int(pattern)]]
 _TEX_FLAT = np.ascontiguousarray(_TEXTURES.ravel())
 _TEX_VARY_B = 2 * TEX_SIZE * TEX_SIZE  # patterns from CHECKER on vary along b (PLAIN, STRIPES do not)
 
@@ -241,11 +259,7 @@ class AccelerationGrid:
         pat = np.where((pat >= 0) & (pat < _TEXTURES.shape[0]), pat, 0)
         ok = np.isfinite(scale) & (scale > 1e-6)
         kn = TEX_PER_PERIOD / np.where(ok, scale, 1.0)
-        w = np.arange(NUM_LEVELS, dtype=np.float64) / 15.0
-        w[16] = 0.5
-        pal = c1[:, None, :] + (c2 - c1)[:, None, :] * w[None, :, None]
-        pal[:, 16] *= 0.7
-        pal = np.clip(np.rint(pal), 0, 255).astype(np.uint64)
+        pal = material_palette(c1, c2).astype(np.uint64)
         pal64 = pal[..., 0] | (pal[..., 1] << np.uint64(21)) | (pal[..., 2] << np.uint64(42))
         return AccelerationGrid(
             boxes=boxes, cell_start=cell_start, cell_items=cell_items,
@@ -1084,7 +1098,7 @@ def cast_rays(scene: CompiledScene, origins, directions, max_t=np.inf) -> tuple[
 
 
 def _free_refcount() -> int:
-    """What ``Renderer._buffer`` sees for a pooled array nobody else holds (the list, the loop
+    """What ``FramePool.get`` sees for a pooled array nobody else holds (the list, the loop
     variable, the call's argument: 3 on CPython 3.11), measured the same way so that an
     interpreter counting differently can only make recycling less eager, never unsafe."""
     pool = [np.empty(1)]
@@ -1096,10 +1110,49 @@ def _free_refcount() -> int:
 _FREE_REFCOUNT = _free_refcount()
 
 
+def camera_axes(yaw: float, pitch: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """World (forward, right, up) unit vectors of a camera at ``yaw`` / ``pitch`` (module docstring)."""
+    sy, cy, sp, cp = math.sin(yaw), math.cos(yaw), math.sin(pitch), math.cos(pitch)
+    h = np.array([-sy, 0.0, -cy])
+    fwd = cp * h + np.array([0.0, sp, 0.0])
+    up = -sp * h + np.array([0.0, cp, 0.0])
+    return fwd, np.array([cy, 0.0, -sy]), up
+
+
+class FramePool:
+    """Output arrays of one renderer, recycled once nothing else references them (which avoids
+    page-faulting fresh memory every frame): kind 0 depth float32, 1 instance int32, 2 RGB uint8."""
+
+    SIZE = 4
+
+    def __init__(self, height: int, width: int):
+        self.height, self.width = height, width
+        self._pools: tuple[list, list, list] = ([], [], [])
+
+    def get(self, kind: int) -> np.ndarray:
+        pool = self._pools[kind]
+        for a in pool:
+            if sys.getrefcount(a) == _FREE_REFCOUNT:
+                return a
+        shape = (self.height, self.width, 3) if kind == 2 else (self.height, self.width)
+        a = np.empty(shape, dtype=(np.float32, np.int32, np.uint8)[kind])
+        if len(pool) < self.SIZE:
+            pool.append(a)
+        return a
+
+
 def _check_int(name: str, value) -> int:
     if isinstance(value, bool) or not isinstance(value, numbers.Integral) or int(value) <= 0:
         raise ValueError(f"{name} must be a positive integer, got {value!r}")
     return int(value)
+
+
+def check_camera(width, height, hfov_deg) -> tuple[int, int, float, float]:
+    """(width, height, hfov_deg, focal length in pixels) of a camera, validated."""
+    w, h = _check_int("width", width), _check_int("height", height)
+    if isinstance(hfov_deg, bool) or not isinstance(hfov_deg, numbers.Real) or not (0.0 < float(hfov_deg) < 180.0):
+        raise ValueError(f"hfov_deg must be a number in (0, 180) degrees, got {hfov_deg!r}")
+    return w, h, float(hfov_deg), (w / 2.0) / math.tan(math.radians(float(hfov_deg)) / 2.0)
 
 
 class Renderer:
@@ -1111,19 +1164,14 @@ class Renderer:
             scene = scene.compile()
         if not isinstance(scene, CompiledScene):
             raise TypeError(f"scene must be a Scene or CompiledScene, got {type(scene).__name__}")
-        self.width = _check_int("width", width)
-        self.height = _check_int("height", height)
-        if isinstance(hfov_deg, bool) or not isinstance(hfov_deg, numbers.Real) or not (0.0 < float(hfov_deg) < 180.0):
-            raise ValueError(f"hfov_deg must be a number in (0, 180) degrees, got {hfov_deg!r}")
-        self.hfov_deg = float(hfov_deg)
+        self.width, self.height, self.hfov_deg, self.focal = check_camera(width, height, hfov_deg)
         self.scene = scene
         self.grid = acceleration_grid(scene)
-        self.focal = (self.width / 2.0) / math.tan(math.radians(self.hfov_deg) / 2.0)
         g = self.grid
         self._args = (g.boxes, g.cell_start, g.cell_items, g.gridf, g.gridi, g.floor_room, g.floorf,
                       g.mat_pal, g.mat_kn, g.mat_tex, g.mat_inst, g.mati, _TEX_FLAT)
         self._no_rgb = np.zeros((1, 1, 3), dtype=np.uint8)
-        self._pools: tuple[list, list, list] = ([], [], [])
+        self._frames = FramePool(self.height, self.width)
         self._lock = threading.Lock()
 
     @property
@@ -1147,11 +1195,7 @@ class Renderer:
 
     def camera_axes(self, yaw: float, pitch: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """World (forward, right, up) unit vectors of the camera."""
-        sy, cy, sp, cp = math.sin(yaw), math.cos(yaw), math.sin(pitch), math.cos(pitch)
-        h = np.array([-sy, 0.0, -cy])
-        fwd = cp * h + np.array([0.0, sp, 0.0])
-        up = -sp * h + np.array([0.0, cp, 0.0])
-        return fwd, np.array([cy, 0.0, -sy]), up
+        return camera_axes(yaw, pitch)
 
     def ray_directions(self, yaw: float, pitch: float = 0.0) -> np.ndarray:
         """(H, W, 3) world ray of every pixel, with unit component along the optical axis."""
@@ -1186,9 +1230,9 @@ class Renderer:
 
     def _render(self, px, py, pz, yaw, pitch, rgb, mode) -> RenderOutput:
         with self._lock:
-            depth = self._buffer(0)
-            inst = self._buffer(1)
-            img = self._buffer(2) if rgb else self._no_rgb
+            depth = self._frames.get(0)
+            inst = self._frames.get(1)
+            img = self._frames.get(2) if rgb else self._no_rgb
             if mode == 0:
                 _render_level(img, depth, inst, rgb, px, py, pz, yaw, self.focal, *self._args)
             elif mode == 1:
@@ -1196,20 +1240,6 @@ class Renderer:
             else:
                 _render_general(img, depth, inst, rgb, px, py, pz, yaw, pitch, self.focal, *self._args)
         return RenderOutput(img if rgb else None, depth, inst)
-
-    _POOL_SIZE = 4
-
-    def _buffer(self, kind: int) -> np.ndarray:
-        """An output array nobody else references (recycled: avoids page-faulting fresh memory)."""
-        pool = self._pools[kind]
-        for a in pool:
-            if sys.getrefcount(a) == _FREE_REFCOUNT:
-                return a
-        shape = (self.height, self.width, 3) if kind == 2 else (self.height, self.width)
-        a = np.empty(shape, dtype=(np.float32, np.int32, np.uint8)[kind])
-        if len(pool) < self._POOL_SIZE:
-            pool.append(a)
-        return a
 
     def cast_rays(self, origins, directions, max_t=np.inf) -> tuple[np.ndarray, np.ndarray]:
         """``cast_rays`` against this renderer's scene."""

@@ -49,7 +49,7 @@ class EmbodiedTask:
 
     def __init__(self, config: EnvConfig = EnvConfig(), scene_dir: str | None = None):
         self.config = config
-        self.scene_dir = scene_dir
+        self.scene_dir = scene_dir if scene_dir is not None else (config.scenes_dir or None)
         self.episode = None
         self.renderer: Renderer | None = None
         self.episode_over = True
@@ -89,7 +89,7 @@ class EmbodiedTask:
             # One renderer per task (cheap: the acceleration grid is cached per scene), so that
             # tasks on different threads never wait for each other.
             sensor = self.config.sensor
-            self.renderer = Renderer(self.assets.compiled, sensor.width, sensor.height, sensor.hfov)
+            self.renderer = self.assets.renderer(sensor.width, sensor.height, sensor.hfov)
         self.num_steps = 0
         self.num_collisions = 0
         self.collided = False

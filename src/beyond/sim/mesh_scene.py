@@ -1,0 +1,265 @@
+"""Mesh scenes in HM3D's layout: a textured ``.glb``, its semantics, and a category mapping.
+
+For a scene file ``DIR/<name>.glb`` the loader reads, when present beside it:
+
+* ``<name>.stage_config.json``: the stage's ``up`` and ``front`` axes (habitat-sim's stage
+  attributes). Without one the file is taken as habitat-sim takes a bare ``.glb`` stage of HM3D or
+  MP3D: Z up, Y front. World coordinates are Habitat's: y up, -z front.
+* ``<name>.semantic.glb`` with ``<name>.semantic.txt`` (``id,HEX,"name",region`` per line, after
+  a header line): a mesh whose vertex colours are instance colours. Each triangle takes the
+  instance of its first corner's colour; colours that the list does not name are instance 0
+  (unannotated), and a file of which no colour is named is an error.
+* a ``category_mapping.tsv`` in the scene's folder or up to three folders above it: raw object
+  names to ObjectNav categories, as ``raw_name<TAB>category`` lines after a header line, or
+  Matterport's own ``category_mapping.tsv`` (its ``raw_category`` and ``mpcat40`` columns). Names
+  that map to nothing (or are not listed) are not goals.
+
+Textured ``.basis.glb`` files (Basis Universal textures) cannot be decoded here: a scene id naming
+one is read from the plain ``.glb`` beside it, which HM3D ships with the same geometry.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from beyond.sim.categories import CATEGORY_NAMES, NO_CATEGORY, task_id
+from beyond.sim.gltf import GltfError, TriangleMesh, read_glb
+from beyond.sim.mesh_navigation import floor_levels, mesh_floor_plan
+from beyond.sim.navigation import FloorPlan
+from beyond.sim.rasterizer import RenderMesh
+from beyond.sim.scene import Box, Material, SceneObject
+
+DEFAULT_UP, DEFAULT_FRONT = (0.0, 0.0, 1.0), (0.0, 1.0, 0.0)
+MAPPING_FILE = "category_mapping.tsv"
+_GREY = Material((128, 128, 128), (128, 128, 128))
+
+
+def file_to_world(up, front) -> np.ndarray:
+    """The rotation R with world = R @ file for a file whose ``up`` axis is Habitat's +y and whose
+    ``front`` axis is Habitat's -z."""
+    u, f = np.asarray(up, dtype=np.float64), np.asarray(front, dtype=np.float64)
+    if u.shape != (3,) or f.shape != (3,) or not (np.linalg.norm(u) > 0 and np.linalg.norm(f) > 0):
+        raise ValueError(f"up and front must be non-zero 3-vectors, got {up} and {front}")
+    u, f = u / np.linalg.norm(u), f / np.linalg.norm(f)
+    if abs(float(u @ f)) > 1e-6:
+        raise ValueError(f"up {up} and front {front} are not perpendicular")
+    right = np.cross(f, u)
+    return np.stack([right, u, -f])
+
+
+def stage_frame(glb: Path) -> tuple[tuple, tuple]:
+    """(up, front) of the stage ``glb`` from its ``.stage_config.json``, or habitat-sim's default."""
+    config = glb.with_name(_stem(glb) + ".stage_config.json")
+    if not config.is_file():
+        return DEFAULT_UP, DEFAULT_FRONT
+    try:
+        d = json.loads(config.read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{config}: not valid JSON ({e})") from None
+    return tuple(d.get("up", DEFAULT_UP)), tuple(d.get("front", DEFAULT_FRONT))
+
+
+def _stem(glb: Path) -> str:
+    name = glb.name
+    for suffix in (".basis.glb", ".glb"):
+        if name.endswith(suffix):
+            return name[: -len(suffix)]
+    return glb.stem
+
+
+def read_semantic_txt(path: Path) -> dict[int, tuple[int, str, int]]:
+    """24-bit colour -> (instance id, raw name, region) from an HM3D ``.semantic.txt``."""
+    out: dict[int, tuple[int, str, int]] = {}
+    lines = path.read_text().splitlines()
+    for number, row in enumerate(csv.reader(lines[1:]), start=2):
+        if not row:
+            continue
+        try:
+            instance, colour, name, region = int(row[0]), int(row[1], 16), row[2], int(row[3])
+        except (ValueError, IndexError):
+            raise ValueError(f"{path}, line {number}: expected id,HEX,\"name\",region, got {lines[number - 1]!r}") from None
+        if instance <= 0:
+            raise ValueError(f"{path}, line {number}: instance ids must be positive (0 is 'nothing'), got {instance}")
+        if colour in out:
+            raise ValueError(f"{path}, line {number}: colour {row[1]} is already instance {out[colour][0]}")
+        out[colour] = (instance, name, region)
+    if not out:
+        raise ValueError(f"{path}: no instances listed")
+    return out
+
+
+def read_category_mapping(path: Path) -> dict[str, str]:
+    """Raw name -> task category ('' for none) from ``path`` (module docstring for the formats)."""
+    lines = path.read_text().splitlines()
+    if not lines:
+        raise ValueError(f"{path}: empty category mapping")
+    header = lines[0].split("\t")
+    if "raw_category" in header and "mpcat40" in header:  # Matterport's file
+        raw_col, cat_col = header.index("raw_category"), header.index("mpcat40")
+    else:
+        raw_col, cat_col = 0, 1
+    out = {}
+    for number, line in enumerate(lines[1:], start=2):
+        if not line.strip():
+            continue
+        cols = line.split("\t")
+        if len(cols) <= max(raw_col, cat_col):
+            if raw_col == 0 and len(cols) == 1:
+                out[cols[0]] = ""
+                continue
+            raise ValueError(f"{path}, line {number}: expected {max(raw_col, cat_col) + 1} tab-separated columns")
+        raw, category = cols[raw_col], cols[cat_col].strip()
+        if category and task_id(category) == NO_CATEGORY:
+            if raw_col == 0:  # our own file names only task categories: anything else is a mistake
+                raise ValueError(f"{path}, line {number}: unknown category {category!r} for {raw!r} "
+                                 f"(known: {', '.join(CATEGORY_NAMES)})")
+            category = ""  # Matterport's file maps to all 40 mpcat40 classes; the rest are not goals
+        out[raw] = category
+    return out
+
+
+def find_category_mapping(glb: Path, levels: int = 3) -> Path | None:
+    for folder in [glb.parent, *list(glb.parents)[1:levels + 1]]:
+        if (folder / MAPPING_FILE).is_file():
+            return folder / MAPPING_FILE
+    return None
+
+
+def _read(path: Path) -> TriangleMesh:
+    if not path.is_file():
+        raise FileNotFoundError(f"scene file {path} does not exist")
+    return read_glb(path)
+
+
+def _world(mesh: TriangleMesh, rotation: np.ndarray) -> TriangleMesh:
+    positions = (mesh.positions.astype(np.float64) @ rotation.T).astype(np.float32)
+    if np.linalg.det(rotation) < 0:
+        raise ValueError("up and front give a mirrored frame")
+    return TriangleMesh(positions, mesh.triangles, mesh.texcoords, mesh.colors, mesh.triangle_material, mesh.materials)
+
+
+def _triangle_instances(path: Path, mesh: TriangleMesh, colours: dict) -> np.ndarray:
+    if mesh.colors is None:
+        raise ValueError(f"{path}: the semantic mesh has no vertex colours (semantic textures are not supported)")
+    rgb = np.rint(mesh.colors[mesh.triangles[:, 0], :3] * 255).astype(np.int64)
+    code = (rgb[:, 0] << 16) | (rgb[:, 1] << 8) | rgb[:, 2]
+    keys = np.array(sorted(colours), dtype=np.int64)
+    ids = np.array([colours[k][0] for k in keys], dtype=np.int32)
+    pos = np.clip(np.searchsorted(keys, code), 0, len(keys) - 1)
+    known = keys[pos] == code
+    if not known.any():
+        raise ValueError(f"{path}: none of its {len(np.unique(code))} colours is an instance of the semantic list")
+    return np.where(known, ids[pos], 0).astype(np.int32)
+
+
+@dataclass(frozen=True, eq=False)
+class MeshScene:
+    """A mesh scene ready for the simulator: ``render`` (drawn for RGB and depth; instance ids
+    per triangle when the semantic mesh has the same triangles), ``semantic`` (a separate mesh
+    drawn for the instance ids, or None), the goal ``objects`` (an axis-aligned box each, for view
+    points), ``instance_task_id`` (instance id -> task id or -1) and the floor ``plan`` at
+    ``floor_y``."""
+
+    scene_id: str
+    path: Path
+    render: RenderMesh
+    semantic: RenderMesh | None
+    objects: tuple[SceneObject, ...]
+    instance_task_id: np.ndarray
+    instance_names: dict
+    floor_y: float
+    plan: FloorPlan
+    rooms: tuple = ()
+
+    @property
+    def bounds(self) -> tuple[float, float, float, float]:
+        return self.plan.bounds
+
+    def objects_of(self, category: str) -> list[SceneObject]:
+        return [o for o in self.objects if o.category == category]
+
+    def goal_categories_present(self) -> list[str]:
+        return sorted({o.category for o in self.objects})
+
+    def instance_task_ids(self) -> np.ndarray:
+        return self.instance_task_id
+
+    @property
+    def visible(self) -> RenderMesh:
+        """The mesh that carries the instance ids (for ray casts)."""
+        return self.semantic if self.semantic is not None else self.render
+
+    @staticmethod
+    def load(path: str | Path, scene_id: str | None = None, mapping: str | Path | None = None,
+             floor_y: float | None = None, agent_height: float = 0.88, max_climb: float = 0.2) -> "MeshScene":
+        path = Path(path)
+        if path.name.endswith(".basis.glb"):
+            path = path.with_name(_stem(path) + ".glb")
+        up, front = stage_frame(path)
+        rotation = file_to_world(up, front)
+        render = _world(_read(path), rotation)
+        stem = _stem(path)
+        sem_glb, sem_txt = path.with_name(stem + ".semantic.glb"), path.with_name(stem + ".semantic.txt")
+        colours = read_semantic_txt(sem_txt) if sem_txt.is_file() else {}
+        if sem_glb.is_file() and not colours:
+            raise FileNotFoundError(f"{sem_glb} has no {sem_txt.name} beside it to name its instances")
+        semantic = _world(_read(sem_glb), rotation) if sem_glb.is_file() else None
+        mapping_path = Path(mapping) if mapping is not None else find_category_mapping(path)
+        categories = read_category_mapping(mapping_path) if mapping_path is not None else {}
+        names = {0: "void"}
+        task_of = {}
+        for instance, name, _region in colours.values():
+            names[instance] = name
+            category = categories.get(name, "")
+            if category:
+                task_of[instance] = task_id(category)
+        if semantic is not None:
+            sem_ids = _triangle_instances(sem_glb, semantic, colours)
+            same = (semantic.num_triangles == render.num_triangles and np.allclose(
+                semantic.positions[semantic.triangles], render.positions[render.triangles], atol=1e-5))
+            render_mesh = RenderMesh.build(render, sem_ids if same else np.zeros(render.num_triangles, np.int32))
+            semantic_mesh = None if same else RenderMesh.build(semantic, sem_ids)
+            id_source = semantic
+        else:
+            render_mesh, semantic_mesh = RenderMesh.build(render, np.zeros(render.num_triangles, np.int32)), None
+            sem_ids, id_source = np.zeros(render.num_triangles, np.int32), render
+        top = max(names) + 1
+        instance_task_id = np.full(top, NO_CATEGORY, dtype=np.int32)
+        for instance, t in task_of.items():
+            instance_task_id[instance] = t
+        objects = _goal_objects(id_source, sem_ids, colours, categories)
+        corners = render.positions.astype(np.float64)[render.triangles].reshape(-1, 9)
+        if floor_y is None:
+            levels = floor_levels(corners)
+            if not levels:
+                raise ValueError(f"{path}: no navigable floor (no upward-facing surface)")
+            floor_y = levels[0][0]
+        plan = mesh_floor_plan(corners, float(floor_y), agent_height, max_climb, name=str(path))
+        return MeshScene(scene_id or str(path), path, render_mesh, semantic_mesh, objects, instance_task_id, names,
+                         float(floor_y), plan)
+
+
+def _goal_objects(mesh: TriangleMesh, ids: np.ndarray, colours: dict, categories: dict) -> tuple[SceneObject, ...]:
+    """One object per instance with a goal category: its triangles' bounding box."""
+    p = mesh.positions[mesh.triangles]
+    out = []
+    for instance, name, region in sorted(colours.values()):
+        category = categories.get(name, "")
+        if not category:
+            continue
+        sel = ids == instance
+        if not sel.any():
+            continue
+        pts = p[sel].reshape(-1, 3)
+        lo, hi = pts.min(axis=0).astype(np.float64), pts.max(axis=0).astype(np.float64)
+        hi = np.maximum(hi, lo + 1e-3)  # a flat object (a picture) still has a box
+        out.append(SceneObject(instance, category, name, region, (Box(tuple(lo), tuple(hi), _GREY),)))
+    return tuple(out)
+
+
+__all__ = ["MeshScene", "GltfError", "file_to_world", "read_category_mapping", "read_semantic_txt", "stage_frame"]
