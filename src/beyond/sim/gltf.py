@@ -10,8 +10,8 @@ binary chunk, ``data:`` URIs or files beside the ``.glb``. Anything else a file 
 that names the file and the extension. Coordinates are returned as the file has them; the scene
 loader turns them into Habitat's frame (``beyond.sim.mesh_scene``).
 
-``write_glb`` writes the same structure back: one node, one primitive per material, textures as
-embedded PNGs.
+``write_glb`` writes the same structure back: one node, one primitive per run of triangles with
+one material (so that the triangles keep their order), textures as embedded PNGs.
 """
 
 from __future__ import annotations
@@ -358,7 +358,8 @@ def _concatenate(parts, materials) -> TriangleMesh:
 
 # ---- writing --------------------------------------------------------------------------------------
 def write_glb(path: str | Path, mesh: TriangleMesh, generator: str = "beyond") -> None:
-    """Writes ``mesh`` as a ``.glb``: one node, one primitive per material used, PNG textures."""
+    """Writes ``mesh`` as a ``.glb``: one node, one primitive per run of triangles of one material
+    (the triangles keep their order), PNG textures."""
     from PIL import Image
 
     blobs: list[bytes] = []
@@ -380,25 +381,30 @@ def write_glb(path: str | Path, mesh: TriangleMesh, generator: str = "beyond") -
         return len(accessors) - 1
 
     images, textures, materials, primitives = [], [], [], []
-    for mi, mat in enumerate(mesh.materials):
-        tri = mesh.triangles[mesh.triangle_material == mi]
-        if not len(tri):
-            continue
+    material_index: dict[int, int] = {}
+    m = mesh.triangle_material
+    starts = np.flatnonzero(np.concatenate([[True], m[1:] != m[:-1]])) if len(m) else np.zeros(0, np.int64)
+    for start, end in zip(starts, np.append(starts[1:], len(m))):
+        mi = int(m[start])
+        tri = mesh.triangles[start:end]
         used, local = np.unique(tri, return_inverse=True)
         attrs = {"POSITION": add_accessor(mesh.positions[used].astype("<f4"), "VEC3", 5126, bounds=True)}
         if mesh.texcoords is not None:
             attrs["TEXCOORD_0"] = add_accessor(mesh.texcoords[used].astype("<f4"), "VEC2", 5126)
         if mesh.colors is not None:
             attrs["COLOR_0"] = add_accessor(mesh.colors[used].astype("<f4"), "VEC4", 5126)
-        pbr = {"baseColorFactor": [float(c) for c in mat.base_color], "metallicFactor": 0.0, "roughnessFactor": 1.0}
-        if mat.texture is not None:
-            png = io.BytesIO()
-            Image.fromarray(np.ascontiguousarray(mat.texture[..., :3], dtype=np.uint8)).save(png, format="PNG")
-            images.append({"bufferView": add_view(png.getvalue()), "mimeType": "image/png"})
-            textures.append({"source": len(images) - 1, "sampler": 0})
-            pbr["baseColorTexture"] = {"index": len(textures) - 1}
-        materials.append({"name": mat.name, "pbrMetallicRoughness": pbr, "doubleSided": bool(mat.double_sided)})
-        primitives.append({"attributes": attrs, "mode": 4, "material": len(materials) - 1,
+        if mi not in material_index:
+            mat = mesh.materials[mi]
+            pbr = {"baseColorFactor": [float(c) for c in mat.base_color], "metallicFactor": 0.0, "roughnessFactor": 1.0}
+            if mat.texture is not None:
+                png = io.BytesIO()
+                Image.fromarray(np.ascontiguousarray(mat.texture[..., :3], dtype=np.uint8)).save(png, format="PNG")
+                images.append({"bufferView": add_view(png.getvalue()), "mimeType": "image/png"})
+                textures.append({"source": len(images) - 1, "sampler": 0})
+                pbr["baseColorTexture"] = {"index": len(textures) - 1}
+            materials.append({"name": mat.name, "pbrMetallicRoughness": pbr, "doubleSided": bool(mat.double_sided)})
+            material_index[mi] = len(materials) - 1
+        primitives.append({"attributes": attrs, "mode": 4, "material": material_index[mi],
                            "indices": add_accessor(local.reshape(-1).astype("<u4"), "SCALAR", 5125)})
     if not primitives:
         raise ValueError("the mesh has no triangles to write")
@@ -407,7 +413,7 @@ def write_glb(path: str | Path, mesh: TriangleMesh, generator: str = "beyond") -
            "nodes": [{"mesh": 0}], "meshes": [{"primitives": primitives}], "materials": materials,
            "accessors": accessors, "bufferViews": views, "buffers": [{"byteLength": len(binary)}]}
     if images:
-        wraps = {(m.wrap_s, m.wrap_t) for m in mesh.materials if m.texture is not None}
+        wraps = {(mat.wrap_s, mat.wrap_t) for mat in mesh.materials if mat.texture is not None}
         if len(wraps) > 1:
             raise ValueError(f"textured materials with different wrap modes {sorted(wraps)}: not supported by the writer")
         s, t = wraps.pop()

@@ -10,9 +10,10 @@ climbs steps of up to 0.2 m):
 * **Obstacles**: every part of a triangle between ``floor_y + max_climb`` and ``floor_y +
   agent_height``, seen from above. Its axis-aligned edges become exact footprints of zero width
   (so an axis-aligned scene, such as an exported apartment, keeps its exact obstacle outlines);
-  a part seen edge-on (a vertical face at an angle) is rasterised conservatively (every cell of
-  ``obstacle_resolution`` its footprint touches), any other by the cell centres it covers (its
-  slanted edges may fall up to half a cell short), and the cells are merged into rectangles. Insides of closed
+  its other edges are rasterised conservatively (every cell of ``obstacle_resolution`` they touch,
+  cut to the part's bounding box, so that a face seen edge-on at an angle blocks the agent
+  wherever it stands and a cover never reaches past the part), its inside by the rectangles
+  through the cell centres it covers; cells are merged into rectangles. Insides of closed
   objects that no surface crosses within the band stay open: they are islands of the navigable
   area that no path reaches (as in Habitat's navmeshes).
 """
@@ -99,9 +100,11 @@ def _clip_band(p, lo, hi, out):
 
 
 @njit(cache=True)
-def _mark_segment(grid, ox, oz, res, ax, az, bx, bz):
-    """Every cell the segment a-b touches (sampled at a quarter cell, plus both end cells and a
-    cell each side of every sample, so that no crossed cell is missed)."""
+def _mark_segment(grid, ox, oz, res, ax, az, bx, bz, box, extra, ne):
+    """Every cell the segment a-b touches (sampled at a quarter cell, with the cells each sample
+    point lies on the border of): into ``grid`` when the cell lies inside ``box`` (x0, z0, x1, z1,
+    the bounding box of the part), else as its intersection with ``box`` into ``extra`` (so that
+    no cover reaches past the part's extent). Returns (extra, its count)."""
     nx, nz = grid.shape
     length = math.hypot(bx - ax, bz - az)
     steps = max(1, int(math.ceil(length / (0.25 * res))))
@@ -113,17 +116,29 @@ def _mark_segment(grid, ox, oz, res, ax, az, bx, bz):
         for di in range(-1, 2):
             for dj in range(-1, 2):
                 ii, jj = i + di, j + dj
-                if ii < 0 or jj < 0 or ii >= nx or jj >= nz:
+                if ii < 0 or jj < 0 or ii >= nx or jj >= nz or grid[ii, jj]:
                     continue
-                # the cell [ii, ii+1) x [jj, jj+1) touched by the point, within a tiny margin
-                if fi >= ii - 1e-9 and fi <= ii + 1 + 1e-9 and fj >= jj - 1e-9 and fj <= jj + 1 + 1e-9:
+                if not (fi >= ii - 1e-9 and fi <= ii + 1 + 1e-9 and fj >= jj - 1e-9 and fj <= jj + 1 + 1e-9):
+                    continue
+                cx0, cz0 = ox + ii * res, oz + jj * res
+                cx1, cz1 = cx0 + res, cz0 + res
+                if cx0 >= box[0] and cz0 >= box[1] and cx1 <= box[2] and cz1 <= box[3]:
                     grid[ii, jj] = True
+                    continue
+                if ne == extra.shape[0]:
+                    grown = np.empty((2 * extra.shape[0], 4))
+                    grown[:ne] = extra[:ne]
+                    extra = grown
+                extra[ne, 0], extra[ne, 1] = max(cx0, box[0]), max(cz0, box[1])
+                extra[ne, 2], extra[ne, 3] = min(cx1, box[2]), min(cz1, box[3])
+                ne += 1
+    return extra, ne
 
 
 @njit(cache=True)
 def _mark_inside(grid, ox, oz, res, poly, n, inclusive):
     """Cells whose centre lies inside the convex polygon ``poly[:n]`` (xz): strictly inside, or
-    on its boundary too when ``inclusive``. Returns whether the polygon has no area."""
+    on its boundary too when ``inclusive``."""
     nx, nz = grid.shape
     x0, x1, z0, z1 = poly[0, 0], poly[0, 0], poly[0, 1], poly[0, 1]
     area = 0.0
@@ -133,7 +148,7 @@ def _mark_inside(grid, ox, oz, res, poly, n, inclusive):
         z0, z1 = min(z0, poly[k, 1]), max(z1, poly[k, 1])
         area += poly[k, 0] * poly[j, 1] - poly[j, 0] * poly[k, 1]
     if area == 0.0:
-        return True
+        return
     sign = 1.0 if area > 0.0 else -1.0
     i0, i1 = max(int(math.floor((x0 - ox) / res - 0.5)), 0), min(int(math.ceil((x1 - ox) / res - 0.5)), nx - 1)
     j0, j1 = max(int(math.floor((z0 - oz) / res - 0.5)), 0), min(int(math.ceil((z1 - oz) / res - 0.5)), nz - 1)
@@ -150,16 +165,18 @@ def _mark_inside(grid, ox, oz, res, poly, n, inclusive):
                     break
             if inside:
                 grid[i, j] = True
-    return False
 
 
 @njit(cache=True)
-def _obstacles(corners, lo, hi, grid, ox, oz, res, segs):
-    """Rasterises the band lo < y < hi of every triangle into ``grid`` and collects its exact
-    axis-aligned edges in ``segs`` (x0, z0, x1, z1); returns the number of segments."""
+def _obstacles(corners, lo, hi, inside, edges, ox, oz, res, segs, extra):
+    """Rasterises the band lo < y < hi of every triangle: the cell centres its inside covers into
+    ``inside``, the cells its slanted edges touch into ``edges`` (or, clipped to the part's extent,
+    into ``extra``); its axis-aligned edges go exactly into ``segs`` (x0, z0, x1, z1). Returns
+    (segs, extra)."""
     poly = np.empty((8, 2))
     p = np.empty((3, 3))
-    ns = 0
+    box = np.empty(4)
+    ns = ne = 0
     for t in range(corners.shape[0]):
         ymin = min(corners[t, 1], min(corners[t, 4], corners[t, 7]))
         ymax = max(corners[t, 1], max(corners[t, 4], corners[t, 7]))
@@ -170,7 +187,11 @@ def _obstacles(corners, lo, hi, grid, ox, oz, res, segs):
         n = _clip_band(p, lo, hi, poly)
         if n == 0:
             continue
-        flat = _mark_inside(grid, ox, oz, res, poly, n, False)
+        _mark_inside(inside, ox, oz, res, poly, n, False)
+        box[0], box[1], box[2], box[3] = poly[0, 0], poly[0, 1], poly[0, 0], poly[0, 1]
+        for k in range(1, n):
+            box[0], box[1] = min(box[0], poly[k, 0]), min(box[1], poly[k, 1])
+            box[2], box[3] = max(box[2], poly[k, 0]), max(box[3], poly[k, 1])
         for k in range(n):
             q = (k + 1) % n
             ax, az, bx, bz = poly[k, 0], poly[k, 1], poly[q, 0], poly[q, 1]
@@ -182,9 +203,9 @@ def _obstacles(corners, lo, hi, grid, ox, oz, res, segs):
                 segs[ns, 0], segs[ns, 1] = min(ax, bx), min(az, bz)
                 segs[ns, 2], segs[ns, 3] = max(ax, bx), max(az, bz)
                 ns += 1
-            elif flat:  # a face seen edge-on: every cell its footprint touches
-                _mark_segment(grid, ox, oz, res, ax, az, bx, bz)
-    return segs[:ns].copy()
+            else:
+                extra, ne = _mark_segment(edges, ox, oz, res, ax, az, bx, bz, box, extra, ne)
+    return segs[:ns].copy(), extra[:ne].copy()
 
 
 @njit(cache=True)
@@ -229,8 +250,9 @@ def _merge_segments(segs: np.ndarray) -> np.ndarray:
     return np.array(rects, dtype=np.float64).reshape(-1, 4)
 
 
-def _grid_rects(grid: np.ndarray, ox: float, oz: float, res: float) -> np.ndarray:
-    """Occupied cells merged into rectangles: runs along z, joined across x where they match."""
+def _grid_rects(grid: np.ndarray, ox: float, oz: float, res: float, inset: float = 0.0) -> np.ndarray:
+    """Occupied cells merged into rectangles (runs along z, joined across x where they match),
+    each shrunk by ``inset`` cells on every side (0.5: the rectangle of the cell centres)."""
     rects, open_runs = [], {}
     for i in range(grid.shape[0] + 1):
         runs = set()
@@ -243,7 +265,8 @@ def _grid_rects(grid: np.ndarray, ox: float, oz: float, res: float) -> np.ndarra
                 rects.append((open_runs.pop(run), i, *run))
         for run in runs:
             open_runs.setdefault(run, i)
-    out = [(ox + i0 * res, oz + j0 * res, ox + i1 * res, oz + j1 * res) for i0, i1, j0, j1 in rects]
+    out = [(ox + (i0 + inset) * res, oz + (j0 + inset) * res, ox + (i1 - inset) * res, oz + (j1 - inset) * res)
+           for i0, i1, j0, j1 in rects]
     return np.array(out, dtype=np.float64).reshape(-1, 4)
 
 
@@ -270,10 +293,14 @@ def mesh_floor_plan(corners: np.ndarray, floor_y: float, agent_height: float = 0
     floor = np.zeros((nx, nz), dtype=np.bool_)
     _floor_cells(corners, up, floor_y - max_climb, floor_y + max_climb, floor, float(x0), float(z0), res)
     ores = float(obstacle_resolution)
-    grid = np.zeros((int(math.ceil((x1 - x0) / ores)) + 1, int(math.ceil((z1 - z0) / ores)) + 1), dtype=np.bool_)
-    segs = _obstacles(corners, floor_y + max_climb, floor_y + agent_height, grid, float(x0), float(z0), ores,
-                      np.empty((1024, 4)))
-    rects = np.concatenate([_merge_segments(segs), _grid_rects(grid, float(x0), float(z0), ores)])
+    shape = (int(math.ceil((x1 - x0) / ores)) + 1, int(math.ceil((z1 - z0) / ores)) + 1)
+    inside, edges = np.zeros(shape, dtype=np.bool_), np.zeros(shape, dtype=np.bool_)
+    segs, extra = _obstacles(corners, floor_y + max_climb, floor_y + agent_height, inside, edges, float(x0),
+                             float(z0), ores, np.empty((1024, 4)), np.empty((1024, 4)))
+    # Insides as the rectangles of their cell centres (never past the true outline of a convex part);
+    # edge-on parts as whole cells (never short of the face).
+    rects = np.concatenate([_merge_segments(segs), _grid_rects(inside, float(x0), float(z0), ores, 0.5),
+                            _grid_rects(edges, float(x0), float(z0), ores), extra])
     floor_room = np.where(floor, 0, -1).astype(np.int32)
     return FloorPlan((float(x0), float(z0), float(x1), float(z1)), floor_room, np.array([x0, z0], dtype=np.float64),
                      res, np.ascontiguousarray(rects), float(floor_y))

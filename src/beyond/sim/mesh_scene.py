@@ -220,10 +220,12 @@ class MeshScene:
                 task_of[instance] = task_id(category)
         if semantic is not None:
             sem_ids = _triangle_instances(sem_glb, semantic, colours)
-            same = (semantic.num_triangles == render.num_triangles and np.allclose(
-                semantic.positions[semantic.triangles], render.positions[render.triangles], atol=1e-5))
-            render_mesh = RenderMesh.build(render, sem_ids if same else np.zeros(render.num_triangles, np.int32))
-            semantic_mesh = None if same else RenderMesh.build(semantic, sem_ids)
+            shared = _same_triangles(render, semantic)
+            if shared is not None:  # one pass: the render mesh carries the ids
+                render_mesh, semantic_mesh = RenderMesh.build(render, sem_ids[shared]), None
+            else:
+                render_mesh = RenderMesh.build(render, np.zeros(render.num_triangles, np.int32))
+                semantic_mesh = RenderMesh.build(semantic, sem_ids)
             id_source = semantic
         else:
             render_mesh, semantic_mesh = RenderMesh.build(render, np.zeros(render.num_triangles, np.int32)), None
@@ -242,6 +244,21 @@ class MeshScene:
         plan = mesh_floor_plan(corners, float(floor_y), agent_height, max_climb, name=str(path))
         return MeshScene(scene_id or str(path), path, render_mesh, semantic_mesh, objects, instance_task_id, names,
                          float(floor_y), plan)
+
+
+def _same_triangles(a: TriangleMesh, b: TriangleMesh, tol: float = 1e-5) -> np.ndarray | None:
+    """When ``b`` has ``a``'s triangles (corners within ``tol``, in any order): for each triangle of
+    ``a`` the index of its twin in ``b``; else None."""
+    if a.num_triangles != b.num_triangles:
+        return None
+    ca = np.rint(a.positions[a.triangles].reshape(-1, 9) / tol).astype(np.int64)
+    cb = np.rint(b.positions[b.triangles].reshape(-1, 9) / tol).astype(np.int64)
+    oa, ob = np.lexsort(ca.T[::-1]), np.lexsort(cb.T[::-1])
+    if np.abs(ca[oa] - cb[ob]).max(initial=0) > 1:  # a rounding step apart at most
+        return None
+    twin = np.empty(len(oa), dtype=np.int64)
+    twin[oa] = ob
+    return twin
 
 
 def _goal_objects(mesh: TriangleMesh, ids: np.ndarray, colours: dict, categories: dict) -> tuple[SceneObject, ...]:
