@@ -635,7 +635,14 @@ def cmd_bench(args) -> int:
     if args.target == "sim":
         from beyond.sim.bench import bench_sim
 
-        result = bench_sim(frames=args.frames, quick=args.quick)
+        if args.scene is None:
+            result = bench_sim(frames=args.frames, quick=args.quick)
+        else:
+            from beyond.sim.bench_mesh import bench_mesh_builtin, bench_mesh_file
+
+            frames, repeats = (10, 1) if args.quick else (min(args.frames, 100), 5)
+            result = (bench_mesh_builtin(frames, repeats) if args.scene == "builtin"
+                      else bench_mesh_file(args.scene, frames, repeats))
     elif args.target == "map":
         from beyond.mapping.bench import bench_map
 
@@ -842,6 +849,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("target", choices=["sim", "map", "plan", "seg", "planner", "policy", "agent"])
     s.add_argument("--json", action="store_true", help="one JSON object on one line")
     s.add_argument("--frames", type=int, default=300, help="frames per measurement (sim)")
+    s.add_argument("--scene", help="sim: the mesh rasteriser on a .glb scene file, or 'builtin' (an exported apartment "
+                                   "beside the box renderer, and its 200 k-triangle tessellation)")
     s.add_argument("--quick", action="store_true", help="fewer repeats (for tests)")
     s.add_argument("--decoding", choices=["cartesian", "polar"], default="cartesian",
                    help="the global policy's decoding (policy, agent; default cartesian)")

@@ -9,7 +9,9 @@ How a frame is made
 -------------------
 1. Triangles are grouped at build time into clusters of spatially close triangles (Morton
    order of their centroids); a cluster whose bounding box lies outside the view frustum is
-   skipped whole.
+   skipped whole. The others are drawn front to back (by the nearest corner of their box), and a
+   cluster whose box is farther than every pixel already drawn in the 8 x 8 tiles it covers is
+   skipped too (hierarchical z; the tiles' farthest depths are refreshed after each cluster).
 2. Every other triangle is put in camera coordinates, clipped against the near plane
    (``NEAR`` metres), culled if it faces away and its material is not double-sided (so that,
    as in the box renderer, a camera inside a closed object sees through it), projected, and
@@ -44,6 +46,8 @@ from beyond.sim.renderer import FramePool, RenderOutput, camera_axes, check_came
 NEAR = 0.01  # metres: triangles are clipped to z >= NEAR (the box renderer's hits need t > 0)
 TIE = 1e-7  # relative depth difference under which two surfaces count as one (coplanar faces)
 CLUSTER_SIZE = 64  # triangles per culling cluster
+TILE_SHIFT = 3  # occlusion tiles of 8 x 8 pixels
+TILE = 1 << TILE_SHIFT
 # Shading may reorder and contract arithmetic (colours need no bit-exactness); not the coverage and
 # depth kernels, whose exact, order-fixed arithmetic is what makes shared edges watertight.
 _SHADING_MATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
@@ -60,7 +64,9 @@ class RenderMesh:
     ``material`` (T,) int32; the shading attributes (texture s, t and vertex colour r, g, b) as
     linear functions of the world point ``P`` on the triangle's plane: ``shade_base`` (T, 5) at
     the first vertex plus ``shade_grad`` (T, 5, 3) dotted with ``P - corner 0``;
-    ``cluster_start`` (C + 1,) and ``cluster_box`` (C, 6) (min xyz, max xyz). Per material:
+    ``cluster_start`` (C + 1,) and ``cluster_box`` (C, 6) (min xyz, max xyz); each cluster's own
+    copy of its vertices, ``vertices`` (V', 3) float64 from ``cluster_vert_start[c]``, and each
+    triangle's corners as indices into its cluster's block, ``local`` (T, 3) int32. Per material:
     ``double_sided`` uint8, ``base_color`` (M, 4) float32, ``tex_offset`` / ``tex_width`` /
     ``tex_height`` / ``tex_wrap`` (M, 3) int64 (wrap s, wrap t as codes), all textures
     concatenated in ``texels`` (N, 3) uint8 (offset -1: no texture)."""
@@ -73,6 +79,9 @@ class RenderMesh:
     shade_grad: np.ndarray
     cluster_start: np.ndarray
     cluster_box: np.ndarray
+    vertices: np.ndarray
+    local: np.ndarray
+    cluster_vert_start: np.ndarray
     double_sided: np.ndarray
     base_color: np.ndarray
     tex_info: np.ndarray  # (M, 5) int64: offset, width, height, wrap s code, wrap t code
@@ -101,9 +110,15 @@ class RenderMesh:
         starts = np.unique(starts)
         boxes = np.zeros((len(starts) - 1, 6))
         pts = corners.reshape(-1, 3, 3)
+        positions = mesh.positions.astype(np.float64)
+        blocks, local, vert_start = [], np.empty((n, 3), dtype=np.int32), [0]
         for c in range(len(starts) - 1):
             p = pts[starts[c]:starts[c + 1]].reshape(-1, 3)
             boxes[c, :3], boxes[c, 3:] = p.min(axis=0), p.max(axis=0)
+            used, inverse = np.unique(t[starts[c]:starts[c + 1]], return_inverse=True)
+            blocks.append(positions[used])
+            local[starts[c]:starts[c + 1]] = inverse.reshape(-1, 3)
+            vert_start.append(vert_start[-1] + len(used))
         mats = mesh.materials
         info = np.zeros((len(mats), 5), dtype=np.int64)
         texels, offset = [np.zeros((0, 3), dtype=np.uint8)], 0
@@ -121,6 +136,8 @@ class RenderMesh:
             priority=order.astype(np.int32), material=np.ascontiguousarray(mesh.triangle_material[order], dtype=np.int32),
             shade_base=base, shade_grad=grad,
             cluster_start=starts.astype(np.int64), cluster_box=boxes,
+            vertices=np.ascontiguousarray(np.concatenate(blocks) if blocks else np.zeros((0, 3))), local=local,
+            cluster_vert_start=np.array(vert_start, dtype=np.int64),
             double_sided=np.array([m.double_sided for m in mats], dtype=np.uint8),
             base_color=np.array([m.base_color for m in mats], dtype=np.float32).reshape(-1, 4),
             tex_info=info, texels=np.ascontiguousarray(np.concatenate(texels)),
@@ -175,12 +192,16 @@ def _inside(e, sign):
 
 
 @njit(inline="always", cache=True, error_model="numpy")
-def _fill(zbuf, tbuf, pbuf, W, H, f, x0, y0, z0, x1, y1, z1, x2, y2, z2, tri, prio):
-    """Scan-converts one camera-space triangle (all z >= NEAR) into the buffers."""
-    hw, hh = 0.5 * W, 0.5 * H
-    sx0, sy0 = hw + f * x0 / z0, hh - f * y0 / z0
-    sx1, sy1 = hw + f * x1 / z1, hh - f * y1 / z1
-    sx2, sy2 = hw + f * x2 / z2, hh - f * y2 / z2
+def _fill(zbuf, tbuf, pbuf, W, H, sx0, sy0, z0, sx1, sy1, z1, sx2, sy2, z2, tri, prio, dirty, dirty_list, nd, ntx):
+    """Scan-converts one triangle, given by its corners' image coordinates and z-depths (all z >=
+    NEAR), into the buffers."""
+    # the pixel centres in its bounding box (none, for most triangles of a fine mesh seen from afar)
+    umin = max(int(math.ceil(min(sx0, min(sx1, sx2)) - 0.5)), 0)
+    umax = min(int(math.floor(max(sx0, max(sx1, sx2)) - 0.5)), W - 1)
+    vmin = max(int(math.ceil(min(sy0, min(sy1, sy2)) - 0.5)), 0)
+    vmax = min(int(math.floor(max(sy0, max(sy1, sy2)) - 0.5)), H - 1)
+    if umin > umax or vmin > vmax:
+        return
     area = (sx1 - sx0) * (sy2 - sy0) - (sy1 - sy0) * (sx2 - sx0)
     if area == 0.0 or not math.isfinite(area):
         return
@@ -193,12 +214,6 @@ def _fill(zbuf, tbuf, pbuf, W, H, f, x0, y0, z0, x1, y1, z1, x2, y2, z2, tri, pr
     a0, b0, c0, s0 = _edge(sx1, sy1, sx2, sy2)
     a1, b1, c1, s1 = _edge(sx2, sy2, sx0, sy0)
     a2, b2, c2, s2 = _edge(sx0, sy0, sx1, sy1)
-    umin = max(int(math.ceil(min(sx0, min(sx1, sx2)) - 0.5)), 0)
-    umax = min(int(math.floor(max(sx0, max(sx1, sx2)) - 0.5)), W - 1)
-    vmin = max(int(math.ceil(min(sy0, min(sy1, sy2)) - 0.5)), 0)
-    vmax = min(int(math.floor(max(sy0, max(sy1, sy2)) - 0.5)), H - 1)
-    if umin > umax or vmin > vmax:
-        return
     inv_area = 1.0 / area
     iz0, iz1, iz2 = inv_area / z0, inv_area / z1, inv_area / z2
     for v in range(vmin, vmax + 1):
@@ -228,6 +243,11 @@ def _fill(zbuf, tbuf, pbuf, W, H, f, x0, y0, z0, x1, y1, z1, x2, y2, z2, tri, pr
                 zbuf[v, u] = iz
                 tbuf[v, u] = tri
                 pbuf[v, u] = prio
+                tile = (v >> TILE_SHIFT) * ntx + (u >> TILE_SHIFT)
+                if not dirty[tile]:
+                    dirty[tile] = 1
+                    dirty_list[nd[0]] = tile
+                    nd[0] += 1
 
 
 @njit(inline="always", cache=True, error_model="numpy")
@@ -253,8 +273,8 @@ def _clip_point(xa, ya, za, xb, yb, zb):
 
 
 @njit(cache=True, error_model="numpy")
-def _rasterize(zbuf, tbuf, pbuf, W, H, f, cam, axes, corners, priority, material, double_sided,
-               cluster_start, cluster_box, tanx, tany):
+def _rasterize(zbuf, tbuf, pbuf, W, H, f, cam, axes, vertices, local, cluster_vert_start, priority, material,
+               double_sided, cluster_start, cluster_box, tanx, tany, occlusion, stats):
     fwx, fwy, fwz, rx, ry, rz, ux, uy, uz = axes
     cx, cy, cz = cam[0], cam[1], cam[2]
     for v in range(H):
@@ -262,12 +282,21 @@ def _rasterize(zbuf, tbuf, pbuf, W, H, f, cam, axes, corners, priority, material
             zbuf[v, u] = 0.0
             tbuf[v, u] = -1
             pbuf[v, u] = 2147483647
-    px_ = np.empty(4)
-    py_ = np.empty(4)
-    pz_ = np.empty(4)
+    px_, py_, pz_, psx, psy = np.empty(4), np.empty(4), np.empty(4), np.empty(4), np.empty(4)
+    most = 0
     for c in range(cluster_box.shape[0]):
-        # Cull the cluster when all 8 corners of its box are outside one frustum plane.
+        most = max(most, cluster_vert_start[c + 1] - cluster_vert_start[c])
+    vx, vy, vz, vsx, vsy = np.empty(most), np.empty(most), np.empty(most), np.empty(most), np.empty(most)
+    # Per cluster: frustum test, nearest z-depth and the tiles its box covers on screen.
+    nc = cluster_box.shape[0]
+    near_z = np.full(nc, np.inf)
+    tiles = np.zeros((nc, 4), dtype=np.int64)  # tx0, ty0, tx1, ty1 (inclusive); tx0 = -1: no occlusion test
+    ntx, nty = (W + TILE - 1) >> TILE_SHIFT, (H + TILE - 1) >> TILE_SHIFT
+    hw, hh = 0.5 * W, 0.5 * H
+    for c in range(nc):
         out_near = out_l = out_r = out_t = out_b = 0
+        zmin = np.inf
+        sx0, sx1, sy0, sy1 = np.inf, -np.inf, np.inf, -np.inf
         for k in range(8):
             wx = cluster_box[c, 3] if k & 1 else cluster_box[c, 0]
             wy = cluster_box[c, 4] if k & 2 else cluster_box[c, 1]
@@ -281,15 +310,57 @@ def _rasterize(zbuf, tbuf, pbuf, W, H, f, cam, axes, corners, priority, material
             out_l += -xc > zc * tanx
             out_t += yc > zc * tany
             out_b += -yc > zc * tany
+            zmin = min(zmin, zc)
+            if zc >= NEAR:
+                sx, sy = hw + f * xc / zc, hh - f * yc / zc
+                sx0, sx1, sy0, sy1 = min(sx0, sx), max(sx1, sx), min(sy0, sy), max(sy1, sy)
         if out_near == 8 or out_l == 8 or out_r == 8 or out_t == 8 or out_b == 8:
             continue
+        near_z[c] = max(zmin, NEAR)
+        if out_near > 0:  # the box reaches behind the camera: always drawn
+            tiles[c, 0] = -1
+            continue
+        tiles[c, 0] = min(max(int(math.floor(sx0)) >> TILE_SHIFT, 0), ntx - 1)
+        tiles[c, 1] = min(max(int(math.floor(sy0)) >> TILE_SHIFT, 0), nty - 1)
+        tiles[c, 2] = min(max(int(math.floor(sx1)) >> TILE_SHIFT, 0), ntx - 1)
+        tiles[c, 3] = min(max(int(math.floor(sy1)) >> TILE_SHIFT, 0), nty - 1)
+    # Front to back; a cluster whose nearest point lies behind every pixel of its tiles is skipped
+    # (``tile_far``: the smallest 1 / z of each tile's pixels, 0 while any is empty).
+    tile_far = np.zeros(ntx * nty)
+    dirty = np.zeros(ntx * nty, dtype=np.uint8)
+    dirty_list = np.empty(ntx * nty, dtype=np.int64)
+    nd = np.zeros(1, dtype=np.int64)
+    for c in np.argsort(near_z):
+        if near_z[c] == np.inf:
+            break
+        stats[0] += 1
+        if occlusion and tiles[c, 0] >= 0:
+            limit = (1.0 / near_z[c]) * (1.0 + TIE)
+            hidden = True
+            for ty in range(tiles[c, 1], tiles[c, 3] + 1):
+                for tx in range(tiles[c, 0], tiles[c, 2] + 1):
+                    if tile_far[ty * ntx + tx] <= limit:
+                        hidden = False
+                        break
+                if not hidden:
+                    break
+            if hidden:
+                continue
+        stats[1] += 1
+        # The cluster's vertices, once each: camera coordinates and, in front of the near plane,
+        # image coordinates (a vertex of several clusters gets the same numbers in each).
+        first = cluster_vert_start[c]
+        for k in range(first, cluster_vert_start[c + 1]):
+            dx, dy, dz = vertices[k, 0] - cx, vertices[k, 1] - cy, vertices[k, 2] - cz
+            q = k - first
+            vx[q], vy[q], vz[q] = dx * rx + dy * ry + dz * rz, dx * ux + dy * uy + dz * uz, dx * fwx + dy * fwy + dz * fwz
+            if vz[q] >= NEAR:
+                vsx[q], vsy[q] = hw + f * vx[q] / vz[q], hh - f * vy[q] / vz[q]
         for t in range(cluster_start[c], cluster_start[c + 1]):
-            dx, dy, dz = corners[t, 0] - cx, corners[t, 1] - cy, corners[t, 2] - cz
-            x0, y0, z0 = dx * rx + dy * ry + dz * rz, dx * ux + dy * uy + dz * uz, dx * fwx + dy * fwy + dz * fwz
-            dx, dy, dz = corners[t, 3] - cx, corners[t, 4] - cy, corners[t, 5] - cz
-            x1, y1, z1 = dx * rx + dy * ry + dz * rz, dx * ux + dy * uy + dz * uz, dx * fwx + dy * fwy + dz * fwz
-            dx, dy, dz = corners[t, 6] - cx, corners[t, 7] - cy, corners[t, 8] - cz
-            x2, y2, z2 = dx * rx + dy * ry + dz * rz, dx * ux + dy * uy + dz * uz, dx * fwx + dy * fwy + dz * fwz
+            i, j, k = local[t, 0], local[t, 1], local[t, 2]
+            x0, y0, z0 = vx[i], vy[i], vz[i]
+            x1, y1, z1 = vx[j], vy[j], vz[j]
+            x2, y2, z2 = vx[k], vy[k], vz[k]
             behind = (z0 < NEAR) + (z1 < NEAR) + (z2 < NEAR)
             if behind == 3:
                 continue
@@ -303,14 +374,15 @@ def _rasterize(zbuf, tbuf, pbuf, W, H, f, cam, axes, corners, priority, material
                 if nx * x0 + ny * y0 + nz * z0 <= 0.0:
                     continue
             if behind == 0:
-                _fill(zbuf, tbuf, pbuf, W, H, f, x0, y0, z0, x1, y1, z1, x2, y2, z2, t, priority[t])
+                _fill(zbuf, tbuf, pbuf, W, H, vsx[i], vsy[i], z0, vsx[j], vsy[j], z1, vsx[k], vsy[k], z2,
+                      t, priority[t], dirty, dirty_list, nd, ntx)
                 continue
             # Clip against z = NEAR (Sutherland-Hodgman on one plane: 3 or 4 vertices remain).
             n = 0
-            for k in range(3):
-                if k == 0:
+            for e in range(3):
+                if e == 0:
                     xa, ya, za, xb, yb, zb = x0, y0, z0, x1, y1, z1
-                elif k == 1:
+                elif e == 1:
                     xa, ya, za, xb, yb, zb = x1, y1, z1, x2, y2, z2
                 else:
                     xa, ya, za, xb, yb, zb = x2, y2, z2, x0, y0, z0
@@ -320,9 +392,21 @@ def _rasterize(zbuf, tbuf, pbuf, W, H, f, cam, axes, corners, priority, material
                 if (za >= NEAR) != (zb >= NEAR):
                     px_[n], py_[n], pz_[n] = _clip_point(xa, ya, za, xb, yb, zb)
                     n += 1
-            for k in range(1, n - 1):
-                _fill(zbuf, tbuf, pbuf, W, H, f, px_[0], py_[0], pz_[0], px_[k], py_[k], pz_[k],
-                      px_[k + 1], py_[k + 1], pz_[k + 1], t, priority[t])
+            for e in range(n):
+                psx[e], psy[e] = hw + f * px_[e] / pz_[e], hh - f * py_[e] / pz_[e]
+            for e in range(1, n - 1):
+                _fill(zbuf, tbuf, pbuf, W, H, psx[0], psy[0], pz_[0], psx[e], psy[e], pz_[e],
+                      psx[e + 1], psy[e + 1], pz_[e + 1], t, priority[t], dirty, dirty_list, nd, ntx)
+        for q in range(nd[0]):
+            tile = dirty_list[q]
+            dirty[tile] = 0
+            ty, tx = tile // ntx, tile % ntx
+            far = np.inf
+            for v in range(ty << TILE_SHIFT, min((ty + 1) << TILE_SHIFT, H)):
+                for u in range(tx << TILE_SHIFT, min((tx + 1) << TILE_SHIFT, W)):
+                    far = min(far, zbuf[v, u])
+            tile_far[tile] = far
+        nd[0] = 0
 
 
 @njit(inline="always", cache=True, error_model="numpy", fastmath=_SHADING_MATH)
@@ -411,6 +495,8 @@ class MeshRenderer:
         self._frames = FramePool(self.height, self.width)
         self._no_rgb = np.zeros((1, 1, 3), dtype=np.uint8)
         self._lock = threading.Lock()
+        self.occlusion = True  # hierarchical-z culling of clusters (off: for comparisons)
+        self.stats = np.zeros(2, dtype=np.int64)  # clusters in the frustum, clusters drawn (running totals)
 
     def render(self, position, yaw: float, pitch: float = 0.0, rgb: bool = True) -> RenderOutput:
         """Renders from camera ``position`` (x, y, z) with ``yaw`` / ``pitch`` in radians; the
@@ -433,8 +519,9 @@ class MeshRenderer:
         with self._lock:
             depth, inst = self._frames.get(0), self._frames.get(1)
             img = self._frames.get(2) if rgb else self._no_rgb
-            _rasterize(self._zbuf, self._tbuf, self._pbuf, W, H, self.focal, cam, axes, m.corners, m.priority,
-                       m.material, m.double_sided, m.cluster_start, m.cluster_box, self._tanx, self._tany)
+            _rasterize(self._zbuf, self._tbuf, self._pbuf, W, H, self.focal, cam, axes, m.vertices, m.local,
+                       m.cluster_vert_start, m.priority, m.material, m.double_sided, m.cluster_start, m.cluster_box,
+                       self._tanx, self._tany, self.occlusion, self.stats)
             _resolve(img, depth, inst, rgb, self._zbuf, self._tbuf, W, H, self.focal, cam, axes, m.corners,
                      m.instance, m.material, m.shade_base, m.shade_grad, m.base_color, m.tex_info, m.texels)
         return RenderOutput(img if rgb else None, depth, inst)
