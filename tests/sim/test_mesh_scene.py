@@ -79,6 +79,27 @@ def test_a_separate_semantic_mesh_is_drawn_for_the_ids(exported, tmp_path):
     assert np.mean(frame.instance == truth.instance) >= 0.99
 
 
+def test_semantics_painted_by_texture_give_the_same_ids(tmp_path):
+    scene = generate_apartment(SEED, "val")
+    glb = export_scene(scene, tmp_path, "apt", semantic_textures=True)
+    mesh = MeshScene.load(glb)
+    assert mesh.semantic is not None and mesh.semantic.texel_ids.size > 0  # a second pass reads the texels
+    box = build_assets(scene)
+    assert [o.instance_id for o in mesh.objects] == sorted(o.instance_id for o in scene.objects
+                                                          if o.category in scene.goal_categories_present())
+    assets = load_assets("apt/apt.glb", str(tmp_path))
+    ok = total = 0
+    for seed in range(4):
+        x, z = box.navgrid.sample_navigable(np.random.default_rng(seed))
+        a = assets.renderer(80, 60, 79.0).render((x, 0.88, z), seed, 0.0)
+        b = box.renderer(80, 60, 79.0).render((x, 0.88, z), seed, 0.0)
+        ok, total = ok + int(np.count_nonzero(a.instance == b.instance)), total + a.instance.size
+    assert ok / total >= 0.999
+    t, inst = assets.cast_rays(np.array([[x, 0.88, z]]), np.array([[1.0, -0.2, 0.3]]))
+    t_box, inst_box = box.cast_rays(np.array([[x, 0.88, z]]), np.array([[1.0, -0.2, 0.3]]))
+    assert inst[0] == inst_box[0] and t[0] == pytest.approx(t_box[0], abs=1e-5)
+
+
 def test_episodes_for_mesh_scenes_run_and_the_oracle_succeeds(exported):
     scene, root, glb = exported
     assert mesh_scene_ids(root) == ["apt/apt.glb"]
@@ -102,7 +123,7 @@ def test_bad_scene_files_get_errors_that_name_them(exported, tmp_path):
     shutil.copytree(glb.parent, folder)
     lines = (folder / "apt.semantic.txt").read_text().splitlines()
     (folder / "apt.semantic.txt").write_text("\n".join([lines[0]] + [f'{i},{i:06X},"wall",0' for i in range(1, 9)]))
-    with pytest.raises(ValueError, match=r"apt.semantic.glb: none of its \d+ colours"):
+    with pytest.raises(ValueError, match=r"apt.semantic.glb: none of its \d+ vertex colours"):
         MeshScene.load(folder / "apt.glb")
     (tmp_path / "mapping.tsv").write_text("raw_name\tcategory\nsofa\tsofa\nbed\tbunk_bed\n")
     with pytest.raises(ValueError, match="mapping.tsv, line 3: unknown category 'bunk_bed'"):

@@ -139,15 +139,23 @@ def _to_file_frame(mesh: TriangleMesh) -> TriangleMesh:
     return TriangleMesh(positions, mesh.triangles, mesh.texcoords, mesh.colors, mesh.triangle_material, mesh.materials)
 
 
-def semantic_mesh(mesh: TriangleMesh, triangle_instance: np.ndarray) -> TriangleMesh:
+def semantic_mesh(mesh: TriangleMesh, triangle_instance: np.ndarray, textured: bool = False) -> TriangleMesh:
     """``mesh``'s triangles (each with its own three vertices) coloured by instance
-    (``instance_color``), with no texture: what HM3D's ``.semantic.glb`` holds."""
+    (``instance_color``): by vertex colour, or with ``textured`` by a palette texture (one texel
+    per instance, every corner of a triangle at its instance's texel centre), as HM3D v0.2 paints
+    its ``.semantic.glb``."""
     tris = mesh.triangles
     positions = mesh.positions[tris].reshape(-1, 3)
-    rgb = np.array([instance_color(i) for i in range(int(triangle_instance.max()) + 1)], dtype=np.float32) / 255.0
-    colors = np.concatenate([np.repeat(rgb[triangle_instance], 3, axis=0), np.ones((3 * len(tris), 1), np.float32)], 1)
-    return TriangleMesh(positions, np.arange(3 * len(tris), dtype=np.int32).reshape(-1, 3), None, colors,
-                        np.zeros(len(tris), dtype=np.int32), (MeshMaterial("semantic"),))
+    top = int(triangle_instance.max()) + 1
+    rgb = np.array([instance_color(i) for i in range(top)], dtype=np.uint8)
+    flat = np.arange(3 * len(tris), dtype=np.int32).reshape(-1, 3)
+    material = np.zeros(len(tris), dtype=np.int32)
+    if textured:
+        uv = np.stack([(np.repeat(triangle_instance, 3) + 0.5) / top, np.full(3 * len(tris), 0.5)], 1)
+        return TriangleMesh(positions, flat, uv.astype(np.float32), None, material,
+                            (MeshMaterial("semantic", texture=rgb[None, :, :]),))
+    colors = np.concatenate([np.repeat(rgb[triangle_instance] / 255.0, 3, axis=0), np.ones((3 * len(tris), 1))], 1)
+    return TriangleMesh(positions, flat, None, colors.astype(np.float32), material, (MeshMaterial("semantic"),))
 
 
 def semantic_lines(scene: Scene) -> list[str]:
@@ -178,8 +186,9 @@ def write_category_mapping(path: str | Path, mapping: dict[str, str]) -> None:
     Path(path).write_text("\n".join(lines) + "\n")
 
 
-def export_scene(scene: Scene, out_dir: str | Path, name: str | None = None) -> Path:
-    """Writes ``scene`` in HM3D's layout under ``out_dir`` (module docstring); returns the ``.glb``."""
+def export_scene(scene: Scene, out_dir: str | Path, name: str | None = None, semantic_textures: bool = False) -> Path:
+    """Writes ``scene`` in HM3D's layout under ``out_dir`` (module docstring); returns the ``.glb``.
+    ``semantic_textures``: the semantic mesh painted by a texture rather than by vertex colours."""
     out_dir = Path(out_dir)
     name = name or scene.scene_id.replace("/", "_")
     folder = out_dir / name
@@ -187,11 +196,11 @@ def export_scene(scene: Scene, out_dir: str | Path, name: str | None = None) -> 
     mesh, instance = scene_mesh(scene)
     glb = folder / f"{name}.glb"
     write_glb(glb, _to_file_frame(mesh))
-    write_glb(folder / f"{name}.semantic.glb", _to_file_frame(semantic_mesh(mesh, instance)))
+    write_glb(folder / f"{name}.semantic.glb", _to_file_frame(semantic_mesh(mesh, instance, semantic_textures)))
     (folder / f"{name}.semantic.txt").write_text("\n".join(semantic_lines(scene)) + "\n")
     frame = {"up": [0, 0, 1], "front": [0, 1, 0], "origin": [0, 0, 0]}
     stage = {"render_asset": glb.name, "collision_asset": glb.name, "semantic_asset": f"{name}.semantic.glb",
-             "semantic_descriptor_filename": f"{name}.semantic.txt", "has_semantic_textures": False,
+             "semantic_descriptor_filename": f"{name}.semantic.txt", "has_semantic_textures": semantic_textures,
              "requires_lighting": False, **frame, "semantic_up": frame["up"], "semantic_front": frame["front"]}
     (folder / f"{name}.stage_config.json").write_text(json.dumps(stage, indent=2) + "\n")
     dataset = {"stages": {"default_attributes": frame, "paths": {".json": ["*/*.stage_config.json"]}}}

@@ -6,9 +6,10 @@ For a scene file ``DIR/<name>.glb`` the loader reads, when present beside it:
   attributes). Without one the file is taken as habitat-sim takes a bare ``.glb`` stage of HM3D or
   MP3D: Z up, Y front. World coordinates are Habitat's: y up, -z front.
 * ``<name>.semantic.glb`` with ``<name>.semantic.txt`` (``id,HEX,"name",region`` per line, after
-  a header line): a mesh whose vertex colours are instance colours. Each triangle takes the
-  instance of its first corner's colour; colours that the list does not name are instance 0
-  (unannotated), and a file of which no colour is named is an error.
+  a header line): a mesh whose vertex colours, or else whose textures (HM3D v0.2's semantic
+  textures), are instance colours. With vertex colours each triangle takes the instance of its
+  first corner's colour; with textures each pixel takes its texel's. Colours that the list does
+  not name are instance 0 (unannotated); a file of which no colour is named is an error.
 * a ``category_mapping.tsv`` in the scene's folder or up to three folders above it: raw object
   names to ObjectNav categories, as ``raw_name<TAB>category`` lines after a header line, or
   Matterport's own ``category_mapping.tsv`` (its ``raw_category`` and ``mpcat40`` columns). Names
@@ -143,18 +144,44 @@ def _world(mesh: TriangleMesh, rotation: np.ndarray) -> TriangleMesh:
     return TriangleMesh(positions, mesh.triangles, mesh.texcoords, mesh.colors, mesh.triangle_material, mesh.materials)
 
 
-def _triangle_instances(path: Path, mesh: TriangleMesh, colours: dict) -> np.ndarray:
-    if mesh.colors is None:
-        raise ValueError(f"{path}: the semantic mesh has no vertex colours (semantic textures are not supported)")
-    rgb = np.rint(mesh.colors[mesh.triangles[:, 0], :3] * 255).astype(np.int64)
-    code = (rgb[:, 0] << 16) | (rgb[:, 1] << 8) | rgb[:, 2]
+def _ids_of(rgb: np.ndarray, colours: dict) -> tuple[np.ndarray, np.ndarray]:
+    """Instance ids of (..., 3) uint8-valued colours (0 where unlisted) and which were listed."""
+    rgb = np.asarray(rgb, dtype=np.int64)
+    code = (rgb[..., 0] << 16) | (rgb[..., 1] << 8) | rgb[..., 2]
     keys = np.array(sorted(colours), dtype=np.int64)
     ids = np.array([colours[k][0] for k in keys], dtype=np.int32)
     pos = np.clip(np.searchsorted(keys, code), 0, len(keys) - 1)
     known = keys[pos] == code
-    if not known.any():
-        raise ValueError(f"{path}: none of its {len(np.unique(code))} colours is an instance of the semantic list")
-    return np.where(known, ids[pos], 0).astype(np.int32)
+    return np.where(known, ids[pos], 0).astype(np.int32), known
+
+
+def _triangle_instances(path: Path, mesh: TriangleMesh, colours: dict) -> tuple[np.ndarray, dict | None]:
+    """Each triangle's instance id, and for a mesh painted by texture the ids of its textures'
+    texels (material index -> (H, W) ids; a triangle's own id is then its centroid's texel's)."""
+    if mesh.colors is not None:
+        rgb = np.rint(mesh.colors[mesh.triangles[:, 0], :3] * 255)
+        ids, known = _ids_of(rgb, colours)
+        if not known.any():
+            raise ValueError(f"{path}: none of its {len(np.unique(rgb, axis=0))} vertex colours is an instance of "
+                             "the semantic list")
+        return ids, None
+    painted = [i for i, m in enumerate(mesh.materials) if m.texture is not None]
+    if mesh.texcoords is None or not painted:
+        raise ValueError(f"{path}: the semantic mesh has neither vertex colours nor textures to read instances from")
+    texture_ids, listed = {}, 0
+    for i in painted:
+        texture_ids[i], known = _ids_of(mesh.materials[i].texture, colours)
+        listed += int(known.sum())
+    if listed == 0:
+        raise ValueError(f"{path}: none of its texture colours is an instance of the semantic list")
+    ids = np.zeros(mesh.num_triangles, dtype=np.int32)
+    centre = mesh.texcoords[mesh.triangles].mean(axis=1)
+    for i in painted:
+        sel = mesh.triangle_material == i
+        h, w = texture_ids[i].shape
+        s, t = centre[sel, 0] - np.floor(centre[sel, 0]), centre[sel, 1] - np.floor(centre[sel, 1])
+        ids[sel] = texture_ids[i][np.minimum((t * h).astype(np.int64), h - 1), np.minimum((s * w).astype(np.int64), w - 1)]
+    return ids, texture_ids
 
 
 @dataclass(frozen=True, eq=False)
@@ -219,13 +246,13 @@ class MeshScene:
             if category:
                 task_of[instance] = task_id(category)
         if semantic is not None:
-            sem_ids = _triangle_instances(sem_glb, semantic, colours)
-            shared = _same_triangles(render, semantic)
+            sem_ids, texture_ids = _triangle_instances(sem_glb, semantic, colours)
+            shared = _same_triangles(render, semantic) if texture_ids is None else None
             if shared is not None:  # one pass: the render mesh carries the ids
                 render_mesh, semantic_mesh = RenderMesh.build(render, sem_ids[shared]), None
             else:
                 render_mesh = RenderMesh.build(render, np.zeros(render.num_triangles, np.int32))
-                semantic_mesh = RenderMesh.build(semantic, sem_ids)
+                semantic_mesh = RenderMesh.build(semantic, sem_ids, texture_ids=texture_ids)
             id_source = semantic
         else:
             render_mesh, semantic_mesh = RenderMesh.build(render, np.zeros(render.num_triangles, np.int32)), None

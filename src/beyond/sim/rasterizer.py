@@ -69,7 +69,10 @@ class RenderMesh:
     triangle's corners as indices into its cluster's block, ``local`` (T, 3) int32. Per material:
     ``double_sided`` uint8, ``base_color`` (M, 4) float32, ``tex_offset`` / ``tex_width`` /
     ``tex_height`` / ``tex_wrap`` (M, 3) int64 (wrap s, wrap t as codes), all textures
-    concatenated in ``texels`` (N, 3) uint8 (offset -1: no texture)."""
+    concatenated in ``texels`` (N, 3) uint8 (offset -1: no texture). A semantic mesh painted by
+    texture has ``texel_ids`` (N,) int32, the instance id of every texel: a pixel on a textured
+    triangle takes its texel's id (``instance`` then holds each triangle's id at its centroid,
+    for ray casts)."""
 
     corners: np.ndarray
     instance: np.ndarray
@@ -86,14 +89,18 @@ class RenderMesh:
     base_color: np.ndarray
     tex_info: np.ndarray  # (M, 5) int64: offset, width, height, wrap s code, wrap t code
     texels: np.ndarray
+    texel_ids: np.ndarray  # (N,) int32 beside ``texels`` (a semantic mesh painted by texture), or empty
 
     @property
     def num_triangles(self) -> int:
         return int(self.corners.shape[0])
 
     @staticmethod
-    def build(mesh: TriangleMesh, triangle_instance: np.ndarray, cluster_size: int = CLUSTER_SIZE) -> "RenderMesh":
-        """``mesh`` in world coordinates and the instance id of each of its triangles."""
+    def build(mesh: TriangleMesh, triangle_instance: np.ndarray, cluster_size: int = CLUSTER_SIZE,
+              texture_ids: dict | None = None) -> "RenderMesh":
+        """``mesh`` in world coordinates and the instance id of each of its triangles;
+        ``texture_ids`` (material index -> (H, W) int32 ids of its texture's texels) for a
+        semantic mesh painted by texture."""
         inst = np.asarray(triangle_instance)
         if inst.shape != (mesh.num_triangles,):
             raise ValueError(f"triangle_instance must be ({mesh.num_triangles},), got {inst.shape}")
@@ -122,6 +129,7 @@ class RenderMesh:
         mats = mesh.materials
         info = np.zeros((len(mats), 5), dtype=np.int64)
         texels, offset = [np.zeros((0, 3), dtype=np.uint8)], 0
+        ids = [np.zeros(0, dtype=np.int32)]
         for i, m in enumerate(mats):
             info[i, 3], info[i, 4] = _WRAP_CODE.get(m.wrap_s, 0), _WRAP_CODE.get(m.wrap_t, 0)
             if m.texture is None:
@@ -130,6 +138,11 @@ class RenderMesh:
             h, w = m.texture.shape[:2]
             info[i, :3] = offset, w, h
             texels.append(np.ascontiguousarray(m.texture[..., :3], dtype=np.uint8).reshape(-1, 3))
+            if texture_ids is not None:
+                painted = np.asarray(texture_ids.get(i, np.zeros((h, w))), dtype=np.int32)
+                if painted.shape != (h, w):
+                    raise ValueError(f"material {i}: texture ids {painted.shape} for a {h}x{w} texture")
+                ids.append(painted.reshape(-1))
             offset += w * h
         return RenderMesh(
             corners=corners, instance=np.ascontiguousarray(inst[order], dtype=np.int32),
@@ -141,6 +154,7 @@ class RenderMesh:
             double_sided=np.array([m.double_sided for m in mats], dtype=np.uint8),
             base_color=np.array([m.base_color for m in mats], dtype=np.float32).reshape(-1, 4),
             tex_info=info, texels=np.ascontiguousarray(np.concatenate(texels)),
+            texel_ids=np.ascontiguousarray(np.concatenate(ids)),
         )
 
 
@@ -428,7 +442,7 @@ def _channel(x):
 
 @njit(cache=True, error_model="numpy", fastmath=_SHADING_MATH)
 def _resolve(rgb, depth, inst, do_rgb, zbuf, tbuf, W, H, f, cam, axes, corners, instance, material,
-             shade_base, shade_grad, base_color, tex_info, texels):
+             shade_base, shade_grad, base_color, tex_info, texels, texel_ids):
     fwx, fwy, fwz, rx, ry, rz, ux, uy, uz = axes
     for v in range(H):
         yc = (0.5 * H - v - 0.5) / f
@@ -445,15 +459,26 @@ def _resolve(rgb, depth, inst, do_rgb, zbuf, tbuf, W, H, f, cam, axes, corners, 
                 continue
             d = 1.0 / zbuf[v, u]
             depth[v, u] = d
-            inst[v, u] = instance[t]
-            if not do_rgb:
-                continue
+            m = material[t]
+            painted = texel_ids.shape[0] > 0 and tex_info[m, 0] >= 0  # ids painted in the texture
+            if not painted:
+                inst[v, u] = instance[t]
+                if not do_rgb:
+                    continue
             xc = (u + 0.5 - 0.5 * W) / f
             # the world point seen, relative to the triangle's first corner
             qx = cam[0] - corners[t, 0] + d * (ax + xc * rx)
             qy = cam[1] - corners[t, 1] + d * (ay + xc * ry)
             qz = cam[2] - corners[t, 2] + d * (az + xc * rz)
-            m = material[t]
+            if painted:
+                tw, th = tex_info[m, 1], tex_info[m, 2]
+                s = _wrap(shade_base[t, 0] + qx * shade_grad[t, 0, 0] + qy * shade_grad[t, 0, 1] + qz * shade_grad[t, 0, 2],
+                          tex_info[m, 3])
+                q = _wrap(shade_base[t, 1] + qx * shade_grad[t, 1, 0] + qy * shade_grad[t, 1, 1] + qz * shade_grad[t, 1, 2],
+                          tex_info[m, 4])
+                inst[v, u] = texel_ids[tex_info[m, 0] + min(np.int64(q * th), th - 1) * tw + min(np.int64(s * tw), tw - 1)]
+                if not do_rgb:
+                    continue
             r = base_color[m, 0] * (shade_base[t, 2] + qx * shade_grad[t, 2, 0] + qy * shade_grad[t, 2, 1] + qz * shade_grad[t, 2, 2])
             g = base_color[m, 1] * (shade_base[t, 3] + qx * shade_grad[t, 3, 0] + qy * shade_grad[t, 3, 1] + qz * shade_grad[t, 3, 2])
             b = base_color[m, 2] * (shade_base[t, 4] + qx * shade_grad[t, 4, 0] + qy * shade_grad[t, 4, 1] + qz * shade_grad[t, 4, 2])
@@ -523,7 +548,8 @@ class MeshRenderer:
                        m.cluster_vert_start, m.priority, m.material, m.double_sided, m.cluster_start, m.cluster_box,
                        self._tanx, self._tany, self.occlusion, self.stats)
             _resolve(img, depth, inst, rgb, self._zbuf, self._tbuf, W, H, self.focal, cam, axes, m.corners,
-                     m.instance, m.material, m.shade_base, m.shade_grad, m.base_color, m.tex_info, m.texels)
+                     m.instance, m.material, m.shade_base, m.shade_grad, m.base_color, m.tex_info, m.texels,
+                     m.texel_ids)
         return RenderOutput(img if rgb else None, depth, inst)
 
 
