@@ -430,7 +430,8 @@ def cmd_seg_data(args) -> int:
     per_scene = min(args.frames_per_scene, args.frames)
     cfg = SegDataConfig(split=args.split, num_scenes=math.ceil(args.frames / per_scene), first_scene=args.first_scene,
                         frames_per_scene=per_scene, scenes_per_shard=args.scenes_per_shard, scale=args.scale,
-                        pose_mix=tuple(args.pose_mix), seed=args.seed, sensor=_env_config(args).sensor)
+                        pose_mix=tuple(args.pose_mix), seed=args.seed, sensor=_env_config(args).sensor,
+                        scenes_dir=args.scenes or "")
     out = generate_seg_data(cfg, args.out, progress=not args.quiet, workers=args.workers)
     print(f"{cfg.num_scenes * cfg.frames_per_scene} frames of {cfg.num_scenes} {cfg.split} scenes "
           f"({cfg.frame_shape[1]}x{cfg.frame_shape[0]}) in {out}")
@@ -738,6 +739,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--frames", type=int, required=True, help="number of frames (rounded up to whole scenes)")
     s.add_argument("--frames-per-scene", type=int, default=100)
     s.add_argument("--first-scene", type=int, default=0, help="index of the first scene within the split")
+    s.add_argument("--scenes", help="a folder of mesh scenes to render instead of the split's apartments (their "
+                                    "semantic.glb gives the labels; docs/scenes.md)")
     s.add_argument("--scenes-per-shard", type=int, default=5)
     s.add_argument("--scale", type=int, default=1,
                    help="store frames downsampled by this factor (default 1: the challenge's resolution)")

@@ -106,3 +106,23 @@ def test_near_clutter_poses_face_an_object_of_no_goal_category_from_close_by():
             if 0.3 - 1e-6 <= d <= 1.5 + 1e-6 and off <= math.radians(25) + 1e-6:
                 best = d
         assert best is not None
+
+
+def test_mesh_scenes_give_the_labels_of_their_box_twins(tmp_path):
+    from beyond.sim.apartment import generate_apartment
+    from beyond.sim.assets import build_assets
+    from beyond.sim.mesh_export import export_scene
+
+    scene = generate_apartment(1000011, "val")
+    export_scene(scene, tmp_path / "scenes", "apt")
+    cfg = _config(split="val", num_scenes=1, scenes_dir=str(tmp_path / "scenes"))
+    generate_seg_data(cfg, tmp_path / "d", progress=False)
+    data = load_seg_data(tmp_path / "d")
+    box = build_assets(scene)
+    r = box.renderer(128, 96, SMALL.hfov)
+    assert set(data["poses"][:, 0]) == {0.0}  # the scene's index in the folder
+    for i, (_, x, z, yaw, pitch) in enumerate(data["poses"].astype(np.float64)):
+        expected = box.compiled.instance_task_id[r.render(np.array([x, SMALL.sensor_height, z]), yaw, pitch).instance]
+        assert np.mean(data["labels"][i] == expected) > 0.995
+    with pytest.raises(ValueError, match="has 1 mesh scenes; cannot take 2"):
+        _ = _config(num_scenes=2, scenes_dir=str(tmp_path / "scenes")).seeds

@@ -18,7 +18,7 @@ are not drowned out by chairs). Headings get +-25 deg of jitter, the camera pitc
 A data set is a directory: ``meta.json`` (format ``beyond-segdata-v1``, the config, one entry
 per shard) and ``shard_XXXXX.npz`` files holding ``rgb`` uint8 (N, H, W, 3), ``depth`` float16
 (N, H, W) normalised to [0, 1] exactly like the depth sensor, ``labels`` int8 (N, H, W) task ids
-(-1 = no goal category) and ``poses`` float32 (N, 5): scene seed, x, z, yaw, pitch. ``scale``
+(-1 = no goal category) and ``poses`` float32 (N, 5): scene seed (a mesh scene's index), x, z, yaw, pitch. ``scale``
 > 1 stores frames area-averaged by that factor (labels: the pixel at each block's centre), the
 input resolution of the network, so that a training set fits in memory; ``scale`` 1 keeps the
 challenge's resolution. Shards are written atomically and a rerun skips the complete ones.
@@ -31,6 +31,7 @@ import math
 import multiprocessing
 import os
 import zipfile
+import zlib
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -40,6 +41,7 @@ from tqdm import tqdm
 
 from beyond.sim.assets import load_assets, scene_id_for
 from beyond.sim.config import SensorConfig
+from beyond.sim.episodes import mesh_scene_ids
 from beyond.sim.goals import object_view_points
 from beyond.sim.splits import split_seeds
 
@@ -61,9 +63,15 @@ class SegDataConfig:
     pose_mix: tuple[float, ...] = (0.4, 0.3, 0.3, 0.0)  # shares of POSE_KINDS
     seed: int = 0
     sensor: SensorConfig = field(default_factory=SensorConfig)
+    # A folder of mesh scenes (docs/scenes.md) to render instead of the split's apartments: scenes
+    # first_scene .. first_scene + num_scenes - 1 of its sorted scene ids, numbered by that index.
+    scenes_dir: str = ""
 
     def __post_init__(self):
-        split_seeds(self.split, self.num_scenes, self.first_scene)  # validates the range
+        if not self.scenes_dir:
+            split_seeds(self.split, self.num_scenes, self.first_scene)  # validates the range
+        elif self.num_scenes < 1 or self.first_scene < 0:
+            raise ValueError(f"need num_scenes >= 1 and first_scene >= 0, got {self.num_scenes}, {self.first_scene}")
         if self.frames_per_scene < 1 or self.scenes_per_shard < 1:
             raise ValueError("frames_per_scene and scenes_per_shard must be >= 1")
         if self.scale < 1 or self.sensor.width % self.scale or self.sensor.height % self.scale:
@@ -76,7 +84,21 @@ class SegDataConfig:
 
     @property
     def seeds(self) -> list[int]:
+        """The scenes' seeds, or for mesh scenes their indices among ``mesh_scene_ids(scenes_dir)``."""
+        if self.scenes_dir:
+            count = len(mesh_scene_ids(self.scenes_dir))
+            if self.first_scene + self.num_scenes > count:
+                raise ValueError(f"{self.scenes_dir} has {count} mesh scenes; cannot take {self.num_scenes} "
+                                 f"from index {self.first_scene}")
+            return list(range(self.first_scene, self.first_scene + self.num_scenes))
         return split_seeds(self.split, self.num_scenes, self.first_scene)
+
+    def scene(self, seed: int) -> tuple[str, str | None, np.random.Generator]:
+        """(scene id, scene folder, the scene's random generator) of a seed (a mesh scene's index)."""
+        if self.scenes_dir:
+            scene_id = mesh_scene_ids(self.scenes_dir)[seed]
+            return scene_id, self.scenes_dir, np.random.default_rng([self.seed, zlib.crc32(scene_id.encode())])
+        return scene_id_for(seed), None, np.random.default_rng([self.seed, seed])
 
     @property
     def frame_shape(self) -> tuple[int, int]:
@@ -173,8 +195,9 @@ def scene_poses(assets, n: int, rng: np.random.Generator, pose_mix) -> list[tupl
 def render_scene_frames(seed: int, config: SegDataConfig) -> dict[str, np.ndarray]:
     """All frames of one scene (deterministic in (config.seed, scene seed))."""
     sensor = config.sensor
-    assets = load_assets(scene_id_for(seed))
-    rng = np.random.default_rng([config.seed, seed])
+    scene_id, scene_dir, rng = config.scene(seed)
+    assets = load_assets(scene_id, scene_dir)
+    camera_y = assets.navgrid.plan.floor_y + sensor.sensor_height
     poses = scene_poses(assets, config.frames_per_scene, rng, config.pose_mix)
     renderer = assets.renderer(sensor.width, sensor.height, sensor.hfov)
     h, w = config.frame_shape
@@ -182,7 +205,7 @@ def render_scene_frames(seed: int, config: SegDataConfig) -> dict[str, np.ndarra
     out = {"rgb": np.empty((n, h, w, 3), np.uint8), "depth": np.empty((n, h, w), np.float16),
            "labels": np.empty((n, h, w), np.int8), "poses": np.empty((n, 5), np.float32)}
     for i, (_, x, z, yaw, pitch) in enumerate(poses):
-        frame = renderer.render(np.array([x, sensor.sensor_height, z]), yaw, pitch)
+        frame = renderer.render(np.array([x, camera_y, z]), yaw, pitch)
         labels = assets.compiled.instance_task_id[frame.instance]
         rgb, depth, lab = downsample_frame(frame.rgb, normalised_depth(frame.depth, sensor), labels, config.scale)
         out["rgb"][i], out["depth"][i], out["labels"][i] = rgb, depth, lab
