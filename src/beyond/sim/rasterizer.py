@@ -46,6 +46,7 @@ from beyond.sim.renderer import FramePool, RenderOutput, camera_axes, check_came
 NEAR = 0.01  # metres: triangles are clipped to z >= NEAR (the box renderer's hits need t > 0)
 TIE = 1e-7  # relative depth difference under which two surfaces count as one (coplanar faces)
 CLUSTER_SIZE = 64  # triangles per culling cluster
+SHADING_WIDTH = 32  # floats per triangle row of RenderMesh.shading (25 used)
 TILE_SHIFT = 3  # occlusion tiles of 8 x 8 pixels
 TILE = 1 << TILE_SHIFT
 # Shading may reorder and contract arithmetic (colours need no bit-exactness); not the coverage and
@@ -61,9 +62,11 @@ class RenderMesh:
     Triangles are reordered into culling clusters; ``priority`` keeps each one's index in the
     source mesh (ties at equal depth go to the lower one). ``corners`` (T, 9) float64 world
     coordinates of the three vertices; ``instance`` (T,) int32 instance id of each triangle;
-    ``material`` (T,) int32; the shading attributes (texture s, t and vertex colour r, g, b) as
-    linear functions of the world point ``P`` on the triangle's plane: ``shade_base`` (T, 5) at
-    the first vertex plus ``shade_grad`` (T, 5, 3) dotted with ``P - corner 0``;
+    ``material`` (T,) int32; ``shading`` (T, SHADING_WIDTH) float32, all a visible pixel reads of
+    its triangle in one row (one or two cache lines): corner 0, the shading attributes (texture s,
+    t and vertex colour r, g, b) as linear functions of the world point ``P`` on the triangle's
+    plane (their values at corner 0, then their gradients, dotted with ``P - corner 0``), the
+    instance id and the material (exact in float32 below 2^24);
     ``cluster_start`` (C + 1,) and ``cluster_box`` (C, 6) (min xyz, max xyz); each cluster's own
     copy of its vertices, ``vertices`` (V', 3) float64 from ``cluster_vert_start[c]``, and each
     triangle's corners as indices into its cluster's block, ``local`` (T, 3) int32. Per material:
@@ -78,8 +81,7 @@ class RenderMesh:
     instance: np.ndarray
     priority: np.ndarray
     material: np.ndarray
-    shade_base: np.ndarray
-    shade_grad: np.ndarray
+    shading: np.ndarray
     cluster_start: np.ndarray
     cluster_box: np.ndarray
     vertices: np.ndarray
@@ -112,6 +114,14 @@ class RenderMesh:
         corners = np.ascontiguousarray(corners[order])
         base, grad = _shading_planes(corners, np.concatenate([uv, col], axis=2).astype(np.float64))
         n = len(order)
+        if n and max(int(np.max(inst, initial=0)), len(mesh.materials)) >= 1 << 24:
+            raise ValueError("instance ids and material counts must stay below 2^24")
+        shading = np.zeros((n, SHADING_WIDTH), dtype=np.float32)
+        shading[:, 0:3] = corners[:, 0:3]
+        shading[:, 3:8] = base
+        shading[:, 8:23] = grad.reshape(n, 15)
+        shading[:, 23] = inst[order]
+        shading[:, 24] = mesh.triangle_material[order]
         starts = np.arange(0, n + cluster_size, cluster_size)
         starts[-1] = n
         starts = np.unique(starts)
@@ -147,7 +157,7 @@ class RenderMesh:
         return RenderMesh(
             corners=corners, instance=np.ascontiguousarray(inst[order], dtype=np.int32),
             priority=order.astype(np.int32), material=np.ascontiguousarray(mesh.triangle_material[order], dtype=np.int32),
-            shade_base=base, shade_grad=grad,
+            shading=shading,
             cluster_start=starts.astype(np.int64), cluster_box=boxes,
             vertices=np.ascontiguousarray(np.concatenate(blocks) if blocks else np.zeros((0, 3))), local=local,
             cluster_vert_start=np.array(vert_start, dtype=np.int64),
@@ -441,8 +451,8 @@ def _channel(x):
 
 
 @njit(cache=True, error_model="numpy", fastmath=_SHADING_MATH)
-def _resolve(rgb, depth, inst, do_rgb, zbuf, tbuf, W, H, f, cam, axes, corners, instance, material,
-             shade_base, shade_grad, base_color, tex_info, texels, texel_ids):
+def _resolve(rgb, depth, inst, do_rgb, zbuf, tbuf, W, H, f, cam, axes, shading, base_color, tex_info, texels,
+             texel_ids):
     fwx, fwy, fwz, rx, ry, rz, ux, uy, uz = axes
     for v in range(H):
         yc = (0.5 * H - v - 0.5) / f
@@ -459,37 +469,32 @@ def _resolve(rgb, depth, inst, do_rgb, zbuf, tbuf, W, H, f, cam, axes, corners, 
                 continue
             d = 1.0 / zbuf[v, u]
             depth[v, u] = d
-            m = material[t]
+            row = shading[t]
+            m = np.int64(row[24])
             painted = texel_ids.shape[0] > 0 and tex_info[m, 0] >= 0  # ids painted in the texture
             if not painted:
-                inst[v, u] = instance[t]
+                inst[v, u] = np.int32(row[23])
                 if not do_rgb:
                     continue
             xc = (u + 0.5 - 0.5 * W) / f
             # the world point seen, relative to the triangle's first corner
-            qx = cam[0] - corners[t, 0] + d * (ax + xc * rx)
-            qy = cam[1] - corners[t, 1] + d * (ay + xc * ry)
-            qz = cam[2] - corners[t, 2] + d * (az + xc * rz)
-            if painted:
-                tw, th = tex_info[m, 1], tex_info[m, 2]
-                s = _wrap(shade_base[t, 0] + qx * shade_grad[t, 0, 0] + qy * shade_grad[t, 0, 1] + qz * shade_grad[t, 0, 2],
-                          tex_info[m, 3])
-                q = _wrap(shade_base[t, 1] + qx * shade_grad[t, 1, 0] + qy * shade_grad[t, 1, 1] + qz * shade_grad[t, 1, 2],
-                          tex_info[m, 4])
-                inst[v, u] = texel_ids[tex_info[m, 0] + min(np.int64(q * th), th - 1) * tw + min(np.int64(s * tw), tw - 1)]
-                if not do_rgb:
-                    continue
-            r = base_color[m, 0] * (shade_base[t, 2] + qx * shade_grad[t, 2, 0] + qy * shade_grad[t, 2, 1] + qz * shade_grad[t, 2, 2])
-            g = base_color[m, 1] * (shade_base[t, 3] + qx * shade_grad[t, 3, 0] + qy * shade_grad[t, 3, 1] + qz * shade_grad[t, 3, 2])
-            b = base_color[m, 2] * (shade_base[t, 4] + qx * shade_grad[t, 4, 0] + qy * shade_grad[t, 4, 1] + qz * shade_grad[t, 4, 2])
+            qx = cam[0] - row[0] + d * (ax + xc * rx)
+            qy = cam[1] - row[1] + d * (ay + xc * ry)
+            qz = cam[2] - row[2] + d * (az + xc * rz)
             off = tex_info[m, 0]
             if off >= 0:
                 tw, th = tex_info[m, 1], tex_info[m, 2]
-                s = _wrap(shade_base[t, 0] + qx * shade_grad[t, 0, 0] + qy * shade_grad[t, 0, 1] + qz * shade_grad[t, 0, 2],
-                          tex_info[m, 3])
-                q = _wrap(shade_base[t, 1] + qx * shade_grad[t, 1, 0] + qy * shade_grad[t, 1, 1] + qz * shade_grad[t, 1, 2],
-                          tex_info[m, 4])
+                s = _wrap(row[3] + qx * row[8] + qy * row[9] + qz * row[10], tex_info[m, 3])
+                q = _wrap(row[4] + qx * row[11] + qy * row[12] + qz * row[13], tex_info[m, 4])
                 i = off + min(np.int64(q * th), th - 1) * tw + min(np.int64(s * tw), tw - 1)
+                if painted:
+                    inst[v, u] = texel_ids[i]
+                    if not do_rgb:
+                        continue
+            r = base_color[m, 0] * (row[5] + qx * row[14] + qy * row[15] + qz * row[16])
+            g = base_color[m, 1] * (row[6] + qx * row[17] + qy * row[18] + qz * row[19])
+            b = base_color[m, 2] * (row[7] + qx * row[20] + qy * row[21] + qz * row[22])
+            if off >= 0:
                 r *= texels[i, 0]
                 g *= texels[i, 1]
                 b *= texels[i, 2]
@@ -547,9 +552,8 @@ class MeshRenderer:
             _rasterize(self._zbuf, self._tbuf, self._pbuf, W, H, self.focal, cam, axes, m.vertices, m.local,
                        m.cluster_vert_start, m.priority, m.material, m.double_sided, m.cluster_start, m.cluster_box,
                        self._tanx, self._tany, self.occlusion, self.stats)
-            _resolve(img, depth, inst, rgb, self._zbuf, self._tbuf, W, H, self.focal, cam, axes, m.corners,
-                     m.instance, m.material, m.shade_base, m.shade_grad, m.base_color, m.tex_info, m.texels,
-                     m.texel_ids)
+            _resolve(img, depth, inst, rgb, self._zbuf, self._tbuf, W, H, self.focal, cam, axes, m.shading,
+                     m.base_color, m.tex_info, m.texels, m.texel_ids)
         return RenderOutput(img if rgb else None, depth, inst)
 
 
