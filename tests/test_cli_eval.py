@@ -280,3 +280,24 @@ def test_the_stop_rule_records_what_it_stopped_on(open_room):
     target = int(obs["objectgoal"][0])
     assert ev["pixels"] >= 3 and ev["pixels"] == int(ev["mask"].sum()) <= ev["frame_pixels"]
     assert (obs["semantic_category"][..., 0][ev["mask"]] == target).all()  # ground truth: the target itself
+
+
+def test_compare_twins_pairs_a_dataset_with_its_mesh_twin(tmp_path, capsys, dataset_file):
+    from beyond.sim.dataset import ObjectNavDataset
+    from beyond.sim.mesh_export import mesh_twin
+
+    scenes = tmp_path / "scenes"
+    twin = mesh_twin(ObjectNavDataset.load(dataset_file), scenes).save(scenes / "val.json.gz")
+    for name, data, extra in (("box", dataset_file, ()), ("mesh", twin, ("--set", f"env.scenes_dir={scenes}"))):
+        code, _, err = run(capsys, "eval", "--agent", "oracle", "--dataset", data, "--out", tmp_path / name, "--quiet",
+                           *SMALL, *extra)
+        assert code == 0, err
+    code, _, err = run(capsys, "compare", tmp_path / "box" / "oracle.jsonl", tmp_path / "mesh" / "oracle.jsonl")
+    assert code == 2 and "share no episode" in err
+    code, text, err = run(capsys, "compare", "--twins", tmp_path / "box" / "oracle.jsonl",
+                          tmp_path / "mesh" / "oracle.jsonl", "--json")
+    assert code == 0, err
+    c = json.loads(text)
+    assert c["episodes"] == 3
+    diff = next(iter(c["differences"].values()))
+    assert diff["success"]["mean"] == 0.0 and abs(diff["spl"]["mean"]) < 1e-3  # the same walks on the same homes

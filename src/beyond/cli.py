@@ -250,6 +250,8 @@ def cmd_compare(args) -> int:
             if header is None:
                 raise ValueError(f"{path} holds no results")
             agents.append(str(header.get("agent", Path(path).stem)))
+            if args.twins:  # the same episodes in other scene files: pair by id and category alone
+                recs = [{**r, "episode_key": f"{r['episode_id']}|{r['object_category']}"} for r in recs]
             records += recs
             env_settings.append(header.get("env"))
         if any(e != env_settings[0] for e in env_settings):
@@ -900,6 +902,9 @@ def build_parser() -> argparse.ArgumentParser:
                                               "the baseline; A.jsonl,B.jsonl pools one agent's files of several "
                                               "datasets")
     s.add_argument("--json", action="store_true", help="print one JSON object")
+    s.add_argument("--twins", action="store_true",
+                   help="the files hold the same episodes in other scene files (a procedural dataset and its "
+                        "mesh twin, scripts/mesh_twin_dataset.py): pair episodes by id and category")
     s.set_defaults(func=cmd_compare)
 
     s = sub.add_parser("failures", help="why the episodes of a results file failed: wrong STOPs by target and "

@@ -186,6 +186,29 @@ def write_category_mapping(path: str | Path, mapping: dict[str, str]) -> None:
     Path(path).write_text("\n".join(lines) + "\n")
 
 
+def mesh_twin(dataset, out_dir: str | Path):
+    """Every procedural apartment of ``dataset`` (an ``ObjectNavDataset``) exported under
+    ``out_dir``, and the same episodes and goals with their scene ids pointing at the exported
+    files (``<name>/<name>.glb``, for ``env.scenes_dir=out_dir``): an agent evaluated on both
+    compares the mesh path with the box path (``beyond compare --twins``)."""
+    from dataclasses import replace
+
+    from beyond.sim.apartment import generate_apartment
+    from beyond.sim.dataset import ObjectNavDataset, goals_key, scene_basename, scene_preset, scene_seed
+    from beyond.sim.splits import split_of_seed
+
+    ids = {}
+    for scene_id in dataset.scene_ids():
+        seed = scene_seed(scene_id)
+        name = scene_basename(scene_id)
+        export_scene(generate_apartment(seed, split_of_seed(seed) or "", preset=scene_preset(scene_id)), out_dir, name)
+        ids[scene_id] = f"{name}/{name}.glb"
+    episodes = [replace(e, scene_id=ids[e.scene_id]) for e in dataset.episodes]
+    goals = {goals_key(t.scene_id, t.object_category): dataset.goals_by_category[e.goals_key]
+             for e, t in zip(dataset.episodes, episodes)}
+    return ObjectNavDataset(episodes, goals)
+
+
 def export_scene(scene: Scene, out_dir: str | Path, name: str | None = None, semantic_textures: bool = False) -> Path:
     """Writes ``scene`` in HM3D's layout under ``out_dir`` (module docstring); returns the ``.glb``.
     ``semantic_textures``: the semantic mesh painted by a texture rather than by vertex colours."""
