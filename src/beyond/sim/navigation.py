@@ -416,6 +416,21 @@ def _move_masks(nav, floor_ok, rects, r, ox, oz, res, off_i, off_j, cost, ptr, p
 
 
 @njit(cache=True)
+def _rects_near(rects, x, z, reach):
+    """The rects within ``reach`` of (x, z) (a compact copy, in their order)."""
+    keep = np.empty(rects.shape[0], dtype=np.int64)
+    k = 0
+    for q in range(rects.shape[0]):
+        if (rects[q, 0] - reach <= x <= rects[q, 2] + reach) and (rects[q, 1] - reach <= z <= rects[q, 3] + reach):
+            keep[k] = q
+            k += 1
+    out = np.empty((k, 4))
+    for q in range(k):
+        out[q] = rects[keep[q]]
+    return out
+
+
+@njit(cache=True)
 def _corner_nodes(rects, r, floor_room, fox, foz, fres, ox, oz, res, nx, nz, n_per):
     """Navigable vertices of circumscribed n_per-gons around every rect corner (radius
     r / cos(pi / n_per)), so that polygon edges never cut the rounded corner of an inflated rect."""
@@ -423,6 +438,8 @@ def _corner_nodes(rects, r, floor_room, fox, foz, fres, ox, oz, res, nx, nz, n_p
     out = np.empty((rects.shape[0] * 4 * n_per, 2))
     m = 0
     for q in range(rects.shape[0]):
+        local = _rects_near(rects, 0.5 * (rects[q, 0] + rects[q, 2]), 0.5 * (rects[q, 1] + rects[q, 3]),
+                            0.5 * max(rects[q, 2] - rects[q, 0], rects[q, 3] - rects[q, 1]) + big + r + 1e-6)
         for c in range(4):
             cx = rects[q, 0] if c % 2 == 0 else rects[q, 2]
             cz = rects[q, 1] if c < 2 else rects[q, 3]
@@ -434,7 +451,7 @@ def _corner_nodes(rects, r, floor_room, fox, foz, fres, ox, oz, res, nx, nz, n_p
                 v = (pz - oz) / res
                 if not (u >= 0.0 and v >= 0.0 and u < nx and v < nz):
                     continue
-                if _on_floor(floor_room, fox, foz, fres, px, pz) and _point_clear(rects, px, pz, r):
+                if _on_floor(floor_room, fox, foz, fres, px, pz) and _point_clear(local, px, pz, r):
                     out[m, 0] = px
                     out[m, 1] = pz
                     m += 1
@@ -499,9 +516,13 @@ def _node_edges(nodes, nav, near, rects, r, ox, oz, res, cell_reach, node_reach)
     dst = np.empty(cap, dtype=np.int64)
     w = np.empty(cap, dtype=np.float64)
     n = 0
+    # Every segment from node a stays within ``reach`` of it: only the rects that close can block it
+    # (the same answers as testing them all, at a fraction of the cost when there are thousands).
+    reach = max((cell_reach + 1) * res * np.sqrt(2.0), node_reach) + r + 1e-6
     for a in range(m):
         px = nodes[a, 0]
         pz = nodes[a, 1]
+        local = _rects_near(rects, px, pz, reach)
         ci = int(np.floor((px - ox) / res))
         cj = int(np.floor((pz - oz) / res))
         for i in range(max(ci - cell_reach, 0), min(ci + cell_reach + 1, nx)):
@@ -510,14 +531,14 @@ def _node_edges(nodes, nav, near, rects, r, ox, oz, res, cell_reach, node_reach)
                 if not nav[i, j]:
                     continue
                 cz = oz + (j + 0.5) * res
-                if _along_near(near, ox, oz, res, px, pz, cx, cz) and _segment_free(rects, px, pz, cx, cz, r):
+                if _along_near(near, ox, oz, res, px, pz, cx, cz) and _segment_free(local, px, pz, cx, cz, r):
                     d = np.sqrt((cx - px) ** 2 + (cz - pz) ** 2)
                     src, dst, w, n = _push_edge(src, dst, w, n, n_cells + a, i * nz + j, d)
                     src, dst, w, n = _push_edge(src, dst, w, n, i * nz + j, n_cells + a, d)
         for b in range(a + 1, m):
             d = np.sqrt((nodes[b, 0] - px) ** 2 + (nodes[b, 1] - pz) ** 2)
             if (d <= node_reach and _along_near(near, ox, oz, res, px, pz, nodes[b, 0], nodes[b, 1])
-                    and _segment_free(rects, px, pz, nodes[b, 0], nodes[b, 1], r)):
+                    and _segment_free(local, px, pz, nodes[b, 0], nodes[b, 1], r)):
                 src, dst, w, n = _push_edge(src, dst, w, n, n_cells + a, n_cells + b, d)
                 src, dst, w, n = _push_edge(src, dst, w, n, n_cells + b, n_cells + a, d)
     ptr = np.zeros(n_cells + m + 1, dtype=np.int64)
