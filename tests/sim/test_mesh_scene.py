@@ -15,7 +15,7 @@ from beyond.sim.env import ObjectNavEnv
 from beyond.sim.episodes import generate_mesh_dataset, mesh_scene_ids
 from beyond.sim.gltf import GltfError, MeshMaterial, TriangleMesh, write_glb
 from beyond.sim.mesh_export import export_scene
-from beyond.sim.mesh_scene import MeshScene, file_to_world, read_category_mapping
+from beyond.sim.mesh_scene import MeshScene, file_to_world, read_category_mapping, read_semantic_txt
 from beyond.sim.oracle_rollout import run_oracle
 
 SEED = 1000011
@@ -125,6 +125,13 @@ def test_bad_scene_files_get_errors_that_name_them(exported, tmp_path):
     (folder / "apt.semantic.txt").write_text("\n".join([lines[0]] + [f'{i},{i:06X},"wall",0' for i in range(1, 9)]))
     with pytest.raises(ValueError, match=r"apt.semantic.glb: none of its \d+ vertex colours"):
         MeshScene.load(folder / "apt.glb")
+    with pytest.raises(FileNotFoundError, match="other.basis.glb: its Basis Universal textures"):
+        MeshScene.load(tmp_path / "other.basis.glb")
+    (tmp_path / "bad.semantic.txt").write_text('HM3D Semantic Annotations\n1,FF0000,"chair",0\n2,00FF00\n')
+    with pytest.raises(ValueError, match="bad.semantic.txt, line 3: expected id,HEX"):
+        read_semantic_txt(tmp_path / "bad.semantic.txt")
+    (tmp_path / "bare.semantic.txt").write_text('1,FF0000,"chair",0\n2,00FF00,"bed",1\n')  # no title line
+    assert read_semantic_txt(tmp_path / "bare.semantic.txt") == {0xFF0000: (1, "chair", 0), 0x00FF00: (2, "bed", 1)}
     (tmp_path / "mapping.tsv").write_text("raw_name\tcategory\nsofa\tsofa\nbed\tbunk_bed\n")
     with pytest.raises(ValueError, match="mapping.tsv, line 3: unknown category 'bunk_bed'"):
         read_category_mapping(tmp_path / "mapping.tsv")

@@ -77,7 +77,9 @@ def read_semantic_txt(path: Path) -> dict[int, tuple[int, str, int]]:
     """24-bit colour -> (instance id, raw name, region) from an HM3D ``.semantic.txt``."""
     out: dict[int, tuple[int, str, int]] = {}
     lines = path.read_text().splitlines()
-    for number, row in enumerate(csv.reader(lines[1:]), start=2):
+    first = next(csv.reader(lines[:1]), [])
+    start = 0 if len(first) == 4 and first[0].strip().isdigit() else 1  # HM3D's files open with a title line
+    for number, row in enumerate(csv.reader(lines[start:]), start=start + 1):
         if not row:
             continue
         try:
@@ -226,7 +228,11 @@ class MeshScene:
              floor_y: float | None = None, agent_height: float = 0.88, max_climb: float = 0.2) -> "MeshScene":
         path = Path(path)
         if path.name.endswith(".basis.glb"):
-            path = path.with_name(_stem(path) + ".glb")
+            plain = path.with_name(_stem(path) + ".glb")
+            if not plain.is_file():
+                raise FileNotFoundError(f"{path}: its Basis Universal textures cannot be decoded here, and the plain "
+                                        f"{plain.name} (the same geometry with PNG/JPEG textures) is not beside it")
+            path = plain
         up, front = stage_frame(path)
         rotation = file_to_world(up, front)
         render = _world(_read(path), rotation)
