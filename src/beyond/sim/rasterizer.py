@@ -216,9 +216,9 @@ def _inside(e, sign):
 
 
 @njit(inline="always", cache=True, error_model="numpy")
-def _fill(zbuf, tbuf, pbuf, W, H, sx0, sy0, z0, sx1, sy1, z1, sx2, sy2, z2, tri, prio, dirty, dirty_list, nd, ntx):
-    """Scan-converts one triangle, given by its corners' image coordinates and z-depths (all z >=
-    NEAR), into the buffers."""
+def _fill(zbuf, tbuf, pbuf, W, H, sx0, sy0, w0, sx1, sy1, w1, sx2, sy2, w2, tri, prio, dirty, dirty_list, nd, ntx):
+    """Scan-converts one triangle, given by its corners' image coordinates and inverse z-depths
+    ``w = 1 / z`` (all z >= NEAR), into the buffers."""
     # the pixel centres in its bounding box (none, for most triangles of a fine mesh seen from afar)
     umin = max(int(math.ceil(min(sx0, min(sx1, sx2)) - 0.5)), 0)
     umax = min(int(math.floor(max(sx0, max(sx1, sx2)) - 0.5)), W - 1)
@@ -232,27 +232,34 @@ def _fill(zbuf, tbuf, pbuf, W, H, sx0, sy0, z0, sx1, sy1, z1, sx2, sy2, z2, tri,
     # Orient so that the inside is where every edge function is positive.
     if area < 0.0:
         sx1, sy1, sx2, sy2 = sx2, sy2, sx1, sy1
-        z1, z2 = z2, z1
+        w1, w2 = w2, w1
         area = -area
     # edge k is opposite vertex k
     a0, b0, c0, s0 = _edge(sx1, sy1, sx2, sy2)
     a1, b1, c1, s1 = _edge(sx2, sy2, sx0, sy0)
     a2, b2, c2, s2 = _edge(sx0, sy0, sx1, sy1)
     inv_area = 1.0 / area
-    iz0, iz1, iz2 = inv_area / z0, inv_area / z1, inv_area / z2
+    iz0, iz1, iz2 = inv_area * w0, inv_area * w1, inv_area * w2
+    # Wide boxes: each row's span from the three edges (their inverse slopes once per triangle), a
+    # pixel wider on each side, the exact test below deciding the pixels at its ends. Narrow ones:
+    # every pixel of the box.
+    spans = umax - umin > 8
+    q0 = 1.0 / (s0 * a0) if spans and a0 != 0.0 else 0.0
+    q1 = 1.0 / (s1 * a1) if spans and a1 != 0.0 else 0.0
+    q2 = 1.0 / (s2 * a2) if spans and a2 != 0.0 else 0.0
     for v in range(vmin, vmax + 1):
         py = v + 0.5
         r0, r1, r2 = b0 * py + c0, b1 * py + c1, b2 * py + c2
-        # The row's span from the three edges, a pixel wider on each side; the exact test below
-        # decides the pixels at its ends.
-        lo, hi = umin - 0.5, umax + 0.5
-        lo, hi = _span(lo, hi, s0 * a0, s0 * r0)
-        lo, hi = _span(lo, hi, s1 * a1, s1 * r1)
-        lo, hi = _span(lo, hi, s2 * a2, s2 * r2)
-        if lo > hi:
-            continue
-        ulo = max(int(math.floor(lo - 0.5)) - 1, umin)
-        uhi = min(int(math.ceil(hi - 0.5)) + 1, umax)
+        ulo, uhi = umin, umax
+        if spans:
+            lo, hi = umin - 0.5, umax + 0.5
+            lo, hi = _span(lo, hi, s0 * a0, s0 * r0, q0)
+            lo, hi = _span(lo, hi, s1 * a1, s1 * r1, q1)
+            lo, hi = _span(lo, hi, s2 * a2, s2 * r2, q2)
+            if lo > hi:
+                continue
+            ulo = max(int(math.floor(lo - 0.5)) - 1, umin)
+            uhi = min(int(math.ceil(hi - 0.5)) + 1, umax)
         for u in range(ulo, uhi + 1):
             px = u + 0.5
             e0 = a0 * px + r0
@@ -275,12 +282,12 @@ def _fill(zbuf, tbuf, pbuf, W, H, sx0, sy0, z0, sx1, sy1, z1, sx2, sy2, z2, tri,
 
 
 @njit(inline="always", cache=True, error_model="numpy")
-def _span(lo, hi, a, r):
-    """[lo, hi] narrowed to the x where a x + r >= 0 (a line's inside along a row)."""
+def _span(lo, hi, a, r, inv_a):
+    """[lo, hi] narrowed to the x where a x + r >= 0 (a line's inside along a row; ``inv_a`` = 1 / a)."""
     if a > 0.0:
-        lo = max(lo, -r / a)
+        lo = max(lo, -r * inv_a)
     elif a < 0.0:
-        hi = min(hi, -r / a)
+        hi = min(hi, -r * inv_a)
     elif r < 0.0:
         hi = lo - 1.0
     return lo, hi
@@ -310,7 +317,8 @@ def _rasterize(zbuf, tbuf, pbuf, W, H, f, cam, axes, vertices, local, cluster_ve
     most = 0
     for c in range(cluster_box.shape[0]):
         most = max(most, cluster_vert_start[c + 1] - cluster_vert_start[c])
-    vx, vy, vz, vsx, vsy = np.empty(most), np.empty(most), np.empty(most), np.empty(most), np.empty(most)
+    vx, vy, vz, vw = np.empty(most), np.empty(most), np.empty(most), np.empty(most)
+    vsx, vsy = np.empty(most), np.empty(most)
     # Per cluster: frustum test, nearest z-depth and the tiles its box covers on screen.
     nc = cluster_box.shape[0]
     near_z = np.full(nc, np.inf)
@@ -379,13 +387,15 @@ def _rasterize(zbuf, tbuf, pbuf, W, H, f, cam, axes, vertices, local, cluster_ve
             q = k - first
             vx[q], vy[q], vz[q] = dx * rx + dy * ry + dz * rz, dx * ux + dy * uy + dz * uz, dx * fwx + dy * fwy + dz * fwz
             if vz[q] >= NEAR:
-                vsx[q], vsy[q] = hw + f * vx[q] / vz[q], hh - f * vy[q] / vz[q]
+                vw[q] = 1.0 / vz[q]
+                vsx[q], vsy[q] = hw + f * vx[q] * vw[q], hh - f * vy[q] * vw[q]
         for t in range(cluster_start[c], cluster_start[c + 1]):
             i, j, k = local[t, 0], local[t, 1], local[t, 2]
             x0, y0, z0 = vx[i], vy[i], vz[i]
             x1, y1, z1 = vx[j], vy[j], vz[j]
             x2, y2, z2 = vx[k], vy[k], vz[k]
             behind = (z0 < NEAR) + (z1 < NEAR) + (z2 < NEAR)
+            stats[2] += 1
             if behind == 3:
                 continue
             if not double_sided[material[t]]:
@@ -397,8 +407,9 @@ def _rasterize(zbuf, tbuf, pbuf, W, H, f, cam, axes, vertices, local, cluster_ve
                 nx, ny, nz = e1y * e2z - e1z * e2y, e1z * e2x - e1x * e2z, e1x * e2y - e1y * e2x
                 if nx * x0 + ny * y0 + nz * z0 <= 0.0:
                     continue
+            stats[3] += 1
             if behind == 0:
-                _fill(zbuf, tbuf, pbuf, W, H, vsx[i], vsy[i], z0, vsx[j], vsy[j], z1, vsx[k], vsy[k], z2,
+                _fill(zbuf, tbuf, pbuf, W, H, vsx[i], vsy[i], vw[i], vsx[j], vsy[j], vw[j], vsx[k], vsy[k], vw[k],
                       t, priority[t], dirty, dirty_list, nd, ntx)
                 continue
             # Clip against z = NEAR (Sutherland-Hodgman on one plane: 3 or 4 vertices remain).
@@ -417,7 +428,8 @@ def _rasterize(zbuf, tbuf, pbuf, W, H, f, cam, axes, vertices, local, cluster_ve
                     px_[n], py_[n], pz_[n] = _clip_point(xa, ya, za, xb, yb, zb)
                     n += 1
             for e in range(n):
-                psx[e], psy[e] = hw + f * px_[e] / pz_[e], hh - f * py_[e] / pz_[e]
+                pz_[e] = 1.0 / pz_[e]
+                psx[e], psy[e] = hw + f * px_[e] * pz_[e], hh - f * py_[e] * pz_[e]
             for e in range(1, n - 1):
                 _fill(zbuf, tbuf, pbuf, W, H, psx[0], psy[0], pz_[0], psx[e], psy[e], pz_[e],
                       psx[e + 1], psy[e + 1], pz_[e + 1], t, priority[t], dirty, dirty_list, nd, ntx)
@@ -526,7 +538,8 @@ class MeshRenderer:
         self._no_rgb = np.zeros((1, 1, 3), dtype=np.uint8)
         self._lock = threading.Lock()
         self.occlusion = True  # hierarchical-z culling of clusters (off: for comparisons)
-        self.stats = np.zeros(2, dtype=np.int64)  # clusters in the frustum, clusters drawn (running totals)
+        # running totals: clusters in the frustum, clusters drawn, their triangles, those facing the camera
+        self.stats = np.zeros(4, dtype=np.int64)
 
     def render(self, position, yaw: float, pitch: float = 0.0, rgb: bool = True) -> RenderOutput:
         """Renders from camera ``position`` (x, y, z) with ``yaw`` / ``pitch`` in radians; the
