@@ -155,3 +155,17 @@ def test_an_episode_starting_off_the_mesh_grid_is_an_error(exported):
     with pytest.raises(ValueError, match=r"start position .* is not on the navigable area of apt/apt.glb"):
         env.reset()
     assert math.isfinite(e.info["geodesic_distance"])
+
+
+def test_the_floor_plan_picture_of_a_mesh_scene_shows_its_floor_walls_and_goals(exported):
+    from beyond.sim.topdown import footprint_raster
+
+    scene, root, glb = exported
+    mesh = MeshScene.load(glb)
+    labels, origin = footprint_raster(mesh)
+    box_labels, _ = footprint_raster(scene)
+    assert np.count_nonzero(labels == -1) > 0.5 * np.count_nonzero(box_labels == -1)  # floor
+    assert np.count_nonzero(labels == 21) > 0  # walls and clutter: obstacles
+    goals = {o.task_id for o in mesh.objects}
+    shown = {int(v) for v in np.unique(labels) if 0 <= v < 21}
+    assert shown <= goals and len(shown) >= len(goals) - 3  # small ones (a cushion) may lie under others

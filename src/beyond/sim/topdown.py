@@ -26,7 +26,8 @@ def category_colours() -> np.ndarray:
 def footprint_raster(scene: Scene, resolution: float = 0.05, min_height: float = 0.05,
                      max_height: float | None = None):
     """Per-cell labels seen from above: -2 outside rooms, -1 free floor, 21 obstacle without a goal
-    category, else the task id of the topmost goal object covering the cell.
+    category, else the task id of the topmost goal object covering the cell. A mesh scene's floor
+    and obstacles come from its floor plan, its goal objects' boxes are their bounding boxes.
 
     Cell (i, j) covers x in [x0 + i*res, ...), z in [z0 + j*res, ...) from ``scene.bounds``; a box
     counts if it overlaps the height band [min_height, max_height] and its footprint covers the
@@ -40,8 +41,19 @@ def footprint_raster(scene: Scene, resolution: float = 0.05, min_height: float =
     for r in scene.rooms:
         rx0, rz0, rx1, rz1 = r.rect
         labels[np.ix_((xs >= rx0) & (xs < rx1), (zs >= rz0) & (zs < rz1))] = -1
+    plan = getattr(scene, "plan", None)  # a mesh scene: its floor and obstacles from its floor plan
+    if plan is not None:
+        fi = np.floor((xs - plan.floor_origin[0]) / plan.floor_resolution).astype(np.int64)
+        fj = np.floor((zs - plan.floor_origin[1]) / plan.floor_resolution).astype(np.int64)
+        ok_i, ok_j = (fi >= 0) & (fi < plan.floor_room.shape[0]), (fj >= 0) & (fj < plan.floor_room.shape[1])
+        floor = np.zeros((nx, nz), dtype=bool)
+        floor[np.ix_(ok_i, ok_j)] = plan.floor_room[np.ix_(fi[ok_i], fj[ok_j])] >= 0
+        labels[floor] = -1
+        half = 0.5 * resolution  # zero-width footprints (wall faces) mark the cells they cross
+        for rx0, rz0, rx1, rz1 in plan.rects:
+            labels[np.ix_((xs + half >= rx0) & (xs - half < rx1), (zs + half >= rz0) & (zs - half < rz1))] = NUM_CATEGORIES
     top = np.full((nx, nz), -np.inf)
-    max_h = scene.wall_height if max_height is None else max_height
+    max_h = getattr(scene, "wall_height", np.inf) if max_height is None else max_height
     for o in scene.objects:
         value = o.task_id if o.task_id >= 0 else NUM_CATEGORIES
         for b in o.boxes:
