@@ -69,7 +69,9 @@ class RenderMesh:
     instance id and the material (exact in float32 below 2^24);
     ``cluster_start`` (C + 1,) and ``cluster_box`` (C, 6) (min xyz, max xyz); each cluster's own
     copy of its vertices, ``vertices`` (V', 3) float64 from ``cluster_vert_start[c]``, and each
-    triangle's corners as indices into its cluster's block, ``local`` (T, 3) int32. Per material:
+    triangle's corners as indices into its cluster's block, ``local`` (T, 3) int32; for a cluster
+    whose triangles all lie in one plane, face the same way and are one-sided, ``cluster_plane``
+    (C, 4) its unit normal and offset (NaN otherwise). Per material:
     ``double_sided`` uint8, ``base_color`` (M, 4) float32, ``tex_offset`` / ``tex_width`` /
     ``tex_height`` / ``tex_wrap`` (M, 3) int64 (wrap s, wrap t as codes), all textures
     concatenated in ``texels`` (N, 3) uint8 (offset -1: no texture). A semantic mesh painted by
@@ -87,6 +89,7 @@ class RenderMesh:
     vertices: np.ndarray
     local: np.ndarray
     cluster_vert_start: np.ndarray
+    cluster_plane: np.ndarray
     double_sided: np.ndarray
     base_color: np.ndarray
     tex_info: np.ndarray  # (M, 5) int64: offset, width, height, wrap s code, wrap t code
@@ -129,9 +132,18 @@ class RenderMesh:
         pts = corners.reshape(-1, 3, 3)
         positions = mesh.positions.astype(np.float64)
         blocks, local, vert_start = [], np.empty((n, 3), dtype=np.int32), [0]
+        normals, offsets = _planes(corners)
+        one_sided = ~np.array([m.double_sided for m in mesh.materials], dtype=bool)[mesh.triangle_material[order]]
+        cluster_plane = np.full((len(starts) - 1, 4), np.nan)
         for c in range(len(starts) - 1):
             p = pts[starts[c]:starts[c + 1]].reshape(-1, 3)
             boxes[c, :3], boxes[c, 3:] = p.min(axis=0), p.max(axis=0)
+            sl = slice(starts[c], starts[c + 1])
+            nn = normals[sl]
+            if one_sided[sl].all() and np.abs(nn - nn[0]).max() < 1e-9 and np.linalg.norm(nn[0]) > 0:
+                cluster_plane[c, :3], cluster_plane[c, 3] = nn[0], offsets[sl].mean()
+                if np.abs(p @ nn[0] - cluster_plane[c, 3]).max() > 1e-7:  # not one plane after all
+                    cluster_plane[c] = np.nan
             used, inverse = np.unique(t[starts[c]:starts[c + 1]], return_inverse=True)
             blocks.append(positions[used])
             local[starts[c]:starts[c + 1]] = inverse.reshape(-1, 3)
@@ -160,6 +172,7 @@ class RenderMesh:
             shading=shading,
             cluster_start=starts.astype(np.int64), cluster_box=boxes,
             vertices=np.ascontiguousarray(np.concatenate(blocks) if blocks else np.zeros((0, 3))), local=local,
+            cluster_plane=cluster_plane,
             cluster_vert_start=np.array(vert_start, dtype=np.int64),
             double_sided=np.array([m.double_sided for m in mats], dtype=np.uint8),
             base_color=np.array([m.base_color for m in mats], dtype=np.float32).reshape(-1, 4),
@@ -184,11 +197,27 @@ def _shading_planes(corners: np.ndarray, values: np.ndarray) -> tuple[np.ndarray
     return np.ascontiguousarray(values[:, 0], dtype=np.float32), np.ascontiguousarray(grad, dtype=np.float32)
 
 
-def _cluster_order(corners: np.ndarray) -> np.ndarray:
-    """Triangle order along a Morton (Z-order) curve of the centroids, so that consecutive
-    triangles lie close together."""
+def _planes(corners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each triangle's plane: unit normal (T, 3) (zero when degenerate) and offset (T,)."""
+    p = corners.reshape(-1, 3, 3)
+    n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    length = np.linalg.norm(n, axis=1, keepdims=True)
+    n = np.where(length > 0, n / np.where(length > 0, length, 1.0), 0.0)
+    return n, (n * p[:, 0]).sum(axis=1)
+
+
+def _cluster_order(corners: np.ndarray, min_plane: int = 16) -> np.ndarray:
+    """Triangle order: those of planes holding at least ``min_plane`` triangles first, plane by
+    plane (so that their clusters lie in one plane, and can be culled whole when it faces away),
+    then the rest; within each, along a Morton (Z-order) curve of the centroids, so that
+    consecutive triangles lie close together."""
     if not len(corners):
         return np.zeros(0, dtype=np.int64)
+    n, d = _planes(corners)
+    key = np.concatenate([np.rint(n * 1e5), np.rint(d * 1e5)[:, None]], axis=1).astype(np.int64)
+    _, group, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    group = group.reshape(-1)
+    group = np.where(counts[group] >= min_plane, group, len(counts))
     c = corners.reshape(-1, 3, 3).mean(axis=1)
     lo, hi = c.min(axis=0), c.max(axis=0)
     q = ((c - lo) / np.maximum(hi - lo, 1e-9) * 1023).astype(np.uint64)
@@ -196,7 +225,7 @@ def _cluster_order(corners: np.ndarray) -> np.ndarray:
     for bit in range(10):
         for axis in range(3):
             code |= ((q[:, axis] >> np.uint64(bit)) & np.uint64(1)) << np.uint64(3 * bit + axis)
-    return np.argsort(code, kind="stable")
+    return np.lexsort((code, group))
 
 
 # ---- kernels ---------------------------------------------------------------------------------------
@@ -304,8 +333,8 @@ def _clip_point(xa, ya, za, xb, yb, zb):
 
 
 @njit(cache=True, error_model="numpy")
-def _rasterize(zbuf, tbuf, pbuf, W, H, f, cam, axes, vertices, local, cluster_vert_start, priority, material,
-               double_sided, cluster_start, cluster_box, tanx, tany, occlusion, stats):
+def _rasterize(zbuf, tbuf, pbuf, W, H, f, cam, axes, vertices, local, cluster_vert_start, cluster_plane, priority,
+               material, double_sided, cluster_start, cluster_box, tanx, tany, occlusion, stats):
     fwx, fwy, fwz, rx, ry, rz, ux, uy, uz = axes
     cx, cy, cz = cam[0], cam[1], cam[2]
     for v in range(H):
@@ -347,6 +376,11 @@ def _rasterize(zbuf, tbuf, pbuf, W, H, f, cam, axes, vertices, local, cluster_ve
                 sx, sy = hw + f * xc / zc, hh - f * yc / zc
                 sx0, sx1, sy0, sy1 = min(sx0, sx), max(sx1, sx), min(sy0, sy), max(sy1, sy)
         if out_near == 8 or out_l == 8 or out_r == 8 or out_t == 8 or out_b == 8:
+            continue
+        # One plane facing away: every triangle would be culled (a margin keeps the cameras on
+        # the plane to the per-triangle test).
+        side = cluster_plane[c, 0] * cx + cluster_plane[c, 1] * cy + cluster_plane[c, 2] * cz - cluster_plane[c, 3]
+        if side < -1e-6:
             continue
         near_z[c] = max(zmin, NEAR)
         if out_near > 0:  # the box reaches behind the camera: always drawn
@@ -563,8 +597,8 @@ class MeshRenderer:
             depth, inst = self._frames.get(0), self._frames.get(1)
             img = self._frames.get(2) if rgb else self._no_rgb
             _rasterize(self._zbuf, self._tbuf, self._pbuf, W, H, self.focal, cam, axes, m.vertices, m.local,
-                       m.cluster_vert_start, m.priority, m.material, m.double_sided, m.cluster_start, m.cluster_box,
-                       self._tanx, self._tany, self.occlusion, self.stats)
+                       m.cluster_vert_start, m.cluster_plane, m.priority, m.material, m.double_sided, m.cluster_start,
+                       m.cluster_box, self._tanx, self._tany, self.occlusion, self.stats)
             _resolve(img, depth, inst, rgb, self._zbuf, self._tbuf, W, H, self.focal, cam, axes, m.shading,
                      m.base_color, m.tex_info, m.texels, m.texel_ids)
         return RenderOutput(img if rgb else None, depth, inst)
