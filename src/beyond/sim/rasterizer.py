@@ -7,12 +7,13 @@ up, no roll. Outputs are a ``RenderOutput``: RGB uint8, z-depth float32, instanc
 
 How a frame is made
 -------------------
-1. Triangles are grouped at build time into clusters of spatially close triangles (Morton
-   order of their centroids); a cluster whose bounding box lies outside the view frustum is
-   skipped whole. The others are drawn front to back (by the nearest corner of their box), and a
+1. Triangles are grouped at build time into clusters of 64 spatially close triangles (plane by
+   plane for planes of many triangles, then along a Morton curve of the centroids); a cluster
+   whose bounding box lies outside the view frustum, or whose one plane faces away, is skipped
+   whole. The others are drawn front to back (by the nearest corner of their box), and a
    cluster whose box is farther than every pixel already drawn in the 8 x 8 tiles it covers is
    skipped too (hierarchical z; the tiles' farthest depths are refreshed after each cluster).
-2. Every other triangle is put in camera coordinates, clipped against the near plane
+2. Each cluster's vertices are put in camera coordinates once; each triangle is clipped against the near plane
    (``NEAR`` metres), culled if it faces away and its material is not double-sided (so that,
    as in the box renderer, a camera inside a closed object sees through it), projected, and
    scan-converted: a pixel is covered when its centre is inside all three edges. Each edge's
