@@ -13,8 +13,9 @@ How a frame is made
    whole. The others are drawn front to back (by the nearest corner of their box), and a
    cluster whose box is farther than every pixel already drawn in the 8 x 8 tiles it covers is
    skipped too (hierarchical z; the tiles' farthest depths are refreshed after each cluster).
-2. Each cluster's vertices are put in camera coordinates once; each triangle is clipped against the near plane
-   (``NEAR`` metres), culled if it faces away and its material is not double-sided (so that,
+2. Each cluster's vertices are put in camera coordinates once; each triangle is clipped
+   against the near plane (``NEAR`` metres), culled if it faces away and its material is not
+   double-sided (so that,
    as in the box renderer, a camera inside a closed object sees through it), projected, and
    scan-converted: a pixel is covered when its centre is inside all three edges. Each edge's
    line coefficients are computed from its endpoints in a canonical order, so two triangles
