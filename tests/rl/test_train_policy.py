@@ -58,3 +58,21 @@ def test_a_resume_inside_behaviour_cloning_gives_the_uninterrupted_parameters(tm
 def test_the_teacher_is_checked():
     with pytest.raises(ValueError, match="teacher must be one of frontier, oracle"):
         PolicyTrainConfig(teacher="oracles")
+
+
+def test_a_run_can_take_its_episodes_and_mesh_scenes_from_files(tmp_path):
+    from beyond.rl.train_policy import PolicyTrainConfig
+    from beyond.rl.trainer import env_config_for, objectnav_datasets_for
+    from beyond.sim.config import EpisodeConfig
+    from beyond.sim.episodes import generate_dataset
+
+    ds = generate_dataset(EpisodeConfig(split="val", num_scenes=1, episodes_per_scene=5), progress=False)
+    path = str(ds.save(tmp_path / "val.json.gz"))
+    cfg = PolicyTrainConfig(train_dataset=path, val_dataset=path, val_episodes=3, scenes_dir=str(tmp_path))
+    train, val = objectnav_datasets_for(cfg)
+    assert len(train.episodes) == 5 and [e.episode_id for e in val.episodes] == ["0", "1", "2"]
+    assert env_config_for(cfg).scenes_dir == str(tmp_path)
+    with pytest.raises(ValueError, match="go together"):
+        objectnav_datasets_for(PolicyTrainConfig(train_dataset=path))
+    with pytest.raises(ValueError, match="has 5 episodes; train.val_episodes is 20"):
+        objectnav_datasets_for(PolicyTrainConfig(train_dataset=path, val_dataset=path))

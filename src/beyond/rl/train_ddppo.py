@@ -37,6 +37,11 @@ class DDPPOTrainConfig:
     val_first_scene: int = 0
     val_scenes: int = 10
     val_episodes: int = 30
+    # Episodes from files instead of generated ones (e.g. mesh scenes: beyond generate --scenes DIR),
+    # their scene files under scenes_dir (env.scenes_dir); empty: the generated apartments above.
+    train_dataset: str = ""
+    val_dataset: str = ""
+    scenes_dir: str = ""
     eval_every: int = 100
     checkpoint_every: int = 10
     seed: int = 0

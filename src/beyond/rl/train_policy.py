@@ -41,6 +41,11 @@ class PolicyTrainConfig:
     val_first_scene: int = 0  # selection on val scenes 0..val_scenes-1; headline figures on val 20+
     val_scenes: int = 10
     val_episodes: int = 20
+    # Episodes from files instead of generated ones (e.g. mesh scenes: beyond generate --scenes DIR),
+    # their scene files under scenes_dir (env.scenes_dir); empty: the generated apartments above.
+    train_dataset: str = ""
+    val_dataset: str = ""
+    scenes_dir: str = ""
     eval_every: int = 25  # updates
     checkpoint_every: int = 5
     seed: int = 0

@@ -84,19 +84,32 @@ def run_config_dict(config) -> dict:
 
 
 def env_config_for(config):
-    """The simulator config of a run: the default sensors at the run's frame size."""
+    """The simulator config of a run: the default sensors at the run's frame size (and the run's
+    ``scenes_dir`` for mesh scenes, where it has one)."""
     from beyond.sim.config import EnvConfig, SensorConfig
 
-    return EnvConfig(sensor=SensorConfig(width=config.width, height=config.height))
+    return EnvConfig(sensor=SensorConfig(width=config.width, height=config.height),
+                     scenes_dir=getattr(config, "scenes_dir", ""))
 
 
 def objectnav_datasets_for(config):
     """(train, val) ObjectNav episodes of a run with ObjectNav episodes (the global policy, the
-    DD-PPO baseline), from its episode fields."""
+    DD-PPO baseline): from its ``train_dataset`` / ``val_dataset`` files when it names them (the
+    first ``val_episodes`` of the val file select the checkpoints), else generated from its
+    episode fields."""
+    from beyond.sim.dataset import ObjectNavDataset
     from beyond.sim.episodes import train_and_val_datasets
 
-    return train_and_val_datasets(config.train_scenes, config.episodes_per_scene, config.val_first_scene,
-                                  config.val_scenes, config.val_episodes, config.seed)
+    if not config.train_dataset and not config.val_dataset:
+        return train_and_val_datasets(config.train_scenes, config.episodes_per_scene, config.val_first_scene,
+                                      config.val_scenes, config.val_episodes, config.seed)
+    if not (config.train_dataset and config.val_dataset):
+        raise ValueError("train.train_dataset and train.val_dataset go together: name both files")
+    train_ds, val = ObjectNavDataset.load(config.train_dataset), ObjectNavDataset.load(config.val_dataset)
+    if len(val.episodes) < config.val_episodes:
+        raise ValueError(f"{config.val_dataset} has {len(val.episodes)} episodes; train.val_episodes is "
+                         f"{config.val_episodes}")
+    return train_ds, ObjectNavDataset(list(val.episodes[:config.val_episodes]), val.goals_by_category)
 
 
 def rank_share(dataset, rank: int, world_size: int):
