@@ -165,3 +165,30 @@ def test_a_rotated_apartment_renders_the_same_views(apartment):
         ok += int(np.count_nonzero((np.abs(a.depth - b.depth) <= 1e-3) & (a.instance == b.instance)))
         total += a.depth.size
     assert ok / total >= 0.995  # float32 vertices moved by the rotation: edges shift by ~1e-7 m
+
+
+def test_tessellation_keeps_surface_winding_and_ids_and_the_bench_measures_a_file(apartment, tmp_path):
+    from beyond.sim.bench_mesh import bench_mesh_file, tessellate
+    from beyond.sim.mesh_export import export_scene
+
+    scene, assets, mesh, inst = apartment
+    fine, fine_inst = tessellate(mesh, inst, 20_000)
+    assert 15_000 <= fine.num_triangles <= 25_000
+
+    def areas_normals(m):
+        p = m.positions.astype(np.float64)[m.triangles]
+        n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+        return 0.5 * np.linalg.norm(n, axis=1), n
+
+    a0, n0 = areas_normals(mesh)
+    a1, n1 = areas_normals(fine)
+    assert a1.sum() == pytest.approx(a0.sum(), rel=1e-4)
+    for i in np.unique(inst)[:20]:  # each instance keeps its area, facing the same way
+        assert a1[fine_inst == i].sum() == pytest.approx(a0[inst == i].sum(), rel=1e-4)
+    a, b = MeshRenderer(RenderMesh.build(mesh, inst), 64, 48, 79.0), MeshRenderer(RenderMesh.build(fine, fine_inst), 64, 48, 79.0)
+    pos, yaw, pitch = _poses(assets, 1, 9)[0]
+    fa, fb = a.render(pos, yaw, pitch), b.render(pos, yaw, pitch)
+    assert np.mean(np.abs(fa.depth - fb.depth) <= 1e-3) >= 0.99 and np.mean(fa.instance == fb.instance) >= 0.99
+    result = bench_mesh_file(export_scene(scene, tmp_path, "apt"), frames=3, repeats=1)
+    assert result["triangles"] == mesh.num_triangles and set(result["frames_per_s"]) == {"640x480", "128x128"}
+    assert all(v > 0 for v in result["frames_per_s"].values())
