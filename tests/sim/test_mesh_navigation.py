@@ -125,7 +125,6 @@ def test_a_rotated_scene_keeps_its_geodesics_through_a_door():
     _check_rotated_geodesics(build_assets(scene), _corners(mesh), 10, 7)
 
 
-@pytest.mark.slow
 def test_a_rotated_apartment_keeps_its_geodesics(apartment):
     _check_rotated_geodesics(*apartment, 12, 8)
 
@@ -133,3 +132,22 @@ def test_a_rotated_apartment_keeps_its_geodesics(apartment):
 def test_a_mesh_without_that_floor_is_an_error_naming_it():
     with pytest.raises(ValueError, match="room.glb: no floor at height 1.00 m.*candidate floors: 0.00 m"):
         mesh_floor_plan(_floor(0, 0, 2, 2), 1.0, name="room.glb")
+
+
+def test_a_fine_rotated_mesh_stays_a_compact_floor_plan_with_the_same_geodesics():
+    """A scan-like mesh (every face cut into small triangles, turned by an odd angle) must not
+    turn into a footprint per cell, and still navigates as its box scene does."""
+    from beyond.sim.bench_mesh import tessellate
+
+    scene = wall_with_gap_scene()
+    mesh, inst = scene_mesh(scene)
+    fine, _ = tessellate(mesh, inst, 20_000)
+    theta = 0.7137
+    c, s = math.cos(theta), math.sin(theta)
+    rot = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+    plan = mesh_floor_plan((_corners(fine).reshape(-1, 3) @ rot.T).reshape(-1, 9), 0.0)
+    assert len(plan.rects) < 3000
+    grid, box = NavGrid.build(plan), build_assets(scene).navgrid
+    for a, b in (((1.0, 1.0), (7.0, 1.0)), ((2.0, 5.0), (6.0, 5.0)), ((1.0, 3.0), (3.0, 3.0))):
+        ra, rb = (rot @ [a[0], 0, a[1]])[[0, 2]], (rot @ [b[0], 0, b[1]])[[0, 2]]
+        assert grid.geodesic_distance(ra, rb) == pytest.approx(box.geodesic_distance(a, b), rel=0.05, abs=0.05)

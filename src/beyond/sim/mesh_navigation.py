@@ -10,10 +10,12 @@ climbs steps of up to 0.2 m):
 * **Obstacles**: every part of a triangle between ``floor_y + max_climb`` and ``floor_y +
   agent_height``, seen from above. Its axis-aligned edges become exact footprints of zero width
   (so an axis-aligned scene, such as an exported apartment, keeps its exact obstacle outlines);
-  its other edges are rasterised conservatively (every cell of ``obstacle_resolution`` they touch,
-  cut to the part's bounding box, so that a face seen edge-on at an angle blocks the agent
-  wherever it stands and a cover never reaches past the part), its inside by the rectangles
-  through the cell centres it covers; cells are merged into rectangles. Insides of closed
+  the slanted edges of a part thinner than two cells seen from above (a face seen edge-on at an
+  angle) are rasterised conservatively (every cell of ``obstacle_resolution`` they touch, cut to
+  the part's bounding box for parts of 16 cells (0.32 m) or more across, so that it blocks the
+  agent wherever it stands; a fine mesh's small parts may overreach by a cell); a wider part is
+  covered by the rectangles through the cell centres of its inside (falling up to a cell short of
+  its slanted edges); cells are merged into rectangles. Insides of closed
   objects that no surface crosses within the band stay open: they are islands of the navigable
   area that no path reaches (as in Habitat's navmeshes).
 """
@@ -30,6 +32,7 @@ from beyond.sim.navigation import FloorPlan
 MAX_SLOPE_DEG = 30.0
 FLOOR_RESOLUTION = 0.05  # metres, the floor raster (as the box scenes')
 OBSTACLE_RESOLUTION = 0.02  # metres, the raster of obstacle parts that are not axis-aligned
+SMALL_PART = 16  # cells: a part narrower than this has its slanted edges' cells kept whole
 
 
 def _normals(corners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -103,9 +106,12 @@ def _clip_band(p, lo, hi, out):
 def _mark_segment(grid, ox, oz, res, ax, az, bx, bz, box, extra, ne):
     """Every cell the segment a-b touches (sampled at a quarter cell, with the cells each sample
     point lies on the border of): into ``grid`` when the cell lies inside ``box`` (x0, z0, x1, z1,
-    the bounding box of the part), else as its intersection with ``box`` into ``extra`` (so that
-    no cover reaches past the part's extent). Returns (extra, its count)."""
+    the bounding box of the part) or the part is small (under SMALL_PART cells across), else as its
+    intersection with ``box`` into ``extra`` (so that the cover of a large part never reaches past
+    its extent, and a fine mesh does not turn into a rectangle per cell). Returns (extra, its
+    count)."""
     nx, nz = grid.shape
+    small = box[2] - box[0] < SMALL_PART * res or box[3] - box[1] < SMALL_PART * res
     length = math.hypot(bx - ax, bz - az)
     steps = max(1, int(math.ceil(length / (0.25 * res))))
     for s in range(steps + 1):
@@ -122,7 +128,8 @@ def _mark_segment(grid, ox, oz, res, ax, az, bx, bz, box, extra, ne):
                     continue
                 cx0, cz0 = ox + ii * res, oz + jj * res
                 cx1, cz1 = cx0 + res, cz0 + res
-                if cx0 >= box[0] and cz0 >= box[1] and cx1 <= box[2] and cz1 <= box[3]:
+                inside = cx0 >= box[0] and cz0 >= box[1] and cx1 <= box[2] and cz1 <= box[3]
+                if inside or small:  # a small part (a fine mesh's triangle) may overreach by a cell
                     grid[ii, jj] = True
                     continue
                 if ne == extra.shape[0]:
@@ -189,12 +196,21 @@ def _obstacles(corners, lo, hi, inside, edges, ox, oz, res, segs, extra):
             continue
         _mark_inside(inside, ox, oz, res, poly, n, False)
         box[0], box[1], box[2], box[3] = poly[0, 0], poly[0, 1], poly[0, 0], poly[0, 1]
-        for k in range(1, n):
+        area2, longest = 0.0, 0.0
+        for k in range(n):
+            q = (k + 1) % n
             box[0], box[1] = min(box[0], poly[k, 0]), min(box[1], poly[k, 1])
             box[2], box[3] = max(box[2], poly[k, 0]), max(box[3], poly[k, 1])
+            area2 += poly[k, 0] * poly[q, 1] - poly[q, 0] * poly[k, 1]
+            longest = max(longest, math.hypot(poly[q, 0] - poly[k, 0], poly[q, 1] - poly[k, 1]))
+        # Seen from above, a part thinner than two cells (a face seen edge-on) needs its slanted
+        # edges rasterised; a wider one is covered by the cell centres of its inside.
+        thin = abs(area2) < 4.0 * res * longest
         for k in range(n):
             q = (k + 1) % n
             ax, az, bx, bz = poly[k, 0], poly[k, 1], poly[q, 0], poly[q, 1]
+            if ax == bx and az == bz:  # a vertical edge, seen end-on: its face's other edges cover it
+                continue
             if ax == bx or az == bz:
                 if ns == segs.shape[0]:
                     grown = np.empty((2 * segs.shape[0], 4))
@@ -203,7 +219,7 @@ def _obstacles(corners, lo, hi, inside, edges, ox, oz, res, segs, extra):
                 segs[ns, 0], segs[ns, 1] = min(ax, bx), min(az, bz)
                 segs[ns, 2], segs[ns, 3] = max(ax, bx), max(az, bz)
                 ns += 1
-            else:
+            elif thin:
                 extra, ne = _mark_segment(edges, ox, oz, res, ax, az, bx, bz, box, extra, ne)
     return segs[:ns].copy(), extra[:ne].copy()
 
