@@ -19,6 +19,7 @@ from beyond.sim.apartment import generate_apartment, scene_name
 from beyond.sim.dataset import scene_basename, scene_preset, scene_seed
 from beyond.sim.mesh_scene import MeshScene
 from beyond.sim.navigation import NavGrid, obstacle_rects
+from beyond.sim.rasterizer import SceneRasterizer, cast_mesh_rays
 from beyond.sim.renderer import Renderer, cast_rays
 from beyond.sim.scene import CompiledScene, Scene
 from beyond.sim.splits import split_of_seed
@@ -43,16 +44,12 @@ class SceneAssets:
     def renderer(self, width: int, height: int, hfov_deg: float):
         """A camera on this scene (the box ``Renderer`` or the mesh rasteriser; the same API)."""
         if self.is_mesh:
-            from beyond.sim.rasterizer import SceneRasterizer
-
             return SceneRasterizer(self.compiled, width, height, hfov_deg)
         return Renderer(self.compiled, width, height, hfov_deg)
 
     def cast_rays(self, origins, directions, max_t=np.inf) -> tuple[np.ndarray, np.ndarray]:
         """First hits (t, instance) of rays against what the camera sees (``renderer.cast_rays``)."""
         if self.is_mesh:
-            from beyond.sim.rasterizer import cast_mesh_rays
-
             return cast_mesh_rays(self.compiled.visible, origins, directions, max_t)
         return cast_rays(self.compiled, origins, directions, max_t)
 

@@ -138,5 +138,17 @@ def bench_mesh_builtin(frames: int = 100, repeats: int = 3, seed: int = 1000000)
     dense, dense_inst = tessellate(mesh, inst, 200_000)
     rm = RenderMesh.build(dense, dense_inst)
     out["dense_200k"] = {"scene": f"val/apt_{seed} tessellated", "triangles": rm.num_triangles,
-                         "frames_per_s": _measure(lambda w, h: MeshRenderer(rm, w, h, HFOV), poses, frames, repeats)}
+                         "frames_per_s": _measure(lambda w, h: MeshRenderer(rm, w, h, HFOV), poses, frames, repeats),
+                         "culling_128x128": _culling(MeshRenderer(rm, 128, 128, HFOV), poses)}
     return out
+
+
+def _culling(renderer, poses) -> dict:
+    """What a frame draws, on average over ``poses``: clusters in view (in the frustum, their plane
+    not facing away) and drawn (not hidden behind drawn tiles), their
+    triangles, and those facing the camera (``MeshRenderer.stats``)."""
+    renderer.stats[:] = 0
+    for pose in poses:
+        renderer.render(*pose)
+    names = ("clusters_in_view", "clusters_drawn", "triangles_in_drawn_clusters", "triangles_facing")
+    return {k: round(float(v) / len(poses), 1) for k, v in zip(names, renderer.stats)}

@@ -75,11 +75,16 @@ def scene_episodes(scene_id: str, num_episodes: int, rng: np.random.Generator, m
 def generate_dataset(config: EpisodeConfig, seeds=None, progress: bool = True) -> ObjectNavDataset:
     """The episodes of ``config`` (its split's first scenes, or the explicit scene ``seeds``)."""
     seeds = list(seeds) if seeds is not None else split_seeds(config.split, config.num_scenes, config.first_scene)
+    scenes = [(scene_id_for(seed, config.preset), np.random.default_rng([config.seed, int(seed)])) for seed in seeds]
+    return _dataset(scenes, config, None, f"episodes ({config.split}, {config.preset})", progress)
+
+
+def _dataset(scenes, config: EpisodeConfig, scene_dir, desc: str, progress: bool) -> ObjectNavDataset:
+    """The episodes of ``scenes`` ((scene id, its random generator) pairs), numbered 0, 1, ..."""
     episodes, goals = [], {}
-    for seed in tqdm(seeds, desc=f"episodes ({config.split}, {config.preset})", disable=not progress, unit="scene"):
-        rng = np.random.default_rng([config.seed, int(seed)])
-        eps, g = scene_episodes(scene_id_for(seed, config.preset), config.episodes_per_scene, rng, config.min_geodesic,
-                                config.max_geodesic, config.categories)
+    for scene_id, rng in tqdm(scenes, desc=desc, disable=not progress, unit="scene"):
+        eps, g = scene_episodes(scene_id, config.episodes_per_scene, rng, config.min_geodesic, config.max_geodesic,
+                                config.categories, scene_dir=scene_dir)
         for e in eps:
             episodes.append(ObjectNavEpisode(f"{len(episodes)}", e.scene_id, e.start_position, e.start_rotation,
                                              e.object_category, e.info))
@@ -108,16 +113,8 @@ def mesh_scene_ids(scene_dir: str | Path) -> list[str]:
 def generate_mesh_dataset(config: EpisodeConfig, scene_dir: str | Path, progress: bool = True) -> ObjectNavDataset:
     """``config.episodes_per_scene`` episodes in each mesh scene under ``scene_dir``
     (``mesh_scene_ids``); a scene's episodes depend only on ``config.seed`` and its id."""
-    episodes, goals = [], {}
-    for scene_id in tqdm(mesh_scene_ids(scene_dir), desc="episodes (mesh scenes)", disable=not progress, unit="scene"):
-        rng = np.random.default_rng([config.seed, zlib.crc32(scene_id.encode())])
-        eps, g = scene_episodes(scene_id, config.episodes_per_scene, rng, config.min_geodesic, config.max_geodesic,
-                                config.categories, scene_dir=str(scene_dir))
-        for e in eps:
-            episodes.append(ObjectNavEpisode(f"{len(episodes)}", e.scene_id, e.start_position, e.start_rotation,
-                                             e.object_category, e.info))
-        goals.update(g)
-    return ObjectNavDataset(episodes, goals)
+    scenes = [(sid, np.random.default_rng([config.seed, zlib.crc32(sid.encode())])) for sid in mesh_scene_ids(scene_dir)]
+    return _dataset(scenes, config, str(scene_dir), "episodes (mesh scenes)", progress)
 
 
 def train_and_val_datasets(train_scenes: int, episodes_per_scene: int, val_first_scene: int, val_scenes: int,

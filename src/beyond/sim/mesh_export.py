@@ -28,14 +28,13 @@ import numpy as np
 
 from beyond.sim.categories import NO_CATEGORY, task_id
 from beyond.sim.gltf import MeshMaterial, TriangleMesh, write_glb
+from beyond.sim.mesh_scene import DEFAULT_FRONT, DEFAULT_UP, file_to_world, rotated
 from beyond.sim.renderer import TEX_PER_PERIOD, TEX_SIZE, material_texture
 from beyond.sim.scene import Pattern, Scene
 
 # Per-face shading of the box renderer (its _FACE_SHADE): faces of constant x, of constant z, tops,
 # bottoms, the ceiling.
 FACE_SHADE = {"x": 0.8, "z": 0.9, "top": 1.0, "bottom": 0.7, "ceiling": 0.88}
-# Habitat's world frame (y up, -z front) from a Z-up, Y-front file (HM3D, MP3D) and back.
-Z_UP_TO_WORLD = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
 SEMANTIC_HEADER = "HM3D Semantic Annotations"
 MAPPING_HEADER = "raw_name\tcategory"
 DATASET_CONFIG = "beyond.scene_dataset_config.json"
@@ -135,8 +134,8 @@ def scene_mesh(scene: Scene) -> tuple[TriangleMesh, np.ndarray]:
 
 
 def _to_file_frame(mesh: TriangleMesh) -> TriangleMesh:
-    positions = (mesh.positions.astype(np.float64) @ Z_UP_TO_WORLD).astype(np.float32)  # R^T p, row-wise
-    return TriangleMesh(positions, mesh.triangles, mesh.texcoords, mesh.colors, mesh.triangle_material, mesh.materials)
+    """World coordinates into the frame of a bare HM3D stage (Z up, Y front), which the loader reads back."""
+    return rotated(mesh, file_to_world(DEFAULT_UP, DEFAULT_FRONT).T)
 
 
 def semantic_mesh(mesh: TriangleMesh, triangle_instance: np.ndarray, textured: bool = False) -> TriangleMesh:
@@ -221,7 +220,7 @@ def export_scene(scene: Scene, out_dir: str | Path, name: str | None = None, sem
     write_glb(glb, _to_file_frame(mesh))
     write_glb(folder / f"{name}.semantic.glb", _to_file_frame(semantic_mesh(mesh, instance, semantic_textures)))
     (folder / f"{name}.semantic.txt").write_text("\n".join(semantic_lines(scene)) + "\n")
-    frame = {"up": [0, 0, 1], "front": [0, 1, 0], "origin": [0, 0, 0]}
+    frame = {"up": list(DEFAULT_UP), "front": list(DEFAULT_FRONT), "origin": [0, 0, 0]}
     stage = {"render_asset": glb.name, "collision_asset": glb.name, "semantic_asset": f"{name}.semantic.glb",
              "semantic_descriptor_filename": f"{name}.semantic.txt", "has_semantic_textures": semantic_textures,
              "requires_lighting": False, **frame, "semantic_up": frame["up"], "semantic_front": frame["front"]}

@@ -139,10 +139,11 @@ def _read(path: Path) -> TriangleMesh:
     return read_glb(path)
 
 
-def _world(mesh: TriangleMesh, rotation: np.ndarray) -> TriangleMesh:
-    positions = (mesh.positions.astype(np.float64) @ rotation.T).astype(np.float32)
+def rotated(mesh: TriangleMesh, rotation: np.ndarray) -> TriangleMesh:
+    """``mesh`` with its positions turned by the proper rotation ``rotation`` (p -> R p)."""
     if np.linalg.det(rotation) < 0:
         raise ValueError("up and front give a mirrored frame")
+    positions = (mesh.positions.astype(np.float64) @ rotation.T).astype(np.float32)
     return TriangleMesh(positions, mesh.triangles, mesh.texcoords, mesh.colors, mesh.triangle_material, mesh.materials)
 
 
@@ -215,9 +216,6 @@ class MeshScene:
     def goal_categories_present(self) -> list[str]:
         return sorted({o.category for o in self.objects})
 
-    def instance_task_ids(self) -> np.ndarray:
-        return self.instance_task_id
-
     @property
     def visible(self) -> RenderMesh:
         """The mesh that carries the instance ids (for ray casts)."""
@@ -235,13 +233,13 @@ class MeshScene:
             path = plain
         up, front = stage_frame(path)
         rotation = file_to_world(up, front)
-        render = _world(_read(path), rotation)
+        render = rotated(_read(path), rotation)
         stem = _stem(path)
         sem_glb, sem_txt = path.with_name(stem + ".semantic.glb"), path.with_name(stem + ".semantic.txt")
         colours = read_semantic_txt(sem_txt) if sem_txt.is_file() else {}
         if sem_glb.is_file() and not colours:
             raise FileNotFoundError(f"{sem_glb} has no {sem_txt.name} beside it to name its instances")
-        semantic = _world(_read(sem_glb), rotation) if sem_glb.is_file() else None
+        semantic = rotated(_read(sem_glb), rotation) if sem_glb.is_file() else None
         mapping_path = Path(mapping) if mapping is not None else find_category_mapping(path)
         categories = read_category_mapping(mapping_path) if mapping_path is not None else {}
         names = {0: "void"}

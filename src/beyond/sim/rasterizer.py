@@ -336,7 +336,7 @@ def _clip_point(xa, ya, za, xb, yb, zb):
 
 @njit(cache=True, error_model="numpy")
 def _rasterize(zbuf, tbuf, pbuf, W, H, f, cam, axes, vertices, local, cluster_vert_start, cluster_plane, priority,
-               material, double_sided, cluster_start, cluster_box, tanx, tany, occlusion, stats):
+               material, double_sided, cluster_start, cluster_box, tanx, tany, stats):
     fwx, fwy, fwz, rx, ry, rz, ux, uy, uz = axes
     cx, cy, cz = cam[0], cam[1], cam[2]
     for v in range(H):
@@ -402,7 +402,7 @@ def _rasterize(zbuf, tbuf, pbuf, W, H, f, cam, axes, vertices, local, cluster_ve
         if near_z[c] == np.inf:
             break
         stats[0] += 1
-        if occlusion and tiles[c, 0] >= 0:
+        if tiles[c, 0] >= 0:
             limit = (1.0 / near_z[c]) * (1.0 + TIE)
             hidden = True
             for ty in range(tiles[c, 1], tiles[c, 3] + 1):
@@ -573,8 +573,8 @@ class MeshRenderer:
         self._frames = FramePool(self.height, self.width)
         self._no_rgb = np.zeros((1, 1, 3), dtype=np.uint8)
         self._lock = threading.Lock()
-        self.occlusion = True  # hierarchical-z culling of clusters (off: for comparisons)
-        # running totals: clusters in the frustum, clusters drawn, their triangles, those facing the camera
+        # running totals: clusters in view (frustum, plane), clusters drawn, their triangles, those facing the
+        # camera (beyond bench sim --scene builtin reports them per frame)
         self.stats = np.zeros(4, dtype=np.int64)
 
     def render(self, position, yaw: float, pitch: float = 0.0, rgb: bool = True) -> RenderOutput:
@@ -600,7 +600,7 @@ class MeshRenderer:
             img = self._frames.get(2) if rgb else self._no_rgb
             _rasterize(self._zbuf, self._tbuf, self._pbuf, W, H, self.focal, cam, axes, m.vertices, m.local,
                        m.cluster_vert_start, m.cluster_plane, m.priority, m.material, m.double_sided, m.cluster_start,
-                       m.cluster_box, self._tanx, self._tany, self.occlusion, self.stats)
+                       m.cluster_box, self._tanx, self._tany, self.stats)
             _resolve(img, depth, inst, rgb, self._zbuf, self._tbuf, W, H, self.focal, cam, axes, m.shading,
                      m.base_color, m.tex_info, m.texels, m.texel_ids)
         return RenderOutput(img if rgb else None, depth, inst)
@@ -688,6 +688,3 @@ class SceneRasterizer:
         if self._semantic is None:
             return frame
         return RenderOutput(frame.rgb, frame.depth, self._semantic.render(position, yaw, pitch, False).instance)
-
-    def cast_rays(self, origins, directions, max_t=np.inf) -> tuple[np.ndarray, np.ndarray]:
-        return cast_mesh_rays(self.scene.visible, origins, directions, max_t)
