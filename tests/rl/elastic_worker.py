@@ -41,8 +41,9 @@ class CountingEnvs:
 
     num_envs = 2
 
-    def __init__(self, rank: int, kill_at: int):
-        self.rank, self.kill_at, self.t, self.calls = rank, kill_at, np.zeros(2, dtype=np.int64), 0
+    def __init__(self, rank: int, kill_at: int, out: str):
+        self.rank, self.kill_at, self.out = rank, kill_at, out
+        self.t, self.calls = np.zeros(2, dtype=np.int64), 0
 
     def reset(self, seed=None):
         self.t[:] = 0
@@ -52,6 +53,8 @@ class CountingEnvs:
         self.calls += 1
         first_attempt = os.environ.get("TORCHELASTIC_RESTART_COUNT", "0") == "0"
         if self.kill_at and self.rank == 1 and first_attempt and self.calls == self.kill_at:
+            with open(os.path.join(self.out, "rank1_crashed"), "w") as f:  # the test's proof that it died
+                f.write(str(self.calls))
             os._exit(1)  # a crash: no checkpoint, no clean-up
         rewards = np.asarray(actions, dtype=np.float64) * (self.t % 5)
         self.t += 1
@@ -73,7 +76,7 @@ class CountingEnvs:
 def main(out: str, kill_at: int) -> None:
     rank = int(os.environ["RANK"])
     task = TrainTask(name="elastic", config_dict={"test": 1}, make_model=Net,
-                     make_envs=lambda r, w: CountingEnvs(r, kill_at),
+                     make_envs=lambda r, w: CountingEnvs(r, kill_at, out),
                      policy_obs=lambda o, prev: {"x": torch.as_tensor(o["x"])}, obs_spec={"x": ((), torch.long)},
                      hidden_size=1, evaluate=lambda m: {"success": 0.0, "spl": 0.0, "softspl": 0.0},
                      save_weights=lambda m, p, c: torch.save(m.state_dict(), p))

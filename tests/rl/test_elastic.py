@@ -26,7 +26,10 @@ def test_a_rank_killed_mid_run_is_restarted_and_the_run_ends_as_an_uninterrupted
     # rank 1 dies at its 14th env step: inside update 4 of 6 (4 steps an update), after 3 checkpoints
     killed = _torchrun(tmp_path / "killed", kill_at=14, max_restarts=1)
     assert killed.returncode == 0, killed.stderr[-2000:]
-    assert "failed (exitcode: 1) local_rank: 1" in killed.stderr  # it did die ...
+    # it did die (rank 0 may abort on the broken connection before torchrun sees rank 1 exit, so
+    # which rank torchrun names as failed is a race; the crash marker is not) ...
+    assert (tmp_path / "killed" / "rank1_crashed").read_text() == "14"
+    assert "failed (exitcode: " in killed.stderr
     assert "rank 0 attempt 1: frames 96" in killed.stdout and "rank 1 attempt 1: frames 96" in killed.stdout  # ... and came back
     a = torch.load(tmp_path / "straight" / "checkpoint.pt", weights_only=True)
     b = torch.load(tmp_path / "killed" / "checkpoint.pt", weights_only=True)
