@@ -37,6 +37,8 @@ agent:
   perception:
     kind: gt                 # gt: the simulator's labels; learned: a segmentation network (suffix +learned)
     weights: shipped         # learned: shipped, or a weights file (beyond train-seg: runs/seg/model.pt)
+    check_weights: none      # learned: none, or a second network's weights file that must also label
+                             #   the stop pixels the target before a STOP (with the mirror image)
   local_planner:
     kind: default            # default: the agent's own (frontier greedy, beyond learned); greedy; learned
     weights: shipped         # learned: shipped, or a weights file (beyond train-planner: runs/planner/best.pt)

@@ -140,3 +140,27 @@ def test_config_dicts_round_trip_for_replays():
 
     c = replace(AgentConfig(), perception=PerceptionConfig("learned", "x.pt"), decision_interval=3)
     assert from_dict(AgentConfig, asdict(c), "agent") == c
+
+
+def test_a_check_network_is_named_in_the_label_and_record_and_ignored_without_learned_labels(tmp_path):
+    from beyond.perception.seg_weights import SHIPPED_WEIGHTS
+
+    check = tmp_path / "check.pt"
+    shutil.copy(SHIPPED_WEIGHTS, check)
+    c = AgentConfig(perception=PerceptionConfig(check_weights=str(check)))
+    label = agent_label("frontier+learned", c)
+    assert label.startswith("frontier+learned@seg_check-")
+    assert agent_label("frontier", c) == "frontier"  # ground-truth labels have no network to check
+    record = agent_record("beyond+learned", c)
+    assert set(record["weights"]) == {"seg", "seg_check", "policy", "planner"}
+    assert record["weights"]["seg_check"]["path"] == str(check.resolve())
+    agent = build_agent("frontier+learned", env=CFG, config=c)
+    assert agent.perception.check_model is not None
+    assert build_agent("frontier+learned", env=CFG).perception.check_model is None
+    for bad in ("shipped", "prior", ""):
+        with pytest.raises(ValueError, match=r"agent\.perception\.check_weights"):
+            PerceptionConfig(check_weights=bad)
+    corrupt = tmp_path / "corrupt.pt"
+    corrupt.write_bytes(b"not a torch file")
+    with pytest.raises(ValueError, match=r"agent\.perception\.check_weights.*corrupt"):
+        build_agent("frontier+learned", env=CFG, config=AgentConfig(perception=PerceptionConfig(check_weights=str(corrupt))))

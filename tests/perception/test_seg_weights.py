@@ -201,6 +201,33 @@ def test_stop_labels_need_confidence_and_the_second_opinion_is_the_mirror_image(
         LearnedPerception(model=model, threshold=0.6, stop_threshold=0.5)
 
 
+def test_a_check_network_must_agree_with_the_mirror_before_a_pixel_is_stop_evidence():
+    """With ``check_model``, a pixel confirms the target only where the mirror image and the second
+    network both label it so: the same network as a check changes nothing, a network that sees
+    another class vetoes every pixel, and it runs only when the second opinion is asked for."""
+    model, p1 = _favouring_class_1()
+    obs = {"rgb": np.zeros((48, 64, 3), np.uint8), "depth": np.zeros((48, 64, 1), np.float32)}
+    same = LearnedPerception(model=model, threshold=0.5, stop_threshold=p1 - 0.01, check_model=model)
+    same.segment(obs)
+    assert same.second_opinion(0).all() and not same.second_opinion(1).any()
+
+    other = _tiny().eval()  # class 2 (task 1) everywhere
+    with torch.no_grad():
+        for p in other.parameters():
+            p.zero_()
+        other.head.bias[2] = 5.0
+    calls = []
+    other.register_forward_hook(lambda *a: calls.append(1))
+    vetoed = LearnedPerception(model=model, threshold=0.5, stop_threshold=p1 - 0.01, check_model=other)
+    low, stop = vetoed.segment(obs)
+    assert (stop == 0).all() and calls == []  # the frame's own labels are the main network's alone
+    assert not vetoed.second_opinion(0).any() and not vetoed.second_opinion(1).any()
+    assert calls  # run (traced) once asked
+    wide = SegmentationNet(SegModelConfig(in_channels=3, widths=(4, 4, 4, 4), decoder_widths=(4, 4), input_scale=1))
+    with pytest.raises(ValueError, match="same input"):
+        LearnedPerception(model=model, check_model=wide)
+
+
 def test_the_stop_confidence_is_the_best_class_probability_at_frame_size():
     model, p1 = _favouring_class_1()
     perception = LearnedPerception(model=model, threshold=0.5, stop_threshold=0.9)

@@ -36,7 +36,7 @@ STALL_GOALS = ("policy", "frontier")  # AgentConfig.stall_goal, BeyondAgentConfi
 # frontier agent the greedy controller, the BEyond agents the learned planner (the paper's).
 # frontier-oracle: the frontier agent exploring towards the goal by ground truth (a measurement).
 PERCEIVING_AGENTS = {"frontier": "greedy", "frontier-oracle": "greedy", "beyond": "learned", "beyond-polar": "learned"}
-SHIPPED, PRIOR = "shipped", "prior"
+SHIPPED, PRIOR, NONE = "shipped", "prior", "none"
 LEARNED_STOP_MIN_PIXELS = 1000  # at 640x480; chosen on the segmentation val frames (model card)
 # The learned planner's local goal, metres along the A* path (the greedy controller's is
 # ModularAgentConfig.local_goal_distance); chosen on val scenes 0-9 (docs/models/local_planner.md).
@@ -44,7 +44,7 @@ LEARNED_PLANNER_LOCAL_GOAL = 2.5
 
 
 def _check_weights(value, key: str, allowed=(SHIPPED,)) -> None:
-    if not isinstance(value, str) or not value.strip() or (value == PRIOR and PRIOR not in allowed):
+    if not isinstance(value, str) or not value.strip() or (value in (PRIOR, SHIPPED) and value not in allowed):
         raise ValueError(f"{key} must be {' or '.join(repr(a) for a in allowed)} or a weights file path, got {value!r}"
                          + (" (the prior is the global policy's)" if value == PRIOR else ""))
 
@@ -55,11 +55,16 @@ class PerceptionConfig:
 
     kind: str = "gt"  # gt: the simulator's labels; learned: a segmentation network
     weights: str = SHIPPED  # learned: "shipped" or a weights file (beyond train-seg's model.pt)
+    # learned: a second network that must also label the stop pixels the target before a STOP
+    # ("none": only the mirror image's second opinion); a weights file of beyond train-seg
+    check_weights: str = NONE
 
     def __post_init__(self):
         if self.kind not in PERCEPTIONS:
             raise ValueError(f"agent.perception.kind must be one of {', '.join(PERCEPTIONS)}, got {self.kind!r}")
         _check_weights(self.weights, "agent.perception.weights")
+        if self.check_weights != NONE:
+            _check_weights(self.check_weights, "agent.perception.check_weights", allowed=(NONE,))
 
 
 @dataclass(frozen=True)
@@ -210,8 +215,9 @@ def _own_options(name: str, c: AgentConfig) -> AgentConfig:
     if name not in PERCEIVING_AGENTS:
         return default
     kind = c.local_planner.kind if c.local_planner.kind != "default" else PERCEIVING_AGENTS[name]
-    perception = PerceptionConfig(c.perception.kind, SHIPPED if c.perception.kind == "gt"
-                                  else _shipped_or(c.perception.weights, "seg", name))
+    learned = c.perception.kind == "learned"
+    perception = PerceptionConfig(c.perception.kind, _shipped_or(c.perception.weights, "seg", name) if learned
+                                  else SHIPPED, c.perception.check_weights if learned else NONE)
     planner = LocalPlannerConfig(kind, SHIPPED if kind == "greedy" else _shipped_or(c.local_planner.weights,
                                                                                      "planner", name))
     out = replace(default, perception=perception, local_planner=planner)
@@ -226,7 +232,7 @@ def _own_options(name: str, c: AgentConfig) -> AgentConfig:
 
 def shipped_weights_path(part: str, name: str) -> Path:
     """The packaged weights file of ``part`` (seg, planner, policy, ddppo) for agent ``name``."""
-    if part == "seg":
+    if part in ("seg", "seg_check"):
         from beyond.perception.seg_weights import SHIPPED_WEIGHTS
 
         return SHIPPED_WEIGHTS
@@ -245,7 +251,7 @@ def shipped_weights_path(part: str, name: str) -> Path:
     raise ValueError(f"unknown weights part {part!r}")
 
 
-WEIGHTS_KEYS = {"seg": "agent.perception.weights", "planner": "agent.local_planner.weights",
+WEIGHTS_KEYS = {"seg": "agent.perception.weights", "seg_check": "agent.perception.check_weights", "planner": "agent.local_planner.weights",
                 "policy": "agent.global_policy.weights", "ddppo": "agent.ddppo.weights"}
 
 
@@ -269,6 +275,8 @@ def used_weights(resolved: ResolvedAgent) -> dict[str, str]:
         out["policy"] = c.global_policy.weights
     if name in PERCEIVING_AGENTS and c.perception.kind == "learned":
         out["seg"] = c.perception.weights
+        if c.perception.check_weights != NONE:
+            out["seg_check"] = c.perception.check_weights
     if name in PERCEIVING_AGENTS and c.local_planner.kind == "learned":
         out["planner"] = c.local_planner.weights
     if name == "ddppo":
@@ -362,15 +370,18 @@ def _loaded(part: str, weights: str, load):
         raise type(e)(f"{WEIGHTS_KEYS[part]}: {e}") from None
 
 
-def build_perception(perception: str, weights: str = SHIPPED):
+def build_perception(perception: str, weights: str = SHIPPED, check_weights: str = NONE):
     if perception == "gt":
         from beyond.perception.ground_truth import GroundTruthPerception
 
         return GroundTruthPerception()
     if perception == "learned":
-        from beyond.perception.learned import LearnedPerception
+        from beyond.perception.learned import LearnedPerception, cached_weights
 
-        return _loaded("seg", weights, lambda: LearnedPerception(file_or_default(weights)))
+        check = None
+        if check_weights != NONE:
+            check = _loaded("seg_check", check_weights, lambda: cached_weights(str(Path(check_weights).resolve())))
+        return _loaded("seg", weights, lambda: LearnedPerception(file_or_default(weights), check_model=check))
     raise ValueError(f"unknown perception {perception!r}; expected one of {', '.join(PERCEPTIONS)}")
 
 
@@ -387,7 +398,7 @@ def cached_global_policy(decoding: str, weights: str = SHIPPED):
 
 def build_beyond_agent(env: EnvConfig, beyond=None, perception: str = "gt", local_planner: str = "learned",
                        policy=None, *, perception_weights: str = SHIPPED, planner_weights: str = SHIPPED,
-                       seed: int = 0, policy_config=None):
+                       check_weights: str = NONE, seed: int = 0, policy_config=None):
     """The BEyond agent (``beyond.agents.beyond_agent``) with ``perception`` ("gt" or "learned") and
     ``local_planner`` ("learned": a planner with its 2.5 m local goal, or "greedy"), driven by
     ``policy`` (a ``GlobalPolicyNet``), or by a training environment when None (whose network's
@@ -397,11 +408,12 @@ def build_beyond_agent(env: EnvConfig, beyond=None, perception: str = "gt", loca
 
     return BeyondAgent(policy, sensor=env.sensor, task=env.task, beyond=beyond or BeyondAgentConfig(), seed=seed,
                        policy_config=policy_config,
-                       **modular_parts(perception, local_planner, perception_weights, planner_weights))
+                       **modular_parts(perception, local_planner, perception_weights, planner_weights,
+                                       check_weights))
 
 
 def modular_parts(perception: str, local_planner: str, perception_weights: str = SHIPPED,
-                  planner_weights: str = SHIPPED) -> dict:
+                  planner_weights: str = SHIPPED, check_weights: str = NONE) -> dict:
     """The constructor arguments of a modular agent (frontier, BEyond) for ``perception`` and
     ``local_planner`` (and their weights): learned labels make mistakes that ground truth does
     not, so a stop needs a larger confident target (``StopRuleConfig.min_pixels``) and the other
@@ -412,7 +424,7 @@ def modular_parts(perception: str, local_planner: str, perception_weights: str =
 
     if local_planner not in LOCAL_PLANNERS:
         raise ValueError(f"unknown local planner {local_planner!r}; expected one of {', '.join(LOCAL_PLANNERS)}")
-    parts = {"perception": build_perception(perception, perception_weights), "controller": None,
+    parts = {"perception": build_perception(perception, perception_weights, check_weights), "controller": None,
              "config": ModularAgentConfig()}
     if local_planner == "learned":
         from beyond.policies.local_planner import LearnedPlanner
@@ -449,7 +461,7 @@ def build_agent(spec: str, seed: int = 0, env: EnvConfig = EnvConfig(), config: 
         cls = FrontierAgent if name == "frontier" else OracleInformedFrontierAgent
         return cls(sensor=env.sensor, task=env.task,
                    **modular_parts(c.perception.kind, c.local_planner.kind, c.perception.weights,
-                                   c.local_planner.weights))
+                                   c.local_planner.weights, c.perception.check_weights))
     elif name in BEYOND_AGENTS:
         from beyond.agents.beyond_agent import BeyondAgentConfig
 
@@ -463,7 +475,7 @@ def build_agent(spec: str, seed: int = 0, env: EnvConfig = EnvConfig(), config: 
                                    stall_goal=c.stall_goal)
         return build_beyond_agent(env, beyond, c.perception.kind, c.local_planner.kind, policy,
                                   perception_weights=c.perception.weights, planner_weights=c.local_planner.weights,
-                                  seed=seed)
+                                  check_weights=c.perception.check_weights, seed=seed)
     elif name == "ddppo":
         from beyond.agents.ddppo_agent import DDPPOAgent
 

@@ -74,7 +74,7 @@ class LearnedPerception(Perception):
 
     def __init__(self, weights: str | Path | None = None, threshold: float = DEFAULT_THRESHOLD,
                  device: str = "cpu", model: SegmentationNet | None = None, label_scale: int | None = None,
-                 stop_threshold: float = DEFAULT_STOP_THRESHOLD):
+                 stop_threshold: float = DEFAULT_STOP_THRESHOLD, check_model: SegmentationNet | None = None):
         if not 0.0 <= threshold <= 1.0:
             raise ValueError(f"threshold must be in [0, 1], got {threshold}")
         if not threshold <= stop_threshold <= 1.0:
@@ -87,7 +87,15 @@ class LearnedPerception(Perception):
             model = cached_weights(str(Path(weights if weights is not None else SHIPPED_WEIGHTS).resolve()))
         self.device = torch.device(device)
         self.model = model.eval().to(self.device).to(memory_format=torch.channels_last)
-        self._compiled: dict[tuple, torch.jit.ScriptModule] = {}  # per input shape (see _forward)
+        self.check_model = None  # a second network asked for its opinion on the stop pixels
+        if check_model is not None:
+            if check_model.config.input_scale != model.config.input_scale \
+                    or check_model.config.in_channels != model.config.in_channels:
+                raise ValueError("the check network must read the same input as the main one (input_scale "
+                                 f"{check_model.config.input_scale} vs {model.config.input_scale}, in_channels "
+                                 f"{check_model.config.in_channels} vs {model.config.in_channels})")
+            self.check_model = check_model.eval().to(self.device).to(memory_format=torch.channels_last)
+        self._compiled: dict[tuple, torch.jit.ScriptModule] = {}  # per network and input shape (see _forward)
         self.threshold = float(threshold)
         self.scale = model.config.input_scale
         self.label_scale = self.scale if label_scale is None else int(label_scale)
@@ -103,11 +111,11 @@ class LearnedPerception(Perception):
     def _input(self, rgb, depth) -> torch.Tensor:
         return network_input(rgb, depth, self.scale, self.model.config.in_channels).to(self.device)
 
-    def _probabilities(self, x: torch.Tensor, frame_size, mirrored: bool) -> torch.Tensor:
+    def _probabilities(self, x: torch.Tensor, frame_size, mirrored: bool, model=None) -> torch.Tensor:
         if mirrored:
             x = x.flip(-1)
         with torch.inference_mode():
-            logits = self._forward(x.contiguous(memory_format=torch.channels_last)).float()
+            logits = self._forward(x.contiguous(memory_format=torch.channels_last), model).float()
             if mirrored:
                 logits = logits.flip(-1)
             if self.label_scale != self.scale:
@@ -115,13 +123,15 @@ class LearnedPerception(Perception):
                 logits = F.interpolate(logits, size=size, mode="bilinear", align_corners=False)
             return torch.softmax(logits[0], dim=0)
 
-    def _forward(self, x: torch.Tensor) -> torch.Tensor:
-        """The network's logits. A ``SegmentationNet`` runs traced and frozen (batch norm folded
-        into the convolutions, convolution and ReLU fused: 15-16 against 24 ms a frame on one
-        core of an AMD EPYC, the same logits to 2e-5); traced once per input shape, on first use."""
-        if not isinstance(self.model, SegmentationNet):
-            return self.model(x)
-        key = (tuple(x.shape), x.dtype, str(x.device))
+    def _forward(self, x: torch.Tensor, model=None) -> torch.Tensor:
+        """The logits of ``model`` (default: the main network). A ``SegmentationNet`` runs traced
+        and frozen (batch norm folded into the convolutions, convolution and ReLU fused: 15-16
+        against 24 ms a frame on one core of an AMD EPYC, the same logits to 2e-5); traced once per
+        network and input shape, on first use."""
+        model = self.model if model is None else model
+        if not isinstance(model, SegmentationNet):
+            return model(x)
+        key = (id(model), tuple(x.shape), x.dtype, str(x.device))
         net = self._compiled.get(key)
         if net is None:
             with torch.no_grad(), warnings.catch_warnings():
@@ -129,7 +139,7 @@ class LearnedPerception(Perception):
                 # network here (torch.compile needs a C compiler at run time), and torch is pinned.
                 warnings.simplefilter("ignore", torch.jit.TracerWarning)
                 warnings.simplefilter("ignore", DeprecationWarning)
-                net = torch.jit.freeze(torch.jit.trace(self.model, x.clone()))
+                net = torch.jit.freeze(torch.jit.trace(model, x.clone()))
             self._compiled[key] = net
         return net(x)
 
@@ -169,7 +179,8 @@ class LearnedPerception(Perception):
 
     def second_opinion(self, target: int) -> np.ndarray:
         """The pixels of the last segmented frame that its mirror image, segmented and mirrored
-        back, also labels ``target`` at ``stop_threshold`` or more (one more forward pass, on the
+        back, also labels ``target`` at ``stop_threshold`` or more, and with a ``check_model``,
+        that this second network labels ``target`` too (one or two more forward passes, on the
         steps that ask, and no step of the agent's)."""
         if self._last_input is None:
             raise RuntimeError("second_opinion() before segment()")
@@ -177,6 +188,11 @@ class LearnedPerception(Perception):
             x, size = self._last_input
             mirror_probs = self._probabilities(x, size, True).cpu().numpy()
             self._mirror_labels = labels_from_probabilities(mirror_probs, self.stop_threshold)
+            if self.check_model is not None:
+                check_probs = self._probabilities(x, size, False, self.check_model).cpu().numpy()
+                check = labels_from_probabilities(check_probs, self.stop_threshold)
+                # Where the two opinions differ the pixel is no evidence: -2 is no task id.
+                self._mirror_labels = np.where(check == self._mirror_labels, self._mirror_labels, -2)
         return self._full_size(self._mirror_labels == target)
 
     def reset(self) -> None:
