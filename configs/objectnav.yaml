@@ -39,6 +39,8 @@ agent:
     weights: shipped         # learned: shipped, or a weights file (beyond train-seg: runs/seg/model.pt)
     check_weights: none      # learned: none, or a second network's weights file that must also label
                              #   the stop pixels the target before a STOP (with the mirror image)
+    stop_check: none         # learned: none, or a stop-check weights file (beyond train-stop-check): a
+                             #   classifier of the region a STOP would rest on, which can veto it
   local_planner:
     kind: default            # default: the agent's own (frontier greedy, beyond learned); greedy; learned
     weights: shipped         # learned: shipped, or a weights file (beyond train-planner: runs/planner/best.pt)

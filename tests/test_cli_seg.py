@@ -112,3 +112,33 @@ def test_eval_perception_switch_runs_a_learned_episode(tmp_path, capsys, one_tor
     assert agent["episodes"] == 1 and agent["evaluated"] == 1
     for m in ("success", "spl", "softspl"):
         assert agent["metrics"][m]["mean"] == pytest.approx(rec[m])
+
+
+def test_stop_check_data_then_train_stop_check(tmp_path, capsys, one_torch_thread):
+    out = tmp_path / "samples"
+    argv = ("stop-check-data", "--split", "val", "--scenes", "2", "--frames-per-scene", "6", "--scenes-per-shard", "1",
+            "--out", str(out), "--quiet")
+    code, text, _ = run(capsys, *argv)
+    assert code == 0 and "of 2 val scenes" in text
+    meta = json.loads((out / "meta.json").read_text())
+    n = int(text.split()[0])
+    assert n > 0 and sum(s["samples"] for s in meta["shards"].values()) == n and len(meta["shards"]) == 2
+    assert run(capsys, *argv)[1] == text  # a rerun finds every shard done
+    code, _, err = run(capsys, *argv[:-3], "--seed", "12", "--out", str(out), "--quiet")
+    assert code == 2 and "another config" in err
+    model = tmp_path / "check.pt"
+    code, text, _ = run(capsys, "train-stop-check", "--train", str(out), "--val", str(out), "--out", str(model),
+                        "--epochs", "1", "--batch-size", "4", "--quiet")
+    assert code == 0
+    figures = json.loads(text)
+    assert figures["samples"] == n and 0.0 <= figures["kept_right"] <= 1.0
+    from beyond.perception.stop_check import load_check_weights
+
+    _, card = load_check_weights(model)
+    assert card["threshold"] == figures["threshold"] and card["train_samples"] == n
+    code, _, err = run(capsys, "train-stop-check", "--train", str(tmp_path / "none"), "--val", str(out),
+                       "--out", str(model), "--quiet")
+    assert code == 2 and "none" in err
+    code, _, err = run(capsys, "train-stop-check", "--train", str(out), "--val", str(out), "--out", str(model),
+                       "--keep-rate", "0", "--quiet")
+    assert code == 2 and "keep_rate" in err

@@ -452,6 +452,35 @@ def cmd_hard_frames(args) -> int:
     return 0
 
 
+def cmd_stop_check_data(args) -> int:
+    from beyond.perception.seg_data import SegDataConfig
+    from beyond.perception.stop_check import generate_check_samples
+
+    cfg = SegDataConfig(split=args.split, num_scenes=args.num_scenes, first_scene=args.first_scene,
+                        frames_per_scene=args.frames_per_scene, scenes_per_shard=args.scenes_per_shard, scale=1,
+                        pose_mix=tuple(args.pose_mix), seed=args.seed, sensor=_env_config(args).sensor)
+    n = generate_check_samples(cfg, args.out, seg_weights=args.weights, workers=args.workers, progress=not args.quiet)
+    print(f"{n} stop-check samples of {cfg.num_scenes} {cfg.split} scenes in {args.out}")
+    return 0
+
+
+def cmd_train_stop_check(args) -> int:
+    from beyond.perception.stop_check import (TrainCheckConfig, check_figures, load_check_samples,
+                                              save_check_weights, train_stop_check)
+
+    train, val = load_check_samples(args.train), load_check_samples(args.val)
+    cfg = TrainCheckConfig(epochs=args.epochs, batch_size=args.batch_size, keep_rate=args.keep_rate, seed=args.seed)
+    model, history = train_stop_check(train, val, cfg, progress=not args.quiet)
+    figures = check_figures(model, val, keep_rate=cfg.keep_rate)
+    card = {"threshold": figures["threshold"], "val": figures, "history": history, "train_samples": len(train["labels"]),
+            "train": str(args.train), "val_data": str(args.val), "epochs": cfg.epochs, "seed": cfg.seed,
+            "keep_rate": cfg.keep_rate}
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    save_check_weights(model, args.out, card)
+    print(json.dumps({"out": str(args.out), **figures}))
+    return 0
+
+
 DEFAULT_SEG_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "segmentation.yaml"
 
 
@@ -773,6 +802,36 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--quiet", action="store_true")
     _add_config_args(s)
     s.set_defaults(func=cmd_hard_frames)
+
+    s = sub.add_parser("stop-check-data", help="samples for the stop check: the regions the segmentation's stop "
+                       "labels form on rendered frames, with the true category under them")
+    s.add_argument("--split", required=True, choices=["train", "val", "test"])
+    s.add_argument("--scenes", dest="num_scenes", type=int, required=True, help="number of scenes")
+    s.add_argument("--first-scene", type=int, default=0, help="index of the first scene within the split")
+    s.add_argument("--frames-per-scene", type=int, default=20)
+    s.add_argument("--scenes-per-shard", type=int, default=10)
+    s.add_argument("--pose-mix", dest="pose_mix", type=float, nargs=4, default=[0.2, 0.4, 0.2, 0.2],
+                   metavar=("RANDOM", "VIEW_POINT", "NEAR_OBJECT", "NEAR_CLUTTER"),
+                   help="shares of the four pose kinds (default 0.2 0.4 0.2 0.2: mostly the close views of stops)")
+    s.add_argument("--weights", help="segmentation weights whose stop labels form the regions (default: shipped)")
+    s.add_argument("--seed", type=int, default=11)
+    s.add_argument("--workers", type=int, default=1)
+    s.add_argument("--out", required=True, help="output directory (a rerun completes it)")
+    s.add_argument("--quiet", action="store_true")
+    _add_config_args(s)
+    s.set_defaults(func=cmd_stop_check_data)
+
+    s = sub.add_parser("train-stop-check", help="train the stop check on stop-check-data samples; its threshold "
+                       "keeps --keep-rate of the right val regions")
+    s.add_argument("--train", required=True, help="samples of train scenes (beyond stop-check-data --split train)")
+    s.add_argument("--val", required=True, help="samples of val scenes (the threshold is chosen on them)")
+    s.add_argument("--out", required=True, help="weights file to write")
+    s.add_argument("--epochs", type=int, default=12)
+    s.add_argument("--batch-size", dest="batch_size", type=int, default=128)
+    s.add_argument("--keep-rate", dest="keep_rate", type=float, default=0.98)
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--quiet", action="store_true")
+    s.set_defaults(func=cmd_train_stop_check)
 
     s = sub.add_parser("train-seg", help="train the segmentation network (seeded, resumable, TensorBoard)")
     s.add_argument("--config", help="YAML config (default: configs/segmentation.yaml)")

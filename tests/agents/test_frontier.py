@@ -143,6 +143,32 @@ def test_the_second_opinion_is_asked_only_when_the_frame_says_stop_and_can_veto_
     assert p.asked == [3, 3]  # not on the first frame: it had no target to confirm
 
 
+class CheckedPerception(ScriptedPerception):
+    """A scripted perception whose stop check answers ``checks`` in turn (below 0.5: a veto)."""
+
+    check_threshold = 0.5
+
+    def __init__(self, frames, checks):
+        super().__init__(frames)
+        self.checks, self.checked = list(checks), []
+
+    def check_stop(self, target, pitch):
+        self.checked.append(target)
+        return self.checks.pop(0)
+
+
+def test_the_stop_check_can_veto_a_stop_and_is_asked_only_when_the_rule_fires():
+    h, w = 48, 64
+    target = np.full((h, w), -1, np.int16)
+    target[:, 16:48] = 3  # a target 0.8 m ahead, within reach
+    other = np.full((h, w), -1, np.int16)
+    p = CheckedPerception([other, target, target], checks=[0.2, None])
+    actions = _facing_a_close_wall(list(p.frames), MapConfig(), p)
+    assert actions[0] != STOP and actions[1] != STOP  # vetoed (0.2 < 0.5)
+    assert actions[2] == STOP  # None: no region to check, the rule decides
+    assert p.checked == [3, 3]  # asked on the frames where the rule fired, not on the first
+
+
 def test_stop_needs_the_votes_to_confirm_the_target():
     h, w = 48, 64
     target = np.full((h, w), -1, np.int16)

@@ -58,6 +58,9 @@ class PerceptionConfig:
     # learned: a second network that must also label the stop pixels the target before a STOP
     # ("none": only the mirror image's second opinion); a weights file of beyond train-seg
     check_weights: str = NONE
+    # learned: the stop check (beyond.perception.stop_check), a classifier of the region a STOP
+    # would rest on, whose weights file holds its threshold; "none": no check
+    stop_check: str = NONE
 
     def __post_init__(self):
         if self.kind not in PERCEPTIONS:
@@ -65,6 +68,8 @@ class PerceptionConfig:
         _check_weights(self.weights, "agent.perception.weights")
         if self.check_weights != NONE:
             _check_weights(self.check_weights, "agent.perception.check_weights", allowed=(NONE,))
+        if self.stop_check != NONE:
+            _check_weights(self.stop_check, "agent.perception.stop_check", allowed=(NONE,))
 
 
 @dataclass(frozen=True)
@@ -217,7 +222,8 @@ def _own_options(name: str, c: AgentConfig) -> AgentConfig:
     kind = c.local_planner.kind if c.local_planner.kind != "default" else PERCEIVING_AGENTS[name]
     learned = c.perception.kind == "learned"
     perception = PerceptionConfig(c.perception.kind, _shipped_or(c.perception.weights, "seg", name) if learned
-                                  else SHIPPED, c.perception.check_weights if learned else NONE)
+                                  else SHIPPED, c.perception.check_weights if learned else NONE,
+                                  c.perception.stop_check if learned else NONE)
     planner = LocalPlannerConfig(kind, SHIPPED if kind == "greedy" else _shipped_or(c.local_planner.weights,
                                                                                      "planner", name))
     out = replace(default, perception=perception, local_planner=planner)
@@ -251,7 +257,8 @@ def shipped_weights_path(part: str, name: str) -> Path:
     raise ValueError(f"unknown weights part {part!r}")
 
 
-WEIGHTS_KEYS = {"seg": "agent.perception.weights", "seg_check": "agent.perception.check_weights", "planner": "agent.local_planner.weights",
+WEIGHTS_KEYS = {"seg": "agent.perception.weights", "seg_check": "agent.perception.check_weights",
+                "stop_check": "agent.perception.stop_check", "planner": "agent.local_planner.weights",
                 "policy": "agent.global_policy.weights", "ddppo": "agent.ddppo.weights"}
 
 
@@ -277,6 +284,8 @@ def used_weights(resolved: ResolvedAgent) -> dict[str, str]:
         out["seg"] = c.perception.weights
         if c.perception.check_weights != NONE:
             out["seg_check"] = c.perception.check_weights
+        if c.perception.stop_check != NONE:
+            out["stop_check"] = c.perception.stop_check
     if name in PERCEIVING_AGENTS and c.local_planner.kind == "learned":
         out["planner"] = c.local_planner.weights
     if name == "ddppo":
@@ -370,7 +379,8 @@ def _loaded(part: str, weights: str, load):
         raise type(e)(f"{WEIGHTS_KEYS[part]}: {e}") from None
 
 
-def build_perception(perception: str, weights: str = SHIPPED, check_weights: str = NONE):
+def build_perception(perception: str, weights: str = SHIPPED, check_weights: str = NONE, stop_check: str = NONE,
+                     sensor=None):
     if perception == "gt":
         from beyond.perception.ground_truth import GroundTruthPerception
 
@@ -381,8 +391,24 @@ def build_perception(perception: str, weights: str = SHIPPED, check_weights: str
         check = None
         if check_weights != NONE:
             check = _loaded("seg_check", check_weights, lambda: cached_weights(str(Path(check_weights).resolve())))
-        return _loaded("seg", weights, lambda: LearnedPerception(file_or_default(weights), check_model=check))
+        checker = None
+        if stop_check != NONE:
+            checker = _loaded("stop_check", stop_check, lambda: cached_stop_check(str(Path(stop_check).resolve()), sensor))
+        return _loaded("seg", weights, lambda: LearnedPerception(file_or_default(weights), check_model=check,
+                                                                 stop_check=checker))
     raise ValueError(f"unknown perception {perception!r}; expected one of {', '.join(PERCEPTIONS)}")
+
+
+@lru_cache(maxsize=4)
+def cached_stop_check(path: str, sensor):
+    """The stop check of a weights file, at the threshold its card holds (loaded once per process)."""
+    from beyond.perception.stop_check import StopCheck, load_check_weights
+    from beyond.sim.config import SensorConfig
+
+    model, card = load_check_weights(path)
+    if "threshold" not in card:
+        raise ValueError(f"{path}: the card holds no threshold (train it with beyond train-stop-check)")
+    return StopCheck(model, sensor if sensor is not None else SensorConfig(), float(card["threshold"]))
 
 
 @lru_cache(maxsize=4)
@@ -398,7 +424,7 @@ def cached_global_policy(decoding: str, weights: str = SHIPPED):
 
 def build_beyond_agent(env: EnvConfig, beyond=None, perception: str = "gt", local_planner: str = "learned",
                        policy=None, *, perception_weights: str = SHIPPED, planner_weights: str = SHIPPED,
-                       check_weights: str = NONE, seed: int = 0, policy_config=None):
+                       check_weights: str = NONE, stop_check: str = NONE, seed: int = 0, policy_config=None):
     """The BEyond agent (``beyond.agents.beyond_agent``) with ``perception`` ("gt" or "learned") and
     ``local_planner`` ("learned": a planner with its 2.5 m local goal, or "greedy"), driven by
     ``policy`` (a ``GlobalPolicyNet``), or by a training environment when None (whose network's
@@ -409,11 +435,12 @@ def build_beyond_agent(env: EnvConfig, beyond=None, perception: str = "gt", loca
     return BeyondAgent(policy, sensor=env.sensor, task=env.task, beyond=beyond or BeyondAgentConfig(), seed=seed,
                        policy_config=policy_config,
                        **modular_parts(perception, local_planner, perception_weights, planner_weights,
-                                       check_weights))
+                                       check_weights, stop_check, env.sensor))
 
 
 def modular_parts(perception: str, local_planner: str, perception_weights: str = SHIPPED,
-                  planner_weights: str = SHIPPED, check_weights: str = NONE) -> dict:
+                  planner_weights: str = SHIPPED, check_weights: str = NONE, stop_check: str = NONE,
+                  sensor=None) -> dict:
     """The constructor arguments of a modular agent (frontier, BEyond) for ``perception`` and
     ``local_planner`` (and their weights): learned labels make mistakes that ground truth does
     not, so a stop needs a larger confident target (``StopRuleConfig.min_pixels``) and the other
@@ -424,7 +451,8 @@ def modular_parts(perception: str, local_planner: str, perception_weights: str =
 
     if local_planner not in LOCAL_PLANNERS:
         raise ValueError(f"unknown local planner {local_planner!r}; expected one of {', '.join(LOCAL_PLANNERS)}")
-    parts = {"perception": build_perception(perception, perception_weights, check_weights), "controller": None,
+    parts = {"perception": build_perception(perception, perception_weights, check_weights, stop_check, sensor),
+             "controller": None,
              "config": ModularAgentConfig()}
     if local_planner == "learned":
         from beyond.policies.local_planner import LearnedPlanner
@@ -461,7 +489,8 @@ def build_agent(spec: str, seed: int = 0, env: EnvConfig = EnvConfig(), config: 
         cls = FrontierAgent if name == "frontier" else OracleInformedFrontierAgent
         return cls(sensor=env.sensor, task=env.task,
                    **modular_parts(c.perception.kind, c.local_planner.kind, c.perception.weights,
-                                   c.local_planner.weights, c.perception.check_weights))
+                                   c.local_planner.weights, c.perception.check_weights, c.perception.stop_check,
+                                   env.sensor))
     elif name in BEYOND_AGENTS:
         from beyond.agents.beyond_agent import BeyondAgentConfig
 
@@ -475,7 +504,8 @@ def build_agent(spec: str, seed: int = 0, env: EnvConfig = EnvConfig(), config: 
                                    stall_goal=c.stall_goal)
         return build_beyond_agent(env, beyond, c.perception.kind, c.local_planner.kind, policy,
                                   perception_weights=c.perception.weights, planner_weights=c.local_planner.weights,
-                                  check_weights=c.perception.check_weights, seed=seed)
+                                  check_weights=c.perception.check_weights, stop_check=c.perception.stop_check,
+                                  seed=seed)
     elif name == "ddppo":
         from beyond.agents.ddppo_agent import DDPPOAgent
 

@@ -133,6 +133,7 @@ class ModularAgent(Agent):
         self.local_planner_stops = 0
         self.greedy_takeovers = 0
         self.collision_clears = 0
+        self.vetoed_stops = 0  # stops the perception's stop check turned down
         self._collision_points: list[tuple[float, float]] = []  # episodic points marked by collisions
         self._greedy_steps_left = 0
         # gps at the last planner_patience navigation steps of a learned planner
@@ -237,7 +238,13 @@ class ModularAgent(Agent):
                 fired = rule.evidence(step.depth, self._confirmed_by_votes(step, labels), step.target, self.pitch)
                 if fired is None:
                     return None
+            checked = self.perception.check_stop(step.target, self.pitch)
+            if checked is not None and checked < self.perception.check_threshold:
+                self.vetoed_stops += 1
+                return None
             self.stop_evidence = {"mask": fired, "pixels": int(fired.sum()), "frame_pixels": int(frame.sum())}
+            if checked is not None:
+                self.stop_evidence["check"] = checked
             confidence = self.perception.stop_confidence()
             if confidence is not None:  # the network's mean probability over the pixels that fired
                 self.stop_evidence["confidence"] = float(np.asarray(confidence)[fired].mean())

@@ -32,6 +32,15 @@ class Perception(ABC):
         rule, so a costly second reading is paid on those few steps, not on every step."""
         return None
 
+    def check_stop(self, target: int, pitch: float) -> float | None:
+        """A last look at the last ``segment``ed frame before a STOP on ``target`` (camera tilted
+        by ``pitch`` rad): the probability that the candidate is one, or None for no check (ground
+        truth, no check configured, no candidate region). The agent stops only if it is None or
+        at least ``check_threshold``."""
+        return None
+
+    check_threshold: float = 0.0
+
     def segment(self, observations: dict) -> tuple[np.ndarray, np.ndarray]:
         """(labels for the map, labels for the stop decision). A wrong STOP ends the episode
         while a wrong map cell only costs a detour, so a perception may hold the stop decision

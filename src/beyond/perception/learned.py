@@ -74,7 +74,8 @@ class LearnedPerception(Perception):
 
     def __init__(self, weights: str | Path | None = None, threshold: float = DEFAULT_THRESHOLD,
                  device: str = "cpu", model: SegmentationNet | None = None, label_scale: int | None = None,
-                 stop_threshold: float = DEFAULT_STOP_THRESHOLD, check_model: SegmentationNet | None = None):
+                 stop_threshold: float = DEFAULT_STOP_THRESHOLD, check_model: SegmentationNet | None = None,
+                 stop_check=None):
         if not 0.0 <= threshold <= 1.0:
             raise ValueError(f"threshold must be in [0, 1], got {threshold}")
         if not threshold <= stop_threshold <= 1.0:
@@ -83,6 +84,9 @@ class LearnedPerception(Perception):
         self._confidence = None  # the last segment's best class probability (low resolution)
         self._last_input = None  # the last segment's network input and frame size (second_opinion)
         self._mirror_labels = None  # the last segmented frame's mirror-pass stop labels, once computed
+        self._last_frame = None  # the last segmented frame: (rgb, depth, stop labels) for check_stop
+        self.stop_check = stop_check  # a beyond.perception.stop_check.StopCheck, or None
+        self.check_threshold = 0.0 if stop_check is None else stop_check.threshold
         if model is None:
             model = cached_weights(str(Path(weights if weights is not None else SHIPPED_WEIGHTS).resolve()))
         self.device = torch.device(device)
@@ -173,9 +177,20 @@ class LearnedPerception(Perception):
         probs = self._probabilities(x, size, False).cpu().numpy()
         self._last_input, self._mirror_labels = (x, size), None
         self._confidence = probs.max(axis=0)  # at the label resolution; stop_confidence upsamples it
-        low = labels_from_probabilities(probs, self.threshold)
-        confident = labels_from_probabilities(probs, self.stop_threshold)
-        return self._full_size(low), self._full_size(confident)
+        low = self._full_size(labels_from_probabilities(probs, self.threshold))
+        confident = self._full_size(labels_from_probabilities(probs, self.stop_threshold))
+        self._last_frame = (observations["rgb"], observations["depth"], confident)
+        return low, confident
+
+    def check_stop(self, target: int, pitch: float) -> float | None:
+        """The stop check's probability of ``target`` for the last segmented frame's candidate
+        region (``beyond.perception.stop_check``), or None without a check."""
+        if self.stop_check is None:
+            return None
+        if self._last_frame is None:
+            raise RuntimeError("check_stop() before segment()")
+        rgb, depth, confident = self._last_frame
+        return self.stop_check.probability(rgb, depth, confident, target, pitch)
 
     def second_opinion(self, target: int) -> np.ndarray:
         """The pixels of the last segmented frame that its mirror image, segmented and mirrored
@@ -196,4 +211,4 @@ class LearnedPerception(Perception):
         return self._full_size(self._mirror_labels == target)
 
     def reset(self) -> None:
-        self._confidence = self._last_input = self._mirror_labels = None
+        self._confidence = self._last_input = self._mirror_labels = self._last_frame = None
