@@ -314,6 +314,9 @@ def cmd_failures(args) -> int:
     if stop["chances"]:
         t.add_row("STOP recall", f"{stop['recall']:.3f} of {stop['chances']} episodes with the target within reach "
                                  f"and in view ({stop['missed']} missed)", "")
+    if stop["vetoed"]:
+        t.add_row("stop check", f"turned STOPs down in {stop['vetoed']} episodes ({stop['vetoed_successes']} of them "
+                                f"succeeded)", "")
     print_table(t)
     if written:
         print(f"frames of the wrong STOPs: {', '.join(written)}")

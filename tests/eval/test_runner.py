@@ -417,5 +417,8 @@ def test_records_carry_the_first_chance_to_stop_and_the_stop_decision_is_scored(
                {"success": 0.0, "actions": [0], "first_chance": None, "failure": {"kind": "wrong_stop"}},
                {"success": 0.0, "actions": [1, 0], "first_chance": 0, "failure": {"kind": "wrong_stop"}},
                {"success": 0.0, "actions": [1, 1], "first_chance": None, "failure": {"kind": "timeout", "mode": "x"}}]
+    records[0]["vetoed_stops"], records[3]["vetoed_stops"] = 2, 5  # a stop check turned STOPs down in two
     s = summarize_failures(records)["stop"]
-    assert s == {"stops": 3, "precision": pytest.approx(1 / 3), "chances": 2, "recall": 0.5, "missed": 1}
+    assert s == {"stops": 3, "precision": pytest.approx(1 / 3), "chances": 2, "recall": 0.5, "missed": 1,
+                 "vetoed": 2, "vetoed_successes": 1}
+    assert all("vetoed_stops" not in r for r in res.records)  # no stop check: nothing vetoed

@@ -292,13 +292,17 @@ def summarize_failures(records: Iterable[Mapping]) -> dict:
     ``precision`` (the share of them that succeeded) and, over the records that carry
     ``first_chance``, ``chances`` (episodes in which the ground-truth stop rule saw the target
     within reach at some step), ``recall`` (the share of those that succeeded) and ``missed``
-    (those that did not)."""
+    (those that did not); ``vetoed`` (records with ``vetoed_stops``: episodes in which a stop
+    check turned a STOP down, ``vetoed_successes`` of them succeeded)."""
     out = {"episodes": 0, "successes": 0, "wrong_stops": {}, "timeouts": {}, "timeout_collisions": {},
            "unrecorded": 0}
     collisions: dict[str, list[int]] = {}
-    stops = chances = chance_successes = 0
+    stops = chances = chance_successes = vetoed = vetoed_successes = 0
     for r in records:
         out["episodes"] += 1
+        if r.get("vetoed_stops"):
+            vetoed += 1
+            vetoed_successes += bool(r.get("success"))
         ended_in_stop = bool(r.get("actions")) and r["actions"][-1] == STOP
         stops += ended_in_stop
         if "first_chance" in r and r["first_chance"] is not None:
@@ -323,6 +327,6 @@ def summarize_failures(records: Iterable[Mapping]) -> dict:
     out["timeout_collisions"] = {m: sum(v) / len(v) for m, v in collisions.items()}
     out["stop"] = {"stops": stops, "precision": out["successes"] / stops if stops else None,
                    "chances": chances, "recall": chance_successes / chances if chances else None,
-                   "missed": chances - chance_successes}
+                   "missed": chances - chance_successes, "vetoed": vetoed, "vetoed_successes": vetoed_successes}
     out["wrong_stops"] = dict(sorted(out["wrong_stops"].items(), key=lambda kv: (-kv[1], kv[0])))
     return out

@@ -362,6 +362,9 @@ class EpisodeRunner:
         rec.update(num_steps=int(info["num_steps"]), num_collisions=int(info["num_collisions"]),
                    time_s=time.perf_counter() - t0, agent_seed=aseed, actions=actions, first_chance=first_chance,
                    failure=None if info["success"] else failure_of(actions, obs, trail, info, agent))
+        vetoed = getattr(agent, "vetoed_stops", 0)
+        if vetoed:  # STOPs a stop check turned down in this episode
+            rec["vetoed_stops"] = int(vetoed)
         return rec
 
 
