@@ -711,6 +711,12 @@ def cmd_bench(args) -> int:
     return 0
 
 
+def _add_pose_mix(s, default: list[float], note: str) -> None:
+    s.add_argument("--pose-mix", dest="pose_mix", type=float, nargs=4, default=default,
+                   metavar=("RANDOM", "VIEW_POINT", "NEAR_OBJECT", "NEAR_CLUTTER"),
+                   help=f"shares of the four pose kinds ({note})")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from beyond.sim.apartment import PRESETS
 
@@ -778,9 +784,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--scenes-per-shard", type=int, default=5)
     s.add_argument("--scale", type=int, default=1,
                    help="store frames downsampled by this factor (default 1: the challenge's resolution)")
-    s.add_argument("--pose-mix", dest="pose_mix", type=float, nargs=4, default=[0.4, 0.3, 0.3, 0.0],
-                   metavar=("RANDOM", "VIEW_POINT", "NEAR_OBJECT", "NEAR_CLUTTER"),
-                   help="shares of the four pose kinds (default 0.4 0.3 0.3 0; beyond.perception.seg_data)")
+    _add_pose_mix(s, [0.4, 0.3, 0.3, 0.0], "default 0.4 0.3 0.3 0; beyond.perception.seg_data")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--workers", type=int, default=1, help="rendering processes")
     s.add_argument("--out", required=True, help="output directory (a rerun completes it)")
@@ -813,9 +817,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--first-scene", type=int, default=0, help="index of the first scene within the split")
     s.add_argument("--frames-per-scene", type=int, default=20)
     s.add_argument("--scenes-per-shard", type=int, default=10)
-    s.add_argument("--pose-mix", dest="pose_mix", type=float, nargs=4, default=[0.2, 0.4, 0.2, 0.2],
-                   metavar=("RANDOM", "VIEW_POINT", "NEAR_OBJECT", "NEAR_CLUTTER"),
-                   help="shares of the four pose kinds (default 0.2 0.4 0.2 0.2: mostly the close views of stops)")
+    _add_pose_mix(s, [0.2, 0.4, 0.2, 0.2], "default 0.2 0.4 0.2 0.2: mostly the close views of stops")
     s.add_argument("--weights", help="segmentation weights whose stop labels form the regions (default: shipped)")
     s.add_argument("--seed", type=int, default=11)
     s.add_argument("--workers", type=int, default=1)

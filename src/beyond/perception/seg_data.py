@@ -227,12 +227,17 @@ def _render_shard(args) -> int:
     """Renders and writes (atomically) one shard; returns its frame count. Runs in the workers,
     so that frames never travel between processes."""
     out, gi, group, config = args
-    parts = [render_scene_frames(seed, config) for seed in group]
+    return write_shard(out, gi, [render_scene_frames(seed, config) for seed in group])
+
+
+def write_shard(out: Path, index: int, parts: list[dict], compressed: bool = True) -> int:
+    """Concatenates the arrays of ``parts`` (dicts of equal keys) into ``out/shard_name(index)``,
+    atomically; returns the number of ``labels`` rows."""
     arrays = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
-    tmp = out / (shard_name(gi) + ".tmp")
+    tmp = out / (shard_name(index) + ".tmp")
     with open(tmp, "wb") as f:
-        np.savez_compressed(f, **arrays)
-    os.replace(tmp, out / shard_name(gi))
+        (np.savez_compressed if compressed else np.savez)(f, **arrays)
+    os.replace(tmp, out / shard_name(index))
     return len(arrays["labels"])
 
 

@@ -317,24 +317,14 @@ SAMPLES_FORMAT = "beyond-stopcheck-samples-v1"
 
 def _sample_shard(args) -> int:
     """One shard of samples, written atomically (runs in the workers)."""
-    import os
-
-    import torch as _torch
-
     from beyond.perception.learned import LearnedPerception
-    from beyond.perception.seg_data import render_scene_frames, shard_name
+    from beyond.perception.seg_data import render_scene_frames, write_shard
 
     out, gi, group, seg_config, seg_weights, config = args
-    _torch.set_num_threads(1)
+    torch.set_num_threads(1)
     perception = LearnedPerception(seg_weights)
-    parts = [check_samples(render_scene_frames(seed, seg_config), perception, seg_config.sensor, config)
-             for seed in group]
-    arrays = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
-    tmp = out / (shard_name(gi) + ".tmp")
-    with open(tmp, "wb") as f:
-        np.savez(f, **arrays)
-    os.replace(tmp, out / shard_name(gi))
-    return len(arrays["labels"])
+    return write_shard(out, gi, [check_samples(render_scene_frames(seed, seg_config), perception, seg_config.sensor,
+                                               config) for seed in group], compressed=False)
 
 
 def generate_check_samples(seg_config, out: str | Path, seg_weights: str | None = None,
