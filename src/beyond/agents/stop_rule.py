@@ -82,7 +82,7 @@ class StopRule:
         if np.count_nonzero(mask) < needed:
             return None
         # A normalised 0 means "closer than min_depth": count it as min_depth (within reach).
-        metres = sensor.min_depth + d * (sensor.max_depth - sensor.min_depth)
+        metres = sensor.depth_as_metres(d)
         near = target_horizontal_distances(metres, mask, sensor.hfov, pitch) <= c.reach
         if c.min_height > 0:
             near &= point_heights(metres, mask, sensor.hfov, sensor.sensor_height, pitch) >= c.min_height

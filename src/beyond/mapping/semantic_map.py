@@ -513,7 +513,7 @@ class SemanticMap:
         v, u = np.nonzero(mask)
         dn = d[v, u]
         keep = (dn > _DEPTH_EPS) & (dn < 1.0 - _DEPTH_EPS)
-        v, u, z = v[keep], u[keep], sensor.min_depth + dn[keep] * (sensor.max_depth - sensor.min_depth)
+        v, u, z = v[keep], u[keep], sensor.depth_as_metres(dn[keep])
         ahead, right = camera_rays(v, u, d.shape, sensor.hfov, pitch)
         th = float(np.asarray(compass).reshape(()))
         df, dr = body_to_episodic(math.cos(th), math.sin(th), z * ahead, z * right)

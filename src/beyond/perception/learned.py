@@ -86,7 +86,6 @@ class LearnedPerception(Perception):
         self._mirror_labels = None  # the last segmented frame's mirror-pass stop labels, once computed
         self._last_frame = None  # the last segmented frame: (rgb, depth, stop labels) for check_stop
         self.stop_check = stop_check  # a beyond.perception.stop_check.StopCheck, or None
-        self.check_threshold = 0.0 if stop_check is None else stop_check.threshold
         if model is None:
             model = cached_weights(str(Path(weights if weights is not None else SHIPPED_WEIGHTS).resolve()))
         self.device = torch.device(device)
@@ -111,6 +110,10 @@ class LearnedPerception(Perception):
         (``mirrored``: of the frame's mirror image, mirrored back)."""
         rgb, depth = check_frame(rgb, depth, self.scale)
         return self._probabilities(self._input(rgb, depth), rgb.shape[:2], mirrored)
+
+    @property
+    def check_threshold(self) -> float:
+        return 0.0 if self.stop_check is None else self.stop_check.threshold
 
     def _input(self, rgb, depth) -> torch.Tensor:
         return network_input(rgb, depth, self.scale, self.model.config.in_channels).to(self.device)

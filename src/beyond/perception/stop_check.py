@@ -172,7 +172,7 @@ class StopCheck:
         no region to check)."""
         d = np.asarray(depth, dtype=np.float32)
         d = d[..., 0] if d.ndim == 3 else d
-        metres = self.sensor.min_depth + d * (self.sensor.max_depth - self.sensor.min_depth)
+        metres = self.sensor.depth_as_metres(d)
         region = candidate_region(metres, stop_labels, target, pitch, self.sensor, self.model.config)
         if region is None:
             return None
@@ -200,7 +200,7 @@ def check_samples(frames: dict, perception, sensor, config: StopCheckConfig = St
         truth = frames["labels"][i].astype(np.int16)
         pitch = float(frames["poses"][i, 4])
         _, stop = perception.segment({"rgb": rgb, "depth": depth[..., None]})
-        metres = sensor.min_depth + depth * (sensor.max_depth - sensor.min_depth)
+        metres = sensor.depth_as_metres(depth)
         for c in np.unique(stop):
             if c < 0:
                 continue

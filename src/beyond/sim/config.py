@@ -33,6 +33,11 @@ class SensorConfig:
         if not (0.0 <= self.min_depth < self.max_depth):
             raise ValueError(f"need 0 <= min_depth < max_depth, got {self.min_depth}, {self.max_depth}")
 
+    def depth_as_metres(self, normalised):
+        """The z-depth in metres of a normalised depth reading (the inverse of ``depth_as_normalised``;
+        a 0, "closer than min_depth", reads as min_depth)."""
+        return self.min_depth + normalised * (self.max_depth - self.min_depth)
+
     def depth_as_normalised(self, depth):
         """A depth observation of this sensor as normalised depth in [0, 1] (what the agents' map and
         stop rule read): unchanged if ``normalize_depth``, else clipped metres rescaled."""
