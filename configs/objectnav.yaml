@@ -56,3 +56,5 @@ agent:
   stall_steps: 40            # BEyond: navigation steps within 0.75 m of one spot after which the
                              #   stall_goal leads for 20 steps; 0 = off
   stall_goal: frontier       # BEyond: frontier (the nearest frontier by path) or policy (its goal kept)
+  last_step_stop: false      # frontier, BEyond: STOP on the last step if a mapped target (any cell
+                             #   labelled with it) is within reach

@@ -131,8 +131,13 @@ class AgentConfig:
     # time-out either way); it ended 4 of the 14 time-outs of held-out val 20-39 in success.
     stall_steps: int = 40
     stall_goal: str = "frontier"
+    # Frontier and BEyond: on the episode's last step, where a time-out is a failure whatever the
+    # agent does, STOP if a mapped target is within reach (ModularAgentConfig.last_step_stop)
+    last_step_stop: bool = False
 
     def __post_init__(self):
+        if not isinstance(self.last_step_stop, bool):
+            raise ValueError(f"agent.last_step_stop must be true or false, got {self.last_step_stop!r}")
         if isinstance(self.stall_steps, bool) or not isinstance(self.stall_steps, int) or self.stall_steps < 0:
             raise ValueError(f"agent.stall_steps must be an integer >= 0 (0: off), got {self.stall_steps!r}")
         if self.stall_goal not in STALL_GOALS:
@@ -226,7 +231,7 @@ def _own_options(name: str, c: AgentConfig) -> AgentConfig:
                                   c.perception.stop_check if learned else NONE)
     planner = LocalPlannerConfig(kind, SHIPPED if kind == "greedy" else _shipped_or(c.local_planner.weights,
                                                                                      "planner", name))
-    out = replace(default, perception=perception, local_planner=planner)
+    out = replace(default, perception=perception, local_planner=planner, last_step_stop=c.last_step_stop)
     if name in BEYOND_AGENTS:
         policy = GlobalPolicyWeightsConfig(_shipped_or(c.global_policy.weights, "policy", name))
         out = replace(out, global_policy=policy,
@@ -424,7 +429,8 @@ def cached_global_policy(decoding: str, weights: str = SHIPPED):
 
 def build_beyond_agent(env: EnvConfig, beyond=None, perception: str = "gt", local_planner: str = "learned",
                        policy=None, *, perception_weights: str = SHIPPED, planner_weights: str = SHIPPED,
-                       check_weights: str = NONE, stop_check: str = NONE, seed: int = 0, policy_config=None):
+                       check_weights: str = NONE, stop_check: str = NONE, seed: int = 0, policy_config=None,
+                       last_step_stop: bool = False):
     """The BEyond agent (``beyond.agents.beyond_agent``) with ``perception`` ("gt" or "learned") and
     ``local_planner`` ("learned": a planner with its 2.5 m local goal, or "greedy"), driven by
     ``policy`` (a ``GlobalPolicyNet``), or by a training environment when None (whose network's
@@ -435,12 +441,12 @@ def build_beyond_agent(env: EnvConfig, beyond=None, perception: str = "gt", loca
     return BeyondAgent(policy, sensor=env.sensor, task=env.task, beyond=beyond or BeyondAgentConfig(), seed=seed,
                        policy_config=policy_config,
                        **modular_parts(perception, local_planner, perception_weights, planner_weights,
-                                       check_weights, stop_check, env.sensor))
+                                       check_weights, stop_check, env.sensor, last_step_stop))
 
 
 def modular_parts(perception: str, local_planner: str, perception_weights: str = SHIPPED,
                   planner_weights: str = SHIPPED, check_weights: str = NONE, stop_check: str = NONE,
-                  sensor=None) -> dict:
+                  sensor=None, last_step_stop: bool = False) -> dict:
     """The constructor arguments of a modular agent (frontier, BEyond) for ``perception`` and
     ``local_planner`` (and their weights): learned labels make mistakes that ground truth does
     not, so a stop needs a larger confident target (``StopRuleConfig.min_pixels``) and the other
@@ -453,13 +459,13 @@ def modular_parts(perception: str, local_planner: str, perception_weights: str =
         raise ValueError(f"unknown local planner {local_planner!r}; expected one of {', '.join(LOCAL_PLANNERS)}")
     parts = {"perception": build_perception(perception, perception_weights, check_weights, stop_check, sensor),
              "controller": None,
-             "config": ModularAgentConfig()}
+             "config": ModularAgentConfig(last_step_stop=last_step_stop)}
     if local_planner == "learned":
         from beyond.policies.local_planner import LearnedPlanner
 
         w = planner_weights
         parts["controller"] = _loaded("planner", w, lambda: LearnedPlanner(file_or_default(w)))
-        parts["config"] = ModularAgentConfig(local_goal_distance=LEARNED_PLANNER_LOCAL_GOAL)
+        parts["config"] = replace(parts["config"], local_goal_distance=LEARNED_PLANNER_LOCAL_GOAL)
     if perception == "learned":
         parts["stop_config"] = StopRuleConfig(min_pixels=LEARNED_STOP_MIN_PIXELS)
         parts["map_config"] = learned_map_config()
@@ -490,7 +496,7 @@ def build_agent(spec: str, seed: int = 0, env: EnvConfig = EnvConfig(), config: 
         return cls(sensor=env.sensor, task=env.task,
                    **modular_parts(c.perception.kind, c.local_planner.kind, c.perception.weights,
                                    c.local_planner.weights, c.perception.check_weights, c.perception.stop_check,
-                                   env.sensor))
+                                   env.sensor, c.last_step_stop))
     elif name in BEYOND_AGENTS:
         from beyond.agents.beyond_agent import BeyondAgentConfig
 
@@ -505,7 +511,7 @@ def build_agent(spec: str, seed: int = 0, env: EnvConfig = EnvConfig(), config: 
         return build_beyond_agent(env, beyond, c.perception.kind, c.local_planner.kind, policy,
                                   perception_weights=c.perception.weights, planner_weights=c.local_planner.weights,
                                   check_weights=c.perception.check_weights, stop_check=c.perception.stop_check,
-                                  seed=seed)
+                                  seed=seed, last_step_stop=c.last_step_stop)
     elif name == "ddppo":
         from beyond.agents.ddppo_agent import DDPPOAgent
 

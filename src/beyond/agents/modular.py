@@ -41,6 +41,9 @@ class ModularAgentConfig:
     planner_patience: int = 20
     planner_min_progress: float = 0.5
     greedy_takeover: int = 10
+    # On the episode's last step a time-out is a failure whatever the agent does: STOP there if a
+    # mapped target is within reach, in a straight line (it may be a success)
+    last_step_stop: bool = False
 
     def __post_init__(self):
         if self.inflation < 0 or self.tight_inflation < 0 or self.local_goal_distance <= 0:
@@ -49,6 +52,8 @@ class ModularAgentConfig:
             raise ValueError("initial_turns and look_cooldown must be >= 0 and stuck_collisions >= 1")
         if self.planner_patience < 1 or self.planner_min_progress < 0 or self.greedy_takeover < 0:
             raise ValueError("planner_patience must be >= 1, planner_min_progress and greedy_takeover >= 0")
+        if not isinstance(self.last_step_stop, bool):
+            raise ValueError(f"last_step_stop must be a bool, got {self.last_step_stop!r}")
 
 
 class GoalSelector(ABC):
@@ -108,7 +113,7 @@ class ModularAgent(Agent):
         self.required_sensors = frozenset(perception.required_sensors)
         # Seconds spent per stage since construction (``beyond bench agent``); not reset per episode.
         self.stage_seconds: defaultdict[str, float] = defaultdict(float)
-        self.behaviours = (self._stop_at_target, self._continue_recovery, self._recover_if_stuck, self._level_camera,
+        self.behaviours = (self._stop_at_target, self._stop_on_the_last_step, self._continue_recovery, self._recover_if_stuck, self._level_camera,
                            self._look_up_at_target_within_reach, self._look_around, self._navigate)
         self.reset()
 
@@ -251,6 +256,20 @@ class ModularAgent(Agent):
             return STOP
         finally:
             self.stage_seconds["stop_rule"] += time.perf_counter() - t0
+
+    def _stop_on_the_last_step(self, step: Step) -> int | None:
+        # The last action of the episode (the task's step limit): without STOP it is a time-out, a
+        # failure; STOP next to a mapped target may still be a success. Any cell labelled with it
+        # counts, confirmed by the votes or not: nothing is left to lose (a towel on a wall seen
+        # from close by is outvoted by the wall around it).
+        if not self.config.last_step_stop or self.steps < self.task.max_steps:
+            return None
+        reach_cells = self.stop_rule.config.reach / self.map.config.resolution
+        if not mapped_target_within_reach(self.map.grid[category_channel(step.target)] > 0,
+                                          self.map.grid[OCCUPIED] > 0, self.map.agent_cell(), reach_cells):
+            return None
+        self.stop_evidence = {"mask": None, "pixels": 0, "frame_pixels": 0, "last_step": True}
+        return STOP
 
     def _confirmed_by_votes(self, step: Step, labels: np.ndarray) -> np.ndarray:
         """``labels`` (the stop labels) with the target's pixels kept only where the map's votes

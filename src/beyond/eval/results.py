@@ -293,13 +293,20 @@ def summarize_failures(records: Iterable[Mapping]) -> dict:
     ``first_chance``, ``chances`` (episodes in which the ground-truth stop rule saw the target
     within reach at some step), ``recall`` (the share of those that succeeded) and ``missed``
     (those that did not); ``vetoed`` (records with ``vetoed_stops``: episodes in which a stop
-    check turned a STOP down, ``vetoed_successes`` of them succeeded)."""
+    check turned a STOP down, ``vetoed_successes`` of them succeeded); ``end_of_episode``:
+    {stop_mode: [STOPs, successes]} of the STOPs an end-of-episode rule called (records with
+    ``stop_mode``: "last_step")."""
     out = {"episodes": 0, "successes": 0, "wrong_stops": {}, "timeouts": {}, "timeout_collisions": {},
            "unrecorded": 0}
     collisions: dict[str, list[int]] = {}
     stops = chances = chance_successes = vetoed = vetoed_successes = 0
+    end_of_episode: dict[str, list[int]] = {}
     for r in records:
         out["episodes"] += 1
+        if r.get("stop_mode"):
+            tally = end_of_episode.setdefault(str(r["stop_mode"]), [0, 0])
+            tally[0] += 1
+            tally[1] += bool(r.get("success"))
         if r.get("vetoed_stops"):
             vetoed += 1
             vetoed_successes += bool(r.get("success"))
@@ -327,6 +334,7 @@ def summarize_failures(records: Iterable[Mapping]) -> dict:
     out["timeout_collisions"] = {m: sum(v) / len(v) for m, v in collisions.items()}
     out["stop"] = {"stops": stops, "precision": out["successes"] / stops if stops else None,
                    "chances": chances, "recall": chance_successes / chances if chances else None,
-                   "missed": chances - chance_successes, "vetoed": vetoed, "vetoed_successes": vetoed_successes}
+                   "missed": chances - chance_successes, "vetoed": vetoed, "vetoed_successes": vetoed_successes,
+                   "end_of_episode": dict(sorted(end_of_episode.items()))}
     out["wrong_stops"] = dict(sorted(out["wrong_stops"].items(), key=lambda kv: (-kv[1], kv[0])))
     return out

@@ -365,7 +365,25 @@ class EpisodeRunner:
         vetoed = getattr(agent, "vetoed_stops", 0)
         if vetoed:  # STOPs a stop check turned down in this episode
             rec["vetoed_stops"] = int(vetoed)
+        mode = stop_mode(actions, agent)
+        if mode is not None:
+            rec["stop_mode"] = mode
         return rec
+
+
+def stop_mode(actions: list[int], agent) -> str | None:
+    """How an episode's STOP came about when not by the stop rule on the frame: "last_step" (a
+    mapped target within reach on the episode's last step, ``ModularAgentConfig.last_step_stop``),
+    else None."""
+    if not actions or actions[-1] != STOP:
+        return None
+    evidence = getattr(agent, "stop_evidence", None) or {}
+    return "last_step" if evidence.get("last_step") else None
+    evidence = getattr(agent, "stop_evidence", None) or {}
+    for mode in ("last_step", "late"):
+        if evidence.get(mode):
+            return mode
+    return None
 
 
 STUCK_WINDOW, STUCK_DISTANCE = 100, 1.0  # a time-out is "stuck" under 1 m from where it was 100 steps before
