@@ -26,8 +26,9 @@ env:
     episodes_per_scene: 10
     min_geodesic: 1.0
     max_geodesic: 30.0
-    categories: []
+    categories: []           # empty: all of the category set's
     seed: 0
+    category_set: mp3d       # mp3d: the 21 MP3D ObjectNav categories; hm3d: HM3D's 6 (its task ids in the file)
 # The agents' options (beyond eval, show, bench): every key can be overridden on the command line,
 # e.g. --set agent.global_policy.weights=runs/policy_polar/best.pt. Agent-name suffixes set some
 # of them (beyond+learned+k10: perception.kind=learned, decision_interval=10); an agent ignores the

@@ -60,8 +60,19 @@ def test_explicit_seed_range(tmp_path, capsys):
     assert sorted(ds.scene_ids()) == ["train/apt_0000500", "train/apt_0000501"]
 
 
+def test_generate_hm3ds_six_categories(tmp_path, capsys):
+    code, out, _ = run(capsys, "generate", "--split", "val", "--scenes", "2", "--episodes-per-scene", "4",
+                       "--category-set", "hm3d", "--out", str(tmp_path), "--quiet")
+    assert code == 0 and json.loads(out)["category_set"] == "hm3d"
+    ds = ObjectNavDataset.load(json.loads(out)["out"])
+    assert ds.category_set == "hm3d" and {e.object_category for e in ds.episodes} <= {
+        "chair", "bed", "plant", "toilet", "tv_monitor", "sofa"}
+
+
 @pytest.mark.parametrize("argv,message", [
     (["oracle", "--dataset", "/nonexistent/val.json.gz"], "does not exist"),
+    (["generate", "--split", "val", "--out", "/tmp/x", "--category-set", "hm3d", "--set",
+      "episodes.categories=[towel]"], "not in category set 'hm3d'"),
     (["generate", "--split", "val", "--out", "/tmp/x", "--set", "sensor.hfov=500"], "hfov"),
     (["generate", "--split", "val", "--out", "/tmp/x", "--set", "episodes.categories=[spoon]"], "spoon"),
 ])

@@ -91,7 +91,8 @@ def cmd_generate(args) -> int:
                   first_scene=args.first_scene if args.first_scene is not None else cfg.first_scene,
                   episodes_per_scene=(args.episodes_per_scene if args.episodes_per_scene is not None
                                       else cfg.episodes_per_scene),
-                  preset=args.preset if args.preset is not None else cfg.preset)
+                  preset=args.preset if args.preset is not None else cfg.preset,
+                  category_set=args.category_set if args.category_set is not None else cfg.category_set)
     seeds = parse_seed_range(args.seeds) if args.seeds else None
     path = Path(args.out) / f"{cfg.split}.json.gz"
     if args.task == "pointnav":
@@ -116,7 +117,8 @@ def cmd_generate(args) -> int:
         ds = generate_dataset(cfg, seeds=seeds, progress=not args.quiet)
     ds.save(path)
     print(json.dumps({"out": str(path), "task": "objectnav", "episodes": len(ds.episodes),
-                      "scenes": len(ds.scene_ids()), "goal_sets": len(ds.goals_by_category)}))
+                      "scenes": len(ds.scene_ids()), "goal_sets": len(ds.goals_by_category),
+                      "category_set": ds.category_set}))
     return 0
 
 
@@ -753,6 +755,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--preset", choices=list(PRESETS),
                    help="the homes (default: the config's, standard): standard or large (8-20 rooms, 150-400 m2, "
                         "a long corridor, more clutter)")
+    s.add_argument("--category-set", choices=["mp3d", "hm3d"],
+                   help="ObjectNav goal categories (default: the config's, mp3d): mp3d, the 21 MP3D ones; hm3d, "
+                        "HM3D's 6, the file carrying HM3D's task ids for habitat-lab")
     s.add_argument("--out", required=True, help="output directory; writes <split>.json.gz")
     s.add_argument("--quiet", action="store_true")
     _add_config_args(s)

@@ -102,3 +102,50 @@ def test_malformed_content_is_named(val_dataset, tmp_path, mutate, message):
         json.dump(d, f)
     with pytest.raises(ValueError, match=message):
         ObjectNavDataset.load(p)
+
+
+def test_the_hm3d_category_set_writes_hm3ds_task_ids_and_loads_back(tmp_path):
+    from beyond.sim.categories import CATEGORY_TO_TASK_ID, HM3D_CATEGORIES
+    from beyond.sim.config import EnvConfig
+    from beyond.sim.env import ObjectNavEnv
+
+    ds = generate_dataset(EpisodeConfig(split="val", num_scenes=3, episodes_per_scene=6, category_set="hm3d"),
+                          progress=False)
+    assert ds.category_set == "hm3d" and len(ds.episodes) == 18
+    assert {e.object_category for e in ds.episodes} <= set(HM3D_CATEGORIES)
+    path = ds.save(tmp_path / "val.json.gz")
+    with gzip.open(path) as f:
+        d = json.load(f)
+    # habitat-lab's HM3D ObjectNav ids, in its order
+    assert d["category_to_task_category_id"] == {"chair": 0, "bed": 1, "plant": 2, "toilet": 3, "tv_monitor": 4,
+                                                 "sofa": 5}
+    assert d["category_to_mp3d_category_id"] == {"chair": 3, "bed": 11, "plant": 14, "toilet": 18, "tv_monitor": 22,
+                                                 "sofa": 10}
+    loaded = ObjectNavDataset.load(path)
+    assert loaded.category_set == "hm3d" and loaded.episodes == ds.episodes
+    assert loaded.shard(0, 2).category_set == "hm3d"
+    # inside the project the observation's objectgoal is the 21-category id, whatever the file
+    env = ObjectNavEnv(EnvConfig(), dataset=loaded)
+    obs, info = env.reset(options={"episode_index": 0})
+    assert int(obs["objectgoal"][0]) == CATEGORY_TO_TASK_ID[loaded.episodes[0].object_category]
+    # the 21-category files are unchanged, and a file without the mapping is read as one
+    mp3d = generate_dataset(EpisodeConfig(split="val", num_scenes=1, episodes_per_scene=2), progress=False)
+    assert mp3d.category_set == "mp3d"
+    raw = mp3d.to_dict()
+    del raw["category_to_task_category_id"]
+    assert ObjectNavDataset.from_dict(raw).category_set == "mp3d"
+
+
+def test_category_sets_refuse_what_they_do_not_hold(tmp_path):
+    with pytest.raises(ValueError, match="not in category set 'hm3d'"):
+        EpisodeConfig(category_set="hm3d", categories=("towel",))
+    with pytest.raises(ValueError, match="unknown category set 'gibson'"):
+        EpisodeConfig(category_set="gibson")
+    d = generate_dataset(EpisodeConfig(split="val", num_scenes=1, episodes_per_scene=4), progress=False).to_dict()
+    d["category_to_task_category_id"] = {"chair": 1, "bed": 0}
+    with pytest.raises(ValueError, match="mine.json.gz: category_to_task_category_id .* none of the known"):
+        ObjectNavDataset.from_dict(d, "mine.json.gz")
+    d["category_to_task_category_id"] = {"chair": 0, "bed": 1, "plant": 2, "toilet": 3, "tv_monitor": 4, "sofa": 5}
+    d["episodes"][0]["object_category"] = "towel"
+    with pytest.raises(ValueError, match="mine.json.gz: episode .* 'towel' is not in the dataset's category set 'hm3d'"):
+        ObjectNavDataset.from_dict(d, "mine.json.gz")

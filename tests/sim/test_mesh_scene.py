@@ -169,3 +169,45 @@ def test_the_floor_plan_picture_of_a_mesh_scene_shows_its_floor_walls_and_goals(
     goals = {o.task_id for o in mesh.objects}
     shown = {int(v) for v in np.unique(labels) if 0 <= v < 21}
     assert shown <= goals and len(shown) >= len(goals) - 3  # small ones (a cushion) may lie under others
+
+
+def test_mesh_scene_episodes_of_hm3ds_six_categories(exported):
+    from beyond.sim.categories import HM3D_CATEGORIES
+
+    scene, root, glb = exported
+    every = generate_mesh_dataset(EpisodeConfig(episodes_per_scene=12, seed=1), root, progress=False)
+    six = generate_mesh_dataset(EpisodeConfig(episodes_per_scene=12, seed=1, category_set="hm3d"), root, progress=False)
+    present = {e.object_category for e in every.episodes} | set(scene.goal_categories_present())
+    assert six.category_set == "hm3d" and len(six.episodes) == 12
+    assert {e.object_category for e in six.episodes} <= set(HM3D_CATEGORIES) & present
+
+
+def test_without_a_mapping_file_the_shipped_one_names_hm3d_style_objects(exported, tmp_path):
+    from beyond.sim.categories import HM3D_CATEGORIES, NO_CATEGORY, task_id
+    from beyond.sim.mesh_scene import DEFAULT_MAPPING
+
+    shipped = read_category_mapping(DEFAULT_MAPPING)
+    assert set(HM3D_CATEGORIES) <= set(shipped.values())  # every HM3D ObjectNav category has names
+    assert shipped["couch"] == "sofa" and shipped["tv"] == "tv_monitor" and shipped["potted plant"] == "plant"
+    scene, root, glb = exported
+    folder = tmp_path / "scan" / "apt"
+    shutil.copytree(glb.parent, folder)  # no category_mapping.tsv here or above
+    # the instances renamed as a scan's annotators might write them
+    renamed = {"sofa": "Couch", "bed": "Double_Bed", "tv": "TV", "kitchen_sink": "kitchen  sink"}
+    lines = (folder / "apt.semantic.txt").read_text().splitlines()
+    out = [lines[0]]
+    for line in lines[1:]:
+        i, colour, name, region = line.split(",", 3)
+        raw = name.strip('"')
+        out.append(f'{i},{colour},"{renamed.get(raw, raw)}",{region}')
+    (folder / "apt.semantic.txt").write_text("\n".join(out) + "\n")
+    own, bare = MeshScene.load(glb), MeshScene.load(folder / "apt.glb")
+    seen = set()
+    for instance, raw in own.instance_names.items():
+        if raw in renamed:  # named through the shipped mapping, case, underscores and spaces aside
+            assert bare.instance_task_id[instance] == own.instance_task_id[instance] != NO_CATEGORY
+            seen.add(raw)
+        elif raw == "sideboard":  # a name the shipped mapping does not hold: no goal (the export's says cabinet)
+            assert own.instance_task_id[instance] == task_id("cabinet")
+            assert bare.instance_task_id[instance] == NO_CATEGORY
+    assert {"sofa", "bed"} <= seen

@@ -109,7 +109,7 @@ def objectnav_datasets_for(config):
     if len(val.episodes) < config.val_episodes:
         raise ValueError(f"{config.val_dataset} has {len(val.episodes)} episodes; train.val_episodes is "
                          f"{config.val_episodes}")
-    return train_ds, ObjectNavDataset(list(val.episodes[:config.val_episodes]), val.goals_by_category)
+    return train_ds, ObjectNavDataset(list(val.episodes[:config.val_episodes]), val.goals_by_category, val.category_set)
 
 
 def rank_share(dataset, rank: int, world_size: int):

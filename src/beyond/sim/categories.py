@@ -35,6 +35,35 @@ CATEGORY_TO_MP3D_ID: dict[str, int] = {name: mid for name, _, mid in GOAL_CATEGO
 # Task id used for geometry that belongs to no goal category (walls, floors, clutter).
 NO_CATEGORY = -1
 
+# HM3D's ObjectNav categories (habitat-lab's HM3D ObjectNav datasets), in the order of their own
+# task ids 0-5. Inside this project an observation's ``objectgoal`` is always the 21-category task
+# id above; a dataset file written for a category set carries that set's ids for habitat-lab
+# (``category_set_task_ids``).
+HM3D_CATEGORIES: tuple[str, ...] = ("chair", "bed", "plant", "toilet", "tv_monitor", "sofa")
+CATEGORY_SETS: dict[str, tuple[str, ...]] = {"mp3d": CATEGORY_NAMES, "hm3d": HM3D_CATEGORIES}
+
+
+def require_category_set(name: str) -> tuple[str, ...]:
+    """The categories of a category set (``mp3d``: the 21 above, ``hm3d``: HM3D's 6)."""
+    if name not in CATEGORY_SETS:
+        raise ValueError(f"unknown category set {name!r}; expected one of {', '.join(CATEGORY_SETS)}")
+    return CATEGORY_SETS[name]
+
+
+def category_set_task_ids(name: str) -> dict[str, int]:
+    """{category: task id} as a dataset of category set ``name`` writes it (its order)."""
+    return {c: i for i, c in enumerate(require_category_set(name))}
+
+
+def category_set_of(task_ids: dict) -> str:
+    """The category set whose ``category_set_task_ids`` a dataset file's
+    ``category_to_task_category_id`` is (ValueError for any other mapping)."""
+    for name in CATEGORY_SETS:
+        if dict(task_ids) == category_set_task_ids(name):
+            return name
+    raise ValueError(f"category_to_task_category_id {dict(task_ids)!r} is none of the known category sets "
+                     f"({', '.join(CATEGORY_SETS)})")
+
 
 def task_id(category: str) -> int:
     """Task id of a goal category name, or NO_CATEGORY for anything else."""

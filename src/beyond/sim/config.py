@@ -76,14 +76,23 @@ class EpisodeConfig:
     episodes_per_scene: int = 10
     min_geodesic: float = 1.0
     max_geodesic: float = 30.0
-    categories: tuple[str, ...] = ()  # empty = all 21
+    categories: tuple[str, ...] = ()  # empty = all of the category set's
     seed: int = 0
     preset: str = "standard"  # the homes: beyond.sim.apartment.PRESETS (standard, large)
+    # mp3d: the 21 MP3D ObjectNav categories; hm3d: HM3D's 6 (the dataset file then carries HM3D's
+    # task ids, 0-5, for habitat-lab; beyond.sim.categories)
+    category_set: str = "mp3d"
 
     def __post_init__(self):
         from beyond.sim.apartment import preset_named
+        from beyond.sim.categories import require_category_set
 
         preset_named(self.preset)
+        allowed = require_category_set(self.category_set)
+        for c in self.categories:
+            if c in CATEGORY_NAMES and c not in allowed:
+                raise ValueError(f"goal category {c!r} is not in category set {self.category_set!r} "
+                                 f"({', '.join(allowed)})")
         if self.split not in SPLITS:
             raise ValueError(f"unknown split {self.split!r}; expected one of {', '.join(SPLITS)}")
         if self.num_scenes < 1 or self.episodes_per_scene < 1:

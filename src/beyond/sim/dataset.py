@@ -15,7 +15,8 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
 
-from beyond.sim.categories import CATEGORY_TO_MP3D_ID, CATEGORY_TO_TASK_ID, require_category
+from beyond.sim.categories import (CATEGORY_TO_MP3D_ID, category_set_of, category_set_task_ids, require_category,
+                                   require_category_set)
 
 
 @dataclass(frozen=True)
@@ -102,8 +103,20 @@ def scene_preset(scene_id: str) -> str:
 
 @dataclass
 class ObjectNavDataset:
+    """Episodes and their goals. ``category_set`` (``beyond.sim.categories.CATEGORY_SETS``) is the
+    categories its episodes are drawn from and the task ids its file carries (HM3D's 0-5 for
+    ``hm3d``, for habitat-lab); this project's observations always use the 21-category ids."""
+
     episodes: list[ObjectNavEpisode]
     goals_by_category: dict[str, tuple[ObjectGoal, ...]]
+    category_set: str = "mp3d"
+
+    def __post_init__(self):
+        allowed = require_category_set(self.category_set)
+        for e in self.episodes:
+            if e.object_category not in allowed:
+                raise ValueError(f"episode {e.episode_id}: category {e.object_category!r} is not in the dataset's "
+                                 f"category set {self.category_set!r} ({', '.join(allowed)})")
 
     def goals_for(self, episode: ObjectNavEpisode) -> tuple[ObjectGoal, ...]:
         try:
@@ -117,14 +130,15 @@ class ObjectNavDataset:
     def shard(self, index: int, count: int) -> "ObjectNavDataset":
         """Part ``index`` of ``count`` disjoint parts of the episodes (``shard_episodes``), with
         all the goals."""
-        return ObjectNavDataset(list(shard_episodes(self.episodes, index, count)), self.goals_by_category)
+        return ObjectNavDataset(list(shard_episodes(self.episodes, index, count)), self.goals_by_category,
+                                self.category_set)
 
     def to_dict(self) -> dict:
         return {
             "episodes": [e.to_dict() for e in self.episodes],
             "goals_by_category": {k: [g.to_dict() for g in v] for k, v in self.goals_by_category.items()},
-            "category_to_task_category_id": dict(CATEGORY_TO_TASK_ID),
-            "category_to_mp3d_category_id": dict(CATEGORY_TO_MP3D_ID),
+            "category_to_task_category_id": category_set_task_ids(self.category_set),
+            "category_to_mp3d_category_id": {c: CATEGORY_TO_MP3D_ID[c] for c in require_category_set(self.category_set)},
         }
 
     def save(self, path: str | Path) -> Path:
@@ -138,6 +152,10 @@ class ObjectNavDataset:
         for key in ("episodes", "goals_by_category"):
             if key not in d:
                 raise ValueError(f"{source}: missing top-level key {key!r}")
+        try:  # a file without the mapping (older, or hand-made) is of the 21 categories
+            category_set = category_set_of(d.get("category_to_task_category_id") or category_set_task_ids("mp3d"))
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"{source}: {e}") from None
         goals: dict[str, tuple[ObjectGoal, ...]] = {}
         for k, glist in d["goals_by_category"].items():
             try:
@@ -159,7 +177,10 @@ class ObjectNavDataset:
             if ep.goals_key not in goals:
                 raise ValueError(f"{source}: episode {ep.episode_id} has no goals under {ep.goals_key!r}")
             episodes.append(ep)
-        return ObjectNavDataset(episodes, goals)
+        try:
+            return ObjectNavDataset(episodes, goals, category_set)
+        except ValueError as e:
+            raise ValueError(f"{source}: {e}") from None
 
     @staticmethod
     def load(path: str | Path) -> "ObjectNavDataset":

@@ -11,7 +11,7 @@ import numpy as np
 from tqdm import tqdm
 
 from beyond.sim.assets import load_assets, scene_id_for
-from beyond.sim.categories import CATEGORY_NAMES
+from beyond.sim.categories import CATEGORY_NAMES, require_category_set
 from beyond.sim.config import EpisodeConfig
 from beyond.sim.dataset import ObjectNavDataset, ObjectNavEpisode, goals_key
 from beyond.sim.geometry import yaw_to_quaternion
@@ -84,12 +84,12 @@ def _dataset(scenes, config: EpisodeConfig, scene_dir, desc: str, progress: bool
     episodes, goals = [], {}
     for scene_id, rng in tqdm(scenes, desc=desc, disable=not progress, unit="scene"):
         eps, g = scene_episodes(scene_id, config.episodes_per_scene, rng, config.min_geodesic, config.max_geodesic,
-                                config.categories, scene_dir=scene_dir)
+                                config.categories or require_category_set(config.category_set), scene_dir=scene_dir)
         for e in eps:
             episodes.append(ObjectNavEpisode(f"{len(episodes)}", e.scene_id, e.start_position, e.start_rotation,
                                              e.object_category, e.info))
         goals.update(g)
-    return ObjectNavDataset(episodes, goals)
+    return ObjectNavDataset(episodes, goals, config.category_set)
 
 
 def mesh_scene_ids(scene_dir: str | Path) -> list[str]:

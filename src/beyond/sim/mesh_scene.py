@@ -13,7 +13,10 @@ For a scene file ``DIR/<name>.glb`` the loader reads, when present beside it:
 * a ``category_mapping.tsv`` in the scene's folder or up to three folders above it: raw object
   names to ObjectNav categories, as ``raw_name<TAB>category`` lines after a header line, or
   Matterport's own ``category_mapping.tsv`` (its ``raw_category`` and ``mpcat40`` columns). Names
-  that map to nothing (or are not listed) are not goals.
+  that map to nothing (or are not listed) are not goals. Without one, the shipped
+  ``beyond/sim/data/category_mapping.tsv`` (``DEFAULT_MAPPING``: common raw names of HM3D's and
+  MP3D's annotations for the 21 categories, HM3D's six among them). A name is looked up as written,
+  then lower-cased with its spaces collapsed.
 
 Textured ``.basis.glb`` files (Basis Universal textures) cannot be decoded here: a scene id naming
 one is read from the plain ``.glb`` beside it, which HM3D ships with the same geometry.
@@ -37,6 +40,7 @@ from beyond.sim.scene import Box, Material, SceneObject
 
 DEFAULT_UP, DEFAULT_FRONT = (0.0, 0.0, 1.0), (0.0, 1.0, 0.0)
 MAPPING_FILE = "category_mapping.tsv"
+DEFAULT_MAPPING = Path(__file__).parent / "data" / MAPPING_FILE  # used where a scene has none
 _GREY = Material((128, 128, 128), (128, 128, 128))
 
 
@@ -124,6 +128,11 @@ def read_category_mapping(path: Path) -> dict[str, str]:
             category = ""  # Matterport's file maps to all 40 mpcat40 classes; the rest are not goals
         out[raw] = category
     return out
+
+
+def normalised_name(name: str) -> str:
+    """A raw object name lower-cased, its runs of white space and underscores one space."""
+    return " ".join(name.replace("_", " ").lower().split())
 
 
 def find_category_mapping(glb: Path, levels: int = 3) -> Path | None:
@@ -240,13 +249,14 @@ class MeshScene:
         if sem_glb.is_file() and not colours:
             raise FileNotFoundError(f"{sem_glb} has no {sem_txt.name} beside it to name its instances")
         semantic = rotated(_read(sem_glb), rotation) if sem_glb.is_file() else None
-        mapping_path = Path(mapping) if mapping is not None else find_category_mapping(path)
-        categories = read_category_mapping(mapping_path) if mapping_path is not None else {}
+        mapping_path = Path(mapping) if mapping is not None else find_category_mapping(path) or DEFAULT_MAPPING
+        categories = read_category_mapping(mapping_path)
+        by_normalised = {normalised_name(k): v for k, v in categories.items()}
         names = {0: "void"}
         task_of = {}
         for instance, name, _region in colours.values():
             names[instance] = name
-            category = categories.get(name, "")
+            category = categories.get(name, by_normalised.get(normalised_name(name), ""))
             if category:
                 task_of[instance] = task_id(category)
         if semantic is not None:
