@@ -192,3 +192,29 @@ def test_tessellation_keeps_surface_winding_and_ids_and_the_bench_measures_a_fil
     result = bench_mesh_file(export_scene(scene, tmp_path, "apt"), frames=3, repeats=1)
     assert result["triangles"] == mesh.num_triangles and set(result["frames_per_s"]) == {"640x480", "128x128"}
     assert all(v > 0 for v in result["frames_per_s"].values())
+
+
+def test_culling_groups_of_a_fine_mesh_change_no_pixel(apartment):
+    """A 20 k-triangle tessellation (hundreds of clusters, tens of culling groups) renders the
+    views of the untessellated mesh (a handful of clusters), while most groups are culled whole."""
+    from beyond.sim.bench_mesh import tessellate
+    from beyond.sim.rasterizer import GROUP_SIZE
+
+    scene, assets, mesh, inst = apartment
+    fine, fine_inst = tessellate(mesh, inst, 20_000)
+    coarse_mesh, fine_mesh = RenderMesh.build(mesh, inst), RenderMesh.build(fine, fine_inst)
+    assert fine_mesh.group_box.shape == (-(-fine_mesh.cluster_box.shape[0] // GROUP_SIZE), 6)
+    for g, box in enumerate(fine_mesh.group_box):  # each group's box holds its clusters' boxes
+        part = fine_mesh.cluster_box[g * GROUP_SIZE:(g + 1) * GROUP_SIZE]
+        assert (box[:3] <= part[:, :3]).all() and (box[3:] >= part[:, 3:]).all()
+    coarse, dense = MeshRenderer(coarse_mesh, 80, 60, 79.0), MeshRenderer(fine_mesh, 80, 60, 79.0)
+    poses = _poses(assets, 12, 3)
+    depth_ok = ids_ok = total = 0
+    for pos, yaw, pitch in poses:
+        a, b = coarse.render(pos, yaw, pitch), dense.render(pos, yaw, pitch)
+        depth_ok += int(np.count_nonzero(np.abs(a.depth - b.depth) <= 1e-3))
+        ids_ok += int(np.count_nonzero(a.instance == b.instance))
+        total += a.depth.size
+    assert depth_ok / total >= 0.999 and ids_ok / total >= 0.99
+    in_view = dense.stats[0] / len(poses)
+    assert 0 < in_view < 0.6 * fine_mesh.cluster_box.shape[0]  # the frustum keeps well under all of them

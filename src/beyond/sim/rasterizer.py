@@ -8,9 +8,9 @@ up, no roll. Outputs are a ``RenderOutput``: RGB uint8, z-depth float32, instanc
 How a frame is made
 -------------------
 1. Triangles are grouped at build time into clusters of 64 spatially close triangles (plane by
-   plane for planes of many triangles, then along a Morton curve of the centroids); a cluster
-   whose bounding box lies outside the view frustum, or whose one plane faces away, is skipped
-   whole. The others are drawn front to back (by the nearest corner of their box), and a
+   plane for planes of many triangles, then along a Morton curve of the centroids), and runs of 16
+   consecutive clusters into groups; a group whose bounding box lies outside the view frustum is
+   skipped whole, and so is a cluster whose box lies outside it or whose one plane faces away. The others are drawn front to back (by the nearest corner of their box), and a
    cluster whose box is farther than every pixel already drawn in the 8 x 8 tiles it covers is
    skipped too (hierarchical z; the tiles' farthest depths are refreshed after each cluster).
 2. Each cluster's vertices are put in camera coordinates once; each triangle is clipped
@@ -48,6 +48,7 @@ from beyond.sim.renderer import FramePool, RenderOutput, camera_axes, check_came
 NEAR = 0.01  # metres: triangles are clipped to z >= NEAR (the box renderer's hits need t > 0)
 TIE = 1e-7  # relative depth difference under which two surfaces count as one (coplanar faces)
 CLUSTER_SIZE = 64  # triangles per culling cluster
+GROUP_SIZE = 16  # consecutive clusters per culling group (a frustum test for all of them at once)
 SHADING_WIDTH = 32  # floats per triangle row of RenderMesh.shading (25 used)
 TILE_SHIFT = 3  # occlusion tiles of 8 x 8 pixels
 TILE = 1 << TILE_SHIFT
@@ -69,7 +70,8 @@ class RenderMesh:
     t and vertex colour r, g, b) as linear functions of the world point ``P`` on the triangle's
     plane (their values at corner 0, then their gradients, dotted with ``P - corner 0``), the
     instance id and the material (exact in float32 below 2^24);
-    ``cluster_start`` (C + 1,) and ``cluster_box`` (C, 6) (min xyz, max xyz); each cluster's own
+    ``cluster_start`` (C + 1,) and ``cluster_box`` (C, 6) (min xyz, max xyz), ``group_box`` (G, 6)
+    the box of clusters ``GROUP_SIZE * g`` to ``GROUP_SIZE * (g + 1) - 1``; each cluster's own
     copy of its vertices, ``vertices`` (V', 3) float64 from ``cluster_vert_start[c]``, and each
     triangle's corners as indices into its cluster's block, ``local`` (T, 3) int32; for a cluster
     whose triangles all lie in one plane, face the same way and are one-sided, ``cluster_plane``
@@ -88,6 +90,7 @@ class RenderMesh:
     shading: np.ndarray
     cluster_start: np.ndarray
     cluster_box: np.ndarray
+    group_box: np.ndarray
     vertices: np.ndarray
     local: np.ndarray
     cluster_vert_start: np.ndarray
@@ -150,6 +153,10 @@ class RenderMesh:
             blocks.append(positions[used])
             local[starts[c]:starts[c + 1]] = inverse.reshape(-1, 3)
             vert_start.append(vert_start[-1] + len(used))
+        groups = np.zeros(((len(boxes) + GROUP_SIZE - 1) // GROUP_SIZE, 6))
+        for g in range(len(groups)):
+            part = boxes[g * GROUP_SIZE:(g + 1) * GROUP_SIZE]
+            groups[g, :3], groups[g, 3:] = part[:, :3].min(axis=0), part[:, 3:].max(axis=0)
         mats = mesh.materials
         info = np.zeros((len(mats), 5), dtype=np.int64)
         texels, offset = [np.zeros((0, 3), dtype=np.uint8)], 0
@@ -172,7 +179,7 @@ class RenderMesh:
             corners=corners, instance=np.ascontiguousarray(inst[order], dtype=np.int32),
             priority=order.astype(np.int32), material=np.ascontiguousarray(mesh.triangle_material[order], dtype=np.int32),
             shading=shading,
-            cluster_start=starts.astype(np.int64), cluster_box=boxes,
+            cluster_start=starts.astype(np.int64), cluster_box=boxes, group_box=groups,
             vertices=np.ascontiguousarray(np.concatenate(blocks) if blocks else np.zeros((0, 3))), local=local,
             cluster_plane=cluster_plane,
             cluster_vert_start=np.array(vert_start, dtype=np.int64),
@@ -334,9 +341,30 @@ def _clip_point(xa, ya, za, xb, yb, zb):
     return xa + t * (xb - xa), ya + t * (yb - ya), NEAR
 
 
+@njit(inline="always", cache=True, error_model="numpy")
+def _box_outside(box, cx, cy, cz, axes, tanx, tany):
+    """Whether the box (min xyz, max xyz) lies wholly behind the near plane or outside one side of
+    the frustum (all 8 corners beyond it)."""
+    fwx, fwy, fwz, rx, ry, rz, ux, uy, uz = axes
+    out_near = out_l = out_r = out_t = out_b = 0
+    for k in range(8):
+        dx = (box[3] if k & 1 else box[0]) - cx
+        dy = (box[4] if k & 2 else box[1]) - cy
+        dz = (box[5] if k & 4 else box[2]) - cz
+        xc = dx * rx + dy * ry + dz * rz
+        yc = dx * ux + dy * uy + dz * uz
+        zc = dx * fwx + dy * fwy + dz * fwz
+        out_near += zc < NEAR
+        out_r += xc > zc * tanx
+        out_l += -xc > zc * tanx
+        out_t += yc > zc * tany
+        out_b += -yc > zc * tany
+    return out_near == 8 or out_l == 8 or out_r == 8 or out_t == 8 or out_b == 8
+
+
 @njit(cache=True, error_model="numpy")
 def _rasterize(zbuf, tbuf, pbuf, W, H, f, cam, axes, vertices, local, cluster_vert_start, cluster_plane, priority,
-               material, double_sided, cluster_start, cluster_box, tanx, tany, stats):
+               material, double_sided, cluster_start, cluster_box, group_box, tanx, tany, stats):
     fwx, fwy, fwz, rx, ry, rz, ux, uy, uz = axes
     cx, cy, cz = cam[0], cam[1], cam[2]
     for v in range(H):
@@ -353,54 +381,60 @@ def _rasterize(zbuf, tbuf, pbuf, W, H, f, cam, axes, vertices, local, cluster_ve
     # Per cluster: frustum test, nearest z-depth and the tiles its box covers on screen.
     nc = cluster_box.shape[0]
     near_z = np.full(nc, np.inf)
-    tiles = np.zeros((nc, 4), dtype=np.int64)  # tx0, ty0, tx1, ty1 (inclusive); tx0 = -1: no occlusion test
+    tiles = np.empty((nc, 4), dtype=np.int64)  # tx0, ty0, tx1, ty1 (inclusive); tx0 = -1: no occlusion test
     ntx, nty = (W + TILE - 1) >> TILE_SHIFT, (H + TILE - 1) >> TILE_SHIFT
     hw, hh = 0.5 * W, 0.5 * H
-    for c in range(nc):
-        out_near = out_l = out_r = out_t = out_b = 0
-        zmin = np.inf
-        sx0, sx1, sy0, sy1 = np.inf, -np.inf, np.inf, -np.inf
-        for k in range(8):
-            wx = cluster_box[c, 3] if k & 1 else cluster_box[c, 0]
-            wy = cluster_box[c, 4] if k & 2 else cluster_box[c, 1]
-            wz = cluster_box[c, 5] if k & 4 else cluster_box[c, 2]
-            dx, dy, dz = wx - cx, wy - cy, wz - cz
-            xc = dx * rx + dy * ry + dz * rz
-            yc = dx * ux + dy * uy + dz * uz
-            zc = dx * fwx + dy * fwy + dz * fwz
-            out_near += zc < NEAR
-            out_r += xc > zc * tanx
-            out_l += -xc > zc * tanx
-            out_t += yc > zc * tany
-            out_b += -yc > zc * tany
-            zmin = min(zmin, zc)
-            if zc >= NEAR:
-                sx, sy = hw + f * xc / zc, hh - f * yc / zc
-                sx0, sx1, sy0, sy1 = min(sx0, sx), max(sx1, sx), min(sy0, sy), max(sy1, sy)
-        if out_near == 8 or out_l == 8 or out_r == 8 or out_t == 8 or out_b == 8:
+    in_view = np.empty(nc, dtype=np.int64)  # the clusters that pass, in cluster order
+    nv = 0
+    for g in range(group_box.shape[0]):
+        if _box_outside(group_box[g], cx, cy, cz, axes, tanx, tany):
             continue
-        # One plane facing away: every triangle would be culled (a margin keeps the cameras on
-        # the plane to the per-triangle test).
-        side = cluster_plane[c, 0] * cx + cluster_plane[c, 1] * cy + cluster_plane[c, 2] * cz - cluster_plane[c, 3]
-        if side < -1e-6:
-            continue
-        near_z[c] = max(zmin, NEAR)
-        if out_near > 0:  # the box reaches behind the camera: always drawn
-            tiles[c, 0] = -1
-            continue
-        tiles[c, 0] = min(max(int(math.floor(sx0)) >> TILE_SHIFT, 0), ntx - 1)
-        tiles[c, 1] = min(max(int(math.floor(sy0)) >> TILE_SHIFT, 0), nty - 1)
-        tiles[c, 2] = min(max(int(math.floor(sx1)) >> TILE_SHIFT, 0), ntx - 1)
-        tiles[c, 3] = min(max(int(math.floor(sy1)) >> TILE_SHIFT, 0), nty - 1)
+        for c in range(g * GROUP_SIZE, min((g + 1) * GROUP_SIZE, nc)):
+            out_near = out_l = out_r = out_t = out_b = 0
+            zmin = np.inf
+            sx0, sx1, sy0, sy1 = np.inf, -np.inf, np.inf, -np.inf
+            for k in range(8):
+                wx = cluster_box[c, 3] if k & 1 else cluster_box[c, 0]
+                wy = cluster_box[c, 4] if k & 2 else cluster_box[c, 1]
+                wz = cluster_box[c, 5] if k & 4 else cluster_box[c, 2]
+                dx, dy, dz = wx - cx, wy - cy, wz - cz
+                xc = dx * rx + dy * ry + dz * rz
+                yc = dx * ux + dy * uy + dz * uz
+                zc = dx * fwx + dy * fwy + dz * fwz
+                out_near += zc < NEAR
+                out_r += xc > zc * tanx
+                out_l += -xc > zc * tanx
+                out_t += yc > zc * tany
+                out_b += -yc > zc * tany
+                zmin = min(zmin, zc)
+                if zc >= NEAR:
+                    sx, sy = hw + f * xc / zc, hh - f * yc / zc
+                    sx0, sx1, sy0, sy1 = min(sx0, sx), max(sx1, sx), min(sy0, sy), max(sy1, sy)
+            if out_near == 8 or out_l == 8 or out_r == 8 or out_t == 8 or out_b == 8:
+                continue
+            # One plane facing away: every triangle would be culled (a margin keeps the cameras on
+            # the plane to the per-triangle test).
+            side = cluster_plane[c, 0] * cx + cluster_plane[c, 1] * cy + cluster_plane[c, 2] * cz - cluster_plane[c, 3]
+            if side < -1e-6:
+                continue
+            near_z[c] = max(zmin, NEAR)
+            in_view[nv] = c
+            nv += 1
+            if out_near > 0:  # the box reaches behind the camera: always drawn
+                tiles[c, 0] = -1
+                continue
+            tiles[c, 0] = min(max(int(math.floor(sx0)) >> TILE_SHIFT, 0), ntx - 1)
+            tiles[c, 1] = min(max(int(math.floor(sy0)) >> TILE_SHIFT, 0), nty - 1)
+            tiles[c, 2] = min(max(int(math.floor(sx1)) >> TILE_SHIFT, 0), ntx - 1)
+            tiles[c, 3] = min(max(int(math.floor(sy1)) >> TILE_SHIFT, 0), nty - 1)
     # Front to back; a cluster whose nearest point lies behind every pixel of its tiles is skipped
     # (``tile_far``: the smallest 1 / z of each tile's pixels, 0 while any is empty).
     tile_far = np.zeros(ntx * nty)
     dirty = np.zeros(ntx * nty, dtype=np.uint8)
     dirty_list = np.empty(ntx * nty, dtype=np.int64)
     nd = np.zeros(1, dtype=np.int64)
-    for c in np.argsort(near_z):
-        if near_z[c] == np.inf:
-            break
+    visible = in_view[:nv]
+    for c in visible[np.argsort(near_z[visible])]:
         stats[0] += 1
         if tiles[c, 0] >= 0:
             limit = (1.0 / near_z[c]) * (1.0 + TIE)
@@ -600,7 +634,7 @@ class MeshRenderer:
             img = self._frames.get(2) if rgb else self._no_rgb
             _rasterize(self._zbuf, self._tbuf, self._pbuf, W, H, self.focal, cam, axes, m.vertices, m.local,
                        m.cluster_vert_start, m.cluster_plane, m.priority, m.material, m.double_sided, m.cluster_start,
-                       m.cluster_box, self._tanx, self._tany, self.stats)
+                       m.cluster_box, m.group_box, self._tanx, self._tany, self.stats)
             _resolve(img, depth, inst, rgb, self._zbuf, self._tbuf, W, H, self.focal, cam, axes, m.shading,
                      m.base_color, m.tex_info, m.texels, m.texel_ids)
         return RenderOutput(img if rgb else None, depth, inst)
