@@ -342,11 +342,14 @@ def _clip_point(xa, ya, za, xb, yb, zb):
 
 
 @njit(inline="always", cache=True, error_model="numpy")
-def _box_outside(box, cx, cy, cz, axes, tanx, tany):
-    """Whether the box (min xyz, max xyz) lies wholly behind the near plane or outside one side of
-    the frustum (all 8 corners beyond it)."""
+def _box_in_view(box, cx, cy, cz, axes, tanx, tany, f, hw, hh):
+    """A box (min xyz, max xyz) against the view: (whether it lies wholly behind the near plane or
+    outside one side of the frustum, its corners behind the near plane, its nearest z-depth, and
+    the image bounds x0, x1, y0, y1 of its corners in front of the near plane)."""
     fwx, fwy, fwz, rx, ry, rz, ux, uy, uz = axes
     out_near = out_l = out_r = out_t = out_b = 0
+    zmin = np.inf
+    sx0, sx1, sy0, sy1 = np.inf, -np.inf, np.inf, -np.inf
     for k in range(8):
         dx = (box[3] if k & 1 else box[0]) - cx
         dy = (box[4] if k & 2 else box[1]) - cy
@@ -359,7 +362,12 @@ def _box_outside(box, cx, cy, cz, axes, tanx, tany):
         out_l += -xc > zc * tanx
         out_t += yc > zc * tany
         out_b += -yc > zc * tany
-    return out_near == 8 or out_l == 8 or out_r == 8 or out_t == 8 or out_b == 8
+        zmin = min(zmin, zc)
+        if zc >= NEAR:
+            sx, sy = hw + f * xc / zc, hh - f * yc / zc
+            sx0, sx1, sy0, sy1 = min(sx0, sx), max(sx1, sx), min(sy0, sy), max(sy1, sy)
+    outside = out_near == 8 or out_l == 8 or out_r == 8 or out_t == 8 or out_b == 8
+    return outside, out_near, zmin, sx0, sx1, sy0, sy1
 
 
 @njit(cache=True, error_model="numpy")
@@ -387,30 +395,12 @@ def _rasterize(zbuf, tbuf, pbuf, W, H, f, cam, axes, vertices, local, cluster_ve
     in_view = np.empty(nc, dtype=np.int64)  # the clusters that pass, in cluster order
     nv = 0
     for g in range(group_box.shape[0]):
-        if _box_outside(group_box[g], cx, cy, cz, axes, tanx, tany):
+        if _box_in_view(group_box[g], cx, cy, cz, axes, tanx, tany, f, hw, hh)[0]:
             continue
         for c in range(g * GROUP_SIZE, min((g + 1) * GROUP_SIZE, nc)):
-            out_near = out_l = out_r = out_t = out_b = 0
-            zmin = np.inf
-            sx0, sx1, sy0, sy1 = np.inf, -np.inf, np.inf, -np.inf
-            for k in range(8):
-                wx = cluster_box[c, 3] if k & 1 else cluster_box[c, 0]
-                wy = cluster_box[c, 4] if k & 2 else cluster_box[c, 1]
-                wz = cluster_box[c, 5] if k & 4 else cluster_box[c, 2]
-                dx, dy, dz = wx - cx, wy - cy, wz - cz
-                xc = dx * rx + dy * ry + dz * rz
-                yc = dx * ux + dy * uy + dz * uz
-                zc = dx * fwx + dy * fwy + dz * fwz
-                out_near += zc < NEAR
-                out_r += xc > zc * tanx
-                out_l += -xc > zc * tanx
-                out_t += yc > zc * tany
-                out_b += -yc > zc * tany
-                zmin = min(zmin, zc)
-                if zc >= NEAR:
-                    sx, sy = hw + f * xc / zc, hh - f * yc / zc
-                    sx0, sx1, sy0, sy1 = min(sx0, sx), max(sx1, sx), min(sy0, sy), max(sy1, sy)
-            if out_near == 8 or out_l == 8 or out_r == 8 or out_t == 8 or out_b == 8:
+            outside, out_near, zmin, sx0, sx1, sy0, sy1 = _box_in_view(cluster_box[c], cx, cy, cz, axes, tanx, tany,
+                                                                       f, hw, hh)
+            if outside:
                 continue
             # One plane facing away: every triangle would be culled (a margin keeps the cameras on
             # the plane to the per-triangle test).
