@@ -18,6 +18,10 @@ For a scene file ``DIR/<name>.glb`` the loader reads, when present beside it:
   MP3D's annotations for the 21 categories, HM3D's six among them). A name is looked up as written,
   then lower-cased with its spaces collapsed.
 
+* or, without a ``.semantic.glb``, MP3D's ``<name>_semantic.ply`` with ``<name>.house``
+  (``beyond.sim.mp3d_semantics``): instance ids are the house's object indices + 1, categories its
+  mpcat40 names.
+
 Textured ``.basis.glb`` files (Basis Universal textures) cannot be decoded here: a scene id naming
 one is read from the plain ``.glb`` beside it, which HM3D ships with the same geometry.
 """
@@ -32,8 +36,9 @@ from pathlib import Path
 import numpy as np
 
 from beyond.sim.categories import CATEGORY_NAMES, NO_CATEGORY, task_id
-from beyond.sim.gltf import GltfError, TriangleMesh, read_glb
+from beyond.sim.gltf import GltfError, MeshMaterial, TriangleMesh, read_glb
 from beyond.sim.mesh_navigation import floor_levels, mesh_floor_plan
+from beyond.sim.mp3d_semantics import read_house, read_semantic_ply
 from beyond.sim.navigation import FloorPlan
 from beyond.sim.rasterizer import RenderMesh
 from beyond.sim.scene import Box, Material, SceneObject
@@ -245,22 +250,43 @@ class MeshScene:
         render = rotated(_read(path), rotation)
         stem = _stem(path)
         sem_glb, sem_txt = path.with_name(stem + ".semantic.glb"), path.with_name(stem + ".semantic.txt")
-        colours = read_semantic_txt(sem_txt) if sem_txt.is_file() else {}
-        if sem_glb.is_file() and not colours:
-            raise FileNotFoundError(f"{sem_glb} has no {sem_txt.name} beside it to name its instances")
-        semantic = rotated(_read(sem_glb), rotation) if sem_glb.is_file() else None
-        mapping_path = Path(mapping) if mapping is not None else find_category_mapping(path) or DEFAULT_MAPPING
-        categories = read_category_mapping(mapping_path)
-        by_normalised = {normalised_name(k): v for k, v in categories.items()}
+        sem_ply, house = path.with_name(stem + "_semantic.ply"), path.with_name(stem + ".house")
+        # (instance, raw name, region, goal category or "") of every instance the semantics name
+        entries: list[tuple[int, str, int, str]] = []
+        semantic, texture_ids = None, None
+        if sem_glb.is_file():  # HM3D's layout
+            colours = read_semantic_txt(sem_txt) if sem_txt.is_file() else {}
+            if not colours:
+                raise FileNotFoundError(f"{sem_glb} has no {sem_txt.name} beside it to name its instances")
+            semantic = rotated(_read(sem_glb), rotation)
+            mapping_path = Path(mapping) if mapping is not None else find_category_mapping(path) or DEFAULT_MAPPING
+            categories = read_category_mapping(mapping_path)
+            by_normalised = {normalised_name(k): v for k, v in categories.items()}
+            for instance, name, region in colours.values():
+                entries.append((instance, name, region,
+                                categories.get(name, by_normalised.get(normalised_name(name), ""))))
+            sem_ids, texture_ids = _triangle_instances(sem_glb, semantic, colours)
+        elif sem_ply.is_file():  # MP3D's, as habitat-sim reads it: instance = the .house object index + 1
+            if not house.is_file():
+                raise FileNotFoundError(f"{sem_ply} has no {house.name} beside it to name its objects")
+            ply, objects_of_house = read_semantic_ply(sem_ply), read_house(house)
+            unknown = sorted(set(np.unique(ply.object_id[ply.object_id >= 0]).tolist()) - set(objects_of_house))
+            if unknown:
+                raise ValueError(f"{sem_ply}: faces name objects {unknown[:5]} that {house.name} does not list")
+            # double-sided: a scan's semantic faces need not be wound as the stage's are
+            semantic = rotated(TriangleMesh(ply.positions, ply.triangles, None, None,
+                                            np.zeros(len(ply.triangles), np.int32),
+                                            (MeshMaterial(double_sided=True),)), rotation)
+            sem_ids = np.where(ply.object_id >= 0, ply.object_id + 1, 0).astype(np.int32)
+            entries = [(o.object_index + 1, o.raw_name or "unknown", o.region, o.category)
+                       for o in objects_of_house.values()]
         names = {0: "void"}
         task_of = {}
-        for instance, name, _region in colours.values():
+        for instance, name, _region, category in entries:
             names[instance] = name
-            category = categories.get(name, by_normalised.get(normalised_name(name), ""))
             if category:
                 task_of[instance] = task_id(category)
         if semantic is not None:
-            sem_ids, texture_ids = _triangle_instances(sem_glb, semantic, colours)
             shared = _same_triangles(render, semantic) if texture_ids is None else None
             if shared is not None:  # one pass: the render mesh carries the ids
                 render_mesh, semantic_mesh = RenderMesh.build(render, sem_ids[shared]), None
@@ -275,7 +301,7 @@ class MeshScene:
         instance_task_id = np.full(top, NO_CATEGORY, dtype=np.int32)
         for instance, t in task_of.items():
             instance_task_id[instance] = t
-        objects = _goal_objects(id_source, sem_ids, colours, categories)
+        objects = _goal_objects(id_source, sem_ids, entries)
         corners = render.positions.astype(np.float64)[render.triangles].reshape(-1, 9)
         if floor_y is None:
             levels = floor_levels(corners)
@@ -302,12 +328,12 @@ def _same_triangles(a: TriangleMesh, b: TriangleMesh, tol: float = 1e-5) -> np.n
     return twin
 
 
-def _goal_objects(mesh: TriangleMesh, ids: np.ndarray, colours: dict, categories: dict) -> tuple[SceneObject, ...]:
-    """One object per instance with a goal category: its triangles' bounding box."""
+def _goal_objects(mesh: TriangleMesh, ids: np.ndarray, entries) -> tuple[SceneObject, ...]:
+    """One object per instance with a goal category (``entries``: (instance, raw name, region,
+    category or "")): its triangles' bounding box."""
     p = mesh.positions[mesh.triangles]
     out = []
-    for instance, name, region in sorted(colours.values()):
-        category = categories.get(name, "")
+    for instance, name, region, category in sorted(entries):
         if not category:
             continue
         sel = ids == instance
