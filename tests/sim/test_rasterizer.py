@@ -103,6 +103,28 @@ def test_textures_are_sampled_nearest_with_the_wrap_modes():
         assert tuple(out.rgb[7, 7]) == (255, 255, 255)
 
 
+def test_vertex_colours_are_interpolated_on_the_plane():
+    """A quad at z = -1 whose vertex colour runs from black (x = -1) to white (x = 1), times a
+    base colour: each pixel's red is the base's times (x + 1) / 2 at the point it sees; a quad of
+    white vertices gives the base colour itself."""
+    quad = [[-1, -1, -1], [1, -1, -1], [1, 1, -1], [-1, 1, -1]]
+    colours = np.array([[0, 0, 0, 1], [1, 1, 1, 1], [1, 1, 1, 1], [0, 0, 0, 1]], np.float32)
+    mat = MeshMaterial(base_color=(0.8, 0.4, 1.0, 1.0), double_sided=True)
+    mesh = TriangleMesh(np.asarray(quad, np.float32), np.array([[0, 1, 2], [0, 2, 3]], np.int32), None, colours,
+                        np.zeros(2, np.int32), (mat,))
+    rm = RenderMesh.build(mesh, np.ones(2, np.int32))
+    out = MeshRenderer(rm, 16, 16, 90.0).render((0, 0, 0), 0.0)
+    xc, _ = _rays(16, 16, 90.0)  # the plane at distance 1: the point seen has x = xc
+    want_r = np.rint(0.8 * 255 * (xc + 1) / 2)
+    assert np.abs(out.rgb[8, :, 0].astype(int) - want_r).max() <= 1
+    assert np.abs(out.rgb[8, :, 1].astype(int) - np.rint(0.4 * 255 * (xc + 1) / 2)).max() <= 1
+    white = TriangleMesh(mesh.positions, mesh.triangles, None, np.ones((4, 4), np.float32), mesh.triangle_material,
+                         (mat,))
+    rw = RenderMesh.build(white, np.ones(2, np.int32))
+    plain = MeshRenderer(rw, 16, 16, 90.0).render((0, 0, 0), 0.0)
+    assert (plain.rgb.reshape(-1, 3) == (204, 102, 255)).all()
+
+
 def _poses(assets, n, seed=0):
     rng = np.random.default_rng(seed)
     g = assets.navgrid
