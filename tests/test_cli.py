@@ -60,6 +60,22 @@ def test_explicit_seed_range(tmp_path, capsys):
     assert sorted(ds.scene_ids()) == ["train/apt_0000500", "train/apt_0000501"]
 
 
+def test_generate_for_mesh_scenes_says_what_the_raw_names_became(tmp_path, capsys):
+    from beyond.sim.apartment import generate_apartment
+    from beyond.sim.mesh_export import export_scene
+
+    export_scene(generate_apartment(1000003, "val"), tmp_path / "scenes", "apt")
+    code, out, _ = run(capsys, "generate", "--split", "val", "--scenes", str(tmp_path / "scenes"),
+                       "--episodes-per-scene", "4", "--out", str(tmp_path / "eps"), "--quiet")
+    summary = json.loads(out)
+    assert code == 0 and summary["episodes"] == 4
+    ds = ObjectNavDataset.load(summary["out"])
+    assert ds.scene_ids() == ["apt/apt.glb"]
+    assert {e.object_category for e in ds.episodes} <= set(summary["instances_by_category"])
+    unmapped = dict(summary["most_common_unmapped_names"])
+    assert unmapped["wall"] > 4 and "sofa" not in unmapped  # walls are no goal; every sofa was mapped
+
+
 def test_generate_hm3ds_six_categories(tmp_path, capsys):
     code, out, _ = run(capsys, "generate", "--split", "val", "--scenes", "2", "--episodes-per-scene", "4",
                        "--category-set", "hm3d", "--out", str(tmp_path), "--quiet")

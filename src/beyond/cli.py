@@ -111,14 +111,23 @@ def cmd_generate(args) -> int:
     if args.geodesic:
         lo, hi = _geodesic_range(args.geodesic)
         cfg = replace(cfg, min_geodesic=lo, max_geodesic=hi)
+    names: dict = {}
     if mesh_dir is not None:
-        ds = generate_mesh_dataset(cfg, mesh_dir, progress=not args.quiet)
+        ds = generate_mesh_dataset(cfg, mesh_dir, progress=not args.quiet, names=names)
     else:
         ds = generate_dataset(cfg, seeds=seeds, progress=not args.quiet)
     ds.save(path)
-    print(json.dumps({"out": str(path), "task": "objectnav", "episodes": len(ds.episodes),
-                      "scenes": len(ds.scene_ids()), "goal_sets": len(ds.goals_by_category),
-                      "category_set": ds.category_set}))
+    summary = {"out": str(path), "task": "objectnav", "episodes": len(ds.episodes), "scenes": len(ds.scene_ids()),
+               "goal_sets": len(ds.goals_by_category), "category_set": ds.category_set}
+    if mesh_dir is not None:  # what the category mapping made of the scenes' raw names
+        by_category: dict[str, int] = {}
+        for n, category in names.values():
+            if category:
+                by_category[category] = by_category.get(category, 0) + n
+        summary["instances_by_category"] = dict(sorted(by_category.items()))
+        unmapped = sorted(((n, name) for name, (n, category) in names.items() if not category), reverse=True)
+        summary["most_common_unmapped_names"] = [[name, n] for n, name in unmapped[:15]]
+    print(json.dumps(summary))
     return 0
 
 

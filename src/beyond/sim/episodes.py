@@ -79,12 +79,16 @@ def generate_dataset(config: EpisodeConfig, seeds=None, progress: bool = True) -
     return _dataset(scenes, config, None, f"episodes ({config.split}, {config.preset})", progress)
 
 
-def _dataset(scenes, config: EpisodeConfig, scene_dir, desc: str, progress: bool) -> ObjectNavDataset:
-    """The episodes of ``scenes`` ((scene id, its random generator) pairs), numbered 0, 1, ..."""
+def _dataset(scenes, config: EpisodeConfig, scene_dir, desc: str, progress: bool,
+             names: dict | None = None) -> ObjectNavDataset:
+    """The episodes of ``scenes`` ((scene id, its random generator) pairs), numbered 0, 1, ...;
+    ``names``, if given, is filled as ``mesh_name_counts`` says."""
     episodes, goals = [], {}
     for scene_id, rng in tqdm(scenes, desc=desc, disable=not progress, unit="scene"):
         eps, g = scene_episodes(scene_id, config.episodes_per_scene, rng, config.min_geodesic, config.max_geodesic,
                                 config.categories or require_category_set(config.category_set), scene_dir=scene_dir)
+        if names is not None:
+            mesh_name_counts(load_assets(scene_id, scene_dir).scene, names)
         for e in eps:
             episodes.append(ObjectNavEpisode(f"{len(episodes)}", e.scene_id, e.start_position, e.start_rotation,
                                              e.object_category, e.info))
@@ -110,11 +114,25 @@ def mesh_scene_ids(scene_dir: str | Path) -> list[str]:
     return sorted(found)
 
 
-def generate_mesh_dataset(config: EpisodeConfig, scene_dir: str | Path, progress: bool = True) -> ObjectNavDataset:
+def generate_mesh_dataset(config: EpisodeConfig, scene_dir: str | Path, progress: bool = True,
+                          names: dict | None = None) -> ObjectNavDataset:
     """``config.episodes_per_scene`` episodes in each mesh scene under ``scene_dir``
-    (``mesh_scene_ids``); a scene's episodes depend only on ``config.seed`` and its id."""
+    (``mesh_scene_ids``); a scene's episodes depend only on ``config.seed`` and its id. ``names``:
+    see ``mesh_name_counts`` (what the scenes' raw object names became)."""
     scenes = [(sid, np.random.default_rng([config.seed, zlib.crc32(sid.encode())])) for sid in mesh_scene_ids(scene_dir)]
-    return _dataset(scenes, config, str(scene_dir), "episodes (mesh scenes)", progress)
+    return _dataset(scenes, config, str(scene_dir), "episodes (mesh scenes)", progress, names)
+
+
+def mesh_name_counts(scene, counts: dict) -> dict:
+    """Adds a mesh scene's instances to ``counts``: {raw name: [instances, goal category or ""]}
+    (what the category mapping made of each name: a user's check that their names are mapped)."""
+    for instance, name in scene.instance_names.items():
+        if instance == 0:
+            continue
+        task = int(scene.instance_task_id[instance]) if instance < len(scene.instance_task_id) else -1
+        entry = counts.setdefault(name, [0, CATEGORY_NAMES[task] if task >= 0 else ""])
+        entry[0] += 1
+    return counts
 
 
 def train_and_val_datasets(train_scenes: int, episodes_per_scene: int, val_first_scene: int, val_scenes: int,
