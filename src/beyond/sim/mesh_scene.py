@@ -14,7 +14,7 @@ For a scene file ``DIR/<name>.glb`` the loader reads, when present beside it:
   names to ObjectNav categories, as ``raw_name<TAB>category`` lines after a header line, or
   Matterport's own ``category_mapping.tsv`` (its ``raw_category`` and ``mpcat40`` columns). Names
   that map to nothing (or are not listed) are not goals. Without one, the shipped
-  ``beyond/sim/data/category_mapping.tsv`` (``DEFAULT_MAPPING``: common raw names of HM3D's and
+  ``beyond/sim/mappings/category_mapping.tsv`` (``DEFAULT_MAPPING``: common raw names of HM3D's and
   MP3D's annotations for the 21 categories, HM3D's six among them). A name is looked up as written,
   then lower-cased with its spaces collapsed.
 
@@ -45,7 +45,7 @@ from beyond.sim.scene import Box, Material, SceneObject
 
 DEFAULT_UP, DEFAULT_FRONT = (0.0, 0.0, 1.0), (0.0, 1.0, 0.0)
 MAPPING_FILE = "category_mapping.tsv"
-DEFAULT_MAPPING = Path(__file__).parent / "data" / MAPPING_FILE  # used where a scene has none
+DEFAULT_MAPPING = Path(__file__).parent / "mappings" / MAPPING_FILE  # used where a scene has none
 _GREY = Material((128, 128, 128), (128, 128, 128))
 
 
