@@ -74,7 +74,7 @@ def cmd_scene(args) -> int:
 
 # ---- beyond generate ---------------------------------------------------------------------------
 def cmd_generate(args) -> int:
-    from beyond.sim.episodes import generate_dataset, generate_mesh_dataset, mesh_scene_ids
+    from beyond.sim.episodes import generate_dataset, generate_mesh_dataset, mesh_names_summary, mesh_scene_ids
     from beyond.sim.splits import parse_seed_range
 
     mesh_dir = args.scenes if isinstance(args.scenes, Path) else None
@@ -120,13 +120,7 @@ def cmd_generate(args) -> int:
     summary = {"out": str(path), "task": "objectnav", "episodes": len(ds.episodes), "scenes": len(ds.scene_ids()),
                "goal_sets": len(ds.goals_by_category), "category_set": ds.category_set}
     if mesh_dir is not None:  # what the category mapping made of the scenes' raw names
-        by_category: dict[str, int] = {}
-        for n, category in names.values():
-            if category:
-                by_category[category] = by_category.get(category, 0) + n
-        summary["instances_by_category"] = dict(sorted(by_category.items()))
-        unmapped = sorted(((n, name) for name, (n, category) in names.items() if not category), reverse=True)
-        summary["most_common_unmapped_names"] = [[name, n] for n, name in unmapped[:15]]
+        summary.update(mesh_names_summary(names))
     print(json.dumps(summary))
     return 0
 

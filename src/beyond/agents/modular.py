@@ -113,8 +113,9 @@ class ModularAgent(Agent):
         self.required_sensors = frozenset(perception.required_sensors)
         # Seconds spent per stage since construction (``beyond bench agent``); not reset per episode.
         self.stage_seconds: defaultdict[str, float] = defaultdict(float)
-        self.behaviours = (self._stop_at_target, self._stop_on_the_last_step, self._continue_recovery, self._recover_if_stuck, self._level_camera,
-                           self._look_up_at_target_within_reach, self._look_around, self._navigate)
+        self.behaviours = (self._stop_at_target, self._stop_on_the_last_step, self._continue_recovery,
+                           self._recover_if_stuck, self._level_camera, self._look_up_at_target_within_reach,
+                           self._look_around, self._navigate)
         self.reset()
 
     def reset(self) -> None:

@@ -379,11 +379,6 @@ def stop_mode(actions: list[int], agent) -> str | None:
         return None
     evidence = getattr(agent, "stop_evidence", None) or {}
     return "last_step" if evidence.get("last_step") else None
-    evidence = getattr(agent, "stop_evidence", None) or {}
-    for mode in ("last_step", "late"):
-        if evidence.get(mode):
-            return mode
-    return None
 
 
 STUCK_WINDOW, STUCK_DISTANCE = 100, 1.0  # a time-out is "stuck" under 1 m from where it was 100 steps before

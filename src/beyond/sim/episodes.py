@@ -135,6 +135,18 @@ def mesh_name_counts(scene, counts: dict) -> dict:
     return counts
 
 
+def mesh_names_summary(counts: dict, top: int = 15) -> dict:
+    """``mesh_name_counts``'s tally as the generate command reports it: instances per category,
+    and the ``top`` most common raw names that mapped to none, with their counts."""
+    by_category: dict[str, int] = {}
+    for n, category in counts.values():
+        if category:
+            by_category[category] = by_category.get(category, 0) + n
+    unmapped = sorted(((n, name) for name, (n, category) in counts.items() if not category), reverse=True)
+    return {"instances_by_category": dict(sorted(by_category.items())),
+            "most_common_unmapped_names": [[name, n] for n, name in unmapped[:top]]}
+
+
 def train_and_val_datasets(train_scenes: int, episodes_per_scene: int, val_first_scene: int, val_scenes: int,
                            val_episodes: int, seed: int = 0) -> tuple[ObjectNavDataset, ObjectNavDataset]:
     """A trainer's ObjectNav episodes: ``episodes_per_scene`` in each of the first ``train_scenes``

@@ -249,37 +249,13 @@ class MeshScene:
         rotation = file_to_world(up, front)
         render = rotated(_read(path), rotation)
         stem = _stem(path)
-        sem_glb, sem_txt = path.with_name(stem + ".semantic.glb"), path.with_name(stem + ".semantic.txt")
-        sem_ply, house = path.with_name(stem + "_semantic.ply"), path.with_name(stem + ".house")
-        # (instance, raw name, region, goal category or "") of every instance the semantics name
-        entries: list[tuple[int, str, int, str]] = []
-        semantic, texture_ids = None, None
+        sem_glb, sem_ply = path.with_name(stem + ".semantic.glb"), path.with_name(stem + "_semantic.ply")
+        semantic, sem_ids, texture_ids, entries = None, None, None, []
         if sem_glb.is_file():  # HM3D's layout
-            colours = read_semantic_txt(sem_txt) if sem_txt.is_file() else {}
-            if not colours:
-                raise FileNotFoundError(f"{sem_glb} has no {sem_txt.name} beside it to name its instances")
-            semantic = rotated(_read(sem_glb), rotation)
-            mapping_path = Path(mapping) if mapping is not None else find_category_mapping(path) or DEFAULT_MAPPING
-            categories = read_category_mapping(mapping_path)
-            by_normalised = {normalised_name(k): v for k, v in categories.items()}
-            for instance, name, region in colours.values():
-                entries.append((instance, name, region,
-                                categories.get(name, by_normalised.get(normalised_name(name), ""))))
-            sem_ids, texture_ids = _triangle_instances(sem_glb, semantic, colours)
-        elif sem_ply.is_file():  # MP3D's, as habitat-sim reads it: instance = the .house object index + 1
-            if not house.is_file():
-                raise FileNotFoundError(f"{sem_ply} has no {house.name} beside it to name its objects")
-            ply, objects_of_house = read_semantic_ply(sem_ply), read_house(house)
-            unknown = sorted(set(np.unique(ply.object_id[ply.object_id >= 0]).tolist()) - set(objects_of_house))
-            if unknown:
-                raise ValueError(f"{sem_ply}: faces name objects {unknown[:5]} that {house.name} does not list")
-            # double-sided: a scan's semantic faces need not be wound as the stage's are
-            semantic = rotated(TriangleMesh(ply.positions, ply.triangles, None, None,
-                                            np.zeros(len(ply.triangles), np.int32),
-                                            (MeshMaterial(double_sided=True),)), rotation)
-            sem_ids = np.where(ply.object_id >= 0, ply.object_id + 1, 0).astype(np.int32)
-            entries = [(o.object_index + 1, o.raw_name or "unknown", o.region, o.category)
-                       for o in objects_of_house.values()]
+            semantic, sem_ids, texture_ids, entries = _hm3d_semantics(
+                path, sem_glb, path.with_name(stem + ".semantic.txt"), mapping, rotation)
+        elif sem_ply.is_file():  # MP3D's, as habitat-sim reads it
+            semantic, sem_ids, entries = _mp3d_semantics(sem_ply, path.with_name(stem + ".house"), rotation)
         names = {0: "void"}
         task_of = {}
         for instance, name, _region, category in entries:
@@ -311,6 +287,39 @@ class MeshScene:
         plan = mesh_floor_plan(corners, float(floor_y), agent_height, max_climb, name=str(path))
         return MeshScene(scene_id or str(path), path, render_mesh, semantic_mesh, objects, instance_task_id, names,
                          float(floor_y), plan)
+
+
+def _hm3d_semantics(path: Path, sem_glb: Path, sem_txt: Path, mapping, rotation):
+    """(semantic mesh, its triangles' instance ids, texel ids or None, entries) of HM3D's layout:
+    entries are (instance, raw name, region, goal category or "") as the category mapping names them."""
+    colours = read_semantic_txt(sem_txt) if sem_txt.is_file() else {}
+    if not colours:
+        raise FileNotFoundError(f"{sem_glb} has no {sem_txt.name} beside it to name its instances")
+    semantic = rotated(_read(sem_glb), rotation)
+    categories = read_category_mapping(Path(mapping) if mapping is not None
+                                       else find_category_mapping(path) or DEFAULT_MAPPING)
+    by_normalised = {normalised_name(k): v for k, v in categories.items()}
+    entries = [(instance, name, region, categories.get(name, by_normalised.get(normalised_name(name), "")))
+               for instance, name, region in colours.values()]
+    sem_ids, texture_ids = _triangle_instances(sem_glb, semantic, colours)
+    return semantic, sem_ids, texture_ids, entries
+
+
+def _mp3d_semantics(sem_ply: Path, house: Path, rotation):
+    """(semantic mesh, its triangles' instance ids, entries) of MP3D's ``_semantic.ply`` and
+    ``.house``: instance = the house's object index + 1, category its mpcat40 name."""
+    if not house.is_file():
+        raise FileNotFoundError(f"{sem_ply} has no {house.name} beside it to name its objects")
+    ply, objects = read_semantic_ply(sem_ply), read_house(house)
+    unknown = sorted(set(np.unique(ply.object_id[ply.object_id >= 0]).tolist()) - set(objects))
+    if unknown:
+        raise ValueError(f"{sem_ply}: faces name objects {unknown[:5]} that {house.name} does not list")
+    # double-sided: a scan's semantic faces need not be wound as the stage's are
+    semantic = rotated(TriangleMesh(ply.positions, ply.triangles, None, None, np.zeros(len(ply.triangles), np.int32),
+                                    (MeshMaterial(double_sided=True),)), rotation)
+    sem_ids = np.where(ply.object_id >= 0, ply.object_id + 1, 0).astype(np.int32)
+    entries = [(o.object_index + 1, o.raw_name or "unknown", o.region, o.category) for o in objects.values()]
+    return semantic, sem_ids, entries
 
 
 def _same_triangles(a: TriangleMesh, b: TriangleMesh, tol: float = 1e-5) -> np.ndarray | None:
