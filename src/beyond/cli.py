@@ -310,6 +310,13 @@ def cmd_failures(args) -> int:
     for mode, count in sorted(s["timeouts"].items()):
         t.add_row("time-out", f"{mode} ({s['timeout_collisions'][mode]:.1f} collisions in the last 100 steps)",
                   str(count))
+    sight = {"never in view": "of these: the target never in view (ground truth: >= 0.5 % of a frame)",
+             "in view, never labelled": "of these: the target in view, never labelled by the agent (perception missed it)",
+             "labelled": "of these: the target in view and labelled by the agent, never stopped at",
+             "in view": "of these: the target in view (the agent has no labels)"}
+    for kind, text in sight.items():
+        if kind in s["timeout_sight"]:
+            t.add_row("time-out", text, str(s["timeout_sight"][kind]))
     if s["unrecorded"]:
         t.add_row("unrecorded", "results written before failures were recorded", str(s["unrecorded"]))
     stop = s["stop"]
@@ -443,8 +450,8 @@ def cmd_seg_data(args) -> int:
     per_scene = min(args.frames_per_scene, args.frames)
     cfg = SegDataConfig(split=args.split, num_scenes=math.ceil(args.frames / per_scene), first_scene=args.first_scene,
                         frames_per_scene=per_scene, scenes_per_shard=args.scenes_per_shard, scale=args.scale,
-                        pose_mix=tuple(args.pose_mix), seed=args.seed, sensor=_env_config(args).sensor,
-                        scenes_dir=args.scenes or "")
+                        pose_mix=tuple(args.pose_mix), object_distance=tuple(args.object_distance), seed=args.seed,
+                        sensor=_env_config(args).sensor, scenes_dir=args.scenes or "")
     out = generate_seg_data(cfg, args.out, progress=not args.quiet, workers=args.workers)
     print(f"{cfg.num_scenes * cfg.frames_per_scene} frames of {cfg.num_scenes} {cfg.split} scenes "
           f"({cfg.frame_shape[1]}x{cfg.frame_shape[0]}) in {out}")
@@ -796,6 +803,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--scale", type=int, default=1,
                    help="store frames downsampled by this factor (default 1: the challenge's resolution)")
     _add_pose_mix(s, [0.4, 0.3, 0.3, 0.0], "default 0.4 0.3 0.3 0; beyond.perception.seg_data")
+    s.add_argument("--object-distance", dest="object_distance", type=float, nargs=2, default=[1.0, 4.0],
+                   metavar=("MIN", "MAX"), help="metres from the object of the near_object poses (default 1 4)")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--workers", type=int, default=1, help="rendering processes")
     s.add_argument("--out", required=True, help="output directory (a rerun completes it)")

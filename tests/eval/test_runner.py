@@ -382,6 +382,25 @@ def test_failure_of_names_what_ended_an_episode():
     assert f["kind"] == "timeout" and f["mode"] == "stuck" and f["collisions"] == 100 and f["moved"] == 0.0
     walking = [(np.array([0.1 * t, 0.0, 0.0]), 0) for t in range(150)]
     assert failure_of([1] * 149, {}, walking, {"object_category": "bed"}, SimpleNamespace())["mode"] == "exploring"
+    # with the runner's counts of the frames with the target in view, and of those the agent labelled it in
+    f = failure_of([1] * 149, {}, walking, {"object_category": "bed"}, SimpleNamespace(), (22, 0))
+    assert f["target_in_view"] == 22 and f["target_labelled"] == 0
+    assert failure_of([1] * 149, {}, walking, {"object_category": "bed"}, SimpleNamespace(), (3, None))[
+        "target_labelled"] is None
+
+
+def test_target_sight_is_the_target_in_view_and_whether_the_agent_named_it():
+    from beyond.eval.runner import target_sight
+
+    truth = np.full((20, 20, 1), -1, dtype=np.int16)
+    truth[:2, :1] = 6  # 2 pixels of 400 = 0.5 %: just in view
+    labels = np.full((20, 20), -1, dtype=np.int16)
+    assert target_sight(truth, labels, 6) == (True, False)
+    labels[0, 0] = 6  # one of its 2 pixels named: >= 30 %
+    assert target_sight(truth, labels, 6) == (True, True)
+    assert target_sight(truth, None, 6) == (True, None)  # an agent without labels
+    truth[1, 0] = -1  # 1 pixel: 0.25 %, not in view
+    assert target_sight(truth, labels, 6) == (False, False) and target_sight(truth, labels, 5) == (False, False)
 
 
 def test_records_say_why_episodes_failed(dataset, tmp_path):
@@ -392,9 +411,15 @@ def test_records_say_why_episodes_failed(dataset, tmp_path):
     stuck = evaluate("oracle", dataset, short, tmp_path / "o.jsonl", progress=False)
     assert all(r["failure"]["kind"] == "wrong_stop" for r in res.records if not r["success"])
     assert all(r["failure"] == {"kind": "timeout", "mode": "stuck", "moved": pytest.approx(r["failure"]["moved"]),
-                                "collisions": r["failure"]["collisions"]} for r in stuck.records)
+                                "collisions": r["failure"]["collisions"], "target_in_view": r["failure"]["target_in_view"],
+                                "target_labelled": None} for r in stuck.records)  # the oracle has no labels
     s = summarize_failures(stuck.records)
     assert s["timeouts"] == {"stuck": 3} and s["successes"] == 0 and not s["wrong_stops"]
+    assert sum(s["timeout_sight"].values()) == 3 and set(s["timeout_sight"]) <= {"never in view", "in view"}
+    synthetic = [{"success": 0.0, "failure": {"kind": "timeout", "mode": "exploring", "target_in_view": v,
+                                              "target_labelled": n}} for v, n in ((0, 0), (5, 0), (5, 2), (4, 1))]
+    assert summarize_failures(synthetic)["timeout_sight"] == {"never in view": 1, "in view, never labelled": 1,
+                                                             "labelled": 2}
     s = summarize_failures(res.records + [{"success": 0.0}])
     assert s["unrecorded"] == 1 and sum(s["wrong_stops"].values()) == sum(1 for r in res.records if not r["success"])
 

@@ -126,3 +126,20 @@ def test_mesh_scenes_give_the_labels_of_their_box_twins(tmp_path):
         assert np.mean(data["labels"][i] == expected) > 0.995
     with pytest.raises(ValueError, match="has 1 mesh scenes; cannot take 2"):
         _ = _config(num_scenes=2, scenes_dir=str(tmp_path / "scenes")).seeds
+
+
+def test_near_object_poses_keep_to_their_distance_band():
+    from beyond.perception.seg_data import scene_poses
+
+    assets = load_assets("val/apt_1000000")
+    poses = scene_poses(assets, 60, np.random.default_rng(1), (0.0, 0.0, 1.0, 0.0), (3.0, 5.0))
+    near = [p for p in poses if p[0] == "near_object"]
+    assert len(near) > 40
+    # every pose is 3-5 m from some goal object's footprint (the one it faces)
+    boxes = np.array([o.footprint() for o in assets.scene.objects if o.task_id >= 0])
+    for _, x, z, _, _ in near:
+        dx = np.maximum(np.maximum(boxes[:, 0] - x, x - boxes[:, 2]), 0.0)
+        dz = np.maximum(np.maximum(boxes[:, 1] - z, z - boxes[:, 3]), 0.0)
+        assert np.any((np.hypot(dx, dz) >= 3.0 - 1e-9) & (np.hypot(dx, dz) <= 5.0 + 1e-9))
+    with pytest.raises(ValueError, match="object_distance"):
+        SegDataConfig(object_distance=(4.0, 2.0))

@@ -283,7 +283,9 @@ def render_comparison(comparison: Mapping, title: str | None = None):
 def summarize_failures(records: Iterable[Mapping]) -> dict:
     """Counts of the records' ``failure`` entries (``beyond.eval.runner.failure_of``):
     ``{"episodes", "successes", "wrong_stops": {(target, true category): n}, "timeouts": {mode:
-    n}, "timeout_collisions": {mode: mean collisions in the last window}, "unrecorded": n}``; the
+    n}, "timeout_collisions": {mode: mean collisions in the last window}, "timeout_sight": {"never
+    in view" | "in view, never labelled" | "labelled": n} (over the time-outs that carry the
+    counts), "unrecorded": n}``; the
     true category of a wrong STOP is the one under most of the pixels that fired it ("none": no
     goal category, "?": no pixels recorded). Records of older files without ``failure`` count as
     unrecorded.
@@ -297,7 +299,7 @@ def summarize_failures(records: Iterable[Mapping]) -> dict:
     {stop_mode: [STOPs, successes]} of the STOPs an end-of-episode rule called (records with
     ``stop_mode``: "last_step")."""
     out = {"episodes": 0, "successes": 0, "wrong_stops": {}, "timeouts": {}, "timeout_collisions": {},
-           "unrecorded": 0}
+           "timeout_sight": {}, "unrecorded": 0}
     collisions: dict[str, list[int]] = {}
     stops = chances = chance_successes = vetoed = vetoed_successes = 0
     end_of_episode: dict[str, list[int]] = {}
@@ -329,6 +331,12 @@ def summarize_failures(records: Iterable[Mapping]) -> dict:
             mode = str(f.get("mode"))
             out["timeouts"][mode] = out["timeouts"].get(mode, 0) + 1
             collisions.setdefault(mode, []).append(int(f.get("collisions", 0)))
+            if f.get("target_in_view") is not None and "target_labelled" in f:
+                sight = "never in view" if not f["target_in_view"] else (
+                    "labelled" if f["target_labelled"] else "in view, never labelled")
+                if f["target_in_view"] and f["target_labelled"] is None:
+                    sight = "in view"  # an agent without labels of its own
+                out["timeout_sight"][sight] = out["timeout_sight"].get(sight, 0) + 1
         else:
             out["unrecorded"] += 1
     out["timeout_collisions"] = {m: sum(v) / len(v) for m, v in collisions.items()}

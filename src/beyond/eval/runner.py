@@ -329,6 +329,8 @@ class EpisodeRunner:
                                       int(np.asarray(o["objectgoal"]).reshape(-1)[0]), env.task.agent_state.pitch)
 
         first_chance = 0 if in_reach(obs) else None
+        target = int(np.asarray(obs["objectgoal"]).reshape(-1)[0])
+        sight = [0, 0, False]  # frames with the target in view, those the agent labelled it in, whether it labels
         # (position, collisions) of the last STUCK_WINDOW steps, for the failure analysis
         trail = deque([(np.array(env.task.agent_state.position, dtype=np.float64), 0)], maxlen=STUCK_WINDOW + 1)
         complete = False
@@ -336,6 +338,10 @@ class EpisodeRunner:
             done = False
             while not done:
                 action = parse_action(agent.act(self._agent_obs(obs))["action"])
+                seen, named = target_sight(obs["semantic_category"], getattr(agent, "last_labels", None), target)
+                sight[0] += seen
+                sight[1] += bool(named)
+                sight[2] |= named is not None
                 obs, _, term, trunc, info = env.step(action)
                 actions.append(action)
                 if first_chance is None and not (term or trunc) and in_reach(obs):
@@ -361,7 +367,8 @@ class EpisodeRunner:
             rec[m] = float(info[m])
         rec.update(num_steps=int(info["num_steps"]), num_collisions=int(info["num_collisions"]),
                    time_s=time.perf_counter() - t0, agent_seed=aseed, actions=actions, first_chance=first_chance,
-                   failure=None if info["success"] else failure_of(actions, obs, trail, info, agent))
+                   failure=None if info["success"] else failure_of(actions, obs, trail, info, agent,
+                                                                   (sight[0], sight[1] if sight[2] else None)))
         vetoed = getattr(agent, "vetoed_stops", 0)
         if vetoed:  # STOPs a stop check turned down in this episode
             rec["vetoed_stops"] = int(vetoed)
@@ -382,9 +389,27 @@ def stop_mode(actions: list[int], agent) -> str | None:
 
 
 STUCK_WINDOW, STUCK_DISTANCE = 100, 1.0  # a time-out is "stuck" under 1 m from where it was 100 steps before
+# The target is in view in a frame when its pixels are at least SEEN_SHARE of the frame (ground
+# truth), and the agent labelled it there when its own labels give the target to at least
+# LABELLED_SHARE of those pixels.
+SEEN_SHARE, LABELLED_SHARE = 0.005, 0.3
 
 
-def failure_of(actions: list[int], obs: dict, trail: list, info: dict, agent) -> dict:
+def target_sight(semantic, labels, target: int) -> tuple[bool, bool | None]:
+    """(whether the target is in view in a frame by its ground-truth categories ``semantic``,
+    whether the agent's ``labels`` of the frame named it there: None without labels, False when
+    it is not in view). For the failure analysis only."""
+    truth = np.asarray(semantic).reshape(np.shape(semantic)[:2]) == target
+    n = int(np.count_nonzero(truth))
+    seen = n >= SEEN_SHARE * truth.size and n > 0
+    if labels is None:
+        return seen, None
+    if not seen:
+        return False, False
+    return True, int(np.count_nonzero(np.asarray(labels)[truth] == target)) >= LABELLED_SHARE * n
+
+
+def failure_of(actions: list[int], obs: dict, trail: list, info: dict, agent, sight=None) -> dict:
     """What ended an episode without success (ground truth, for analysis only: never an agent's input):
 
     - ``{"kind": "wrong_stop", "target", "distance_to_goal", "pixels", "frame_pixels", "confidence",
@@ -392,9 +417,11 @@ def failure_of(actions: list[int], obs: dict, trail: list, info: dict, agent) ->
       pixels are those that fired the stop rule (``agent.stop_evidence``: after the map's votes,
       and before them), ``confidence`` the network's mean probability over them (None for ground
       truth), ``true`` the ground-truth categories under them;
-    - ``{"kind": "timeout", "mode": "stuck" | "exploring", "moved", "collisions"}``: the step limit,
-      with the agent's distance from where it was ``STUCK_WINDOW`` steps before the end and its
-      collisions since (stuck: it moved less than ``STUCK_DISTANCE``)."""
+    - ``{"kind": "timeout", "mode": "stuck" | "exploring", "moved", "collisions"[, "target_in_view",
+      "target_labelled"]}``: the step limit, with the agent's distance from where it was
+      ``STUCK_WINDOW`` steps before the end and its collisions since (stuck: it moved less than
+      ``STUCK_DISTANCE``) and, given ``sight`` (frames with the target in view, frames in which the
+      agent's labels named it or None for an agent without labels; ``target_sight``), those counts."""
     from beyond.sim.categories import CATEGORY_NAMES
 
     if actions and actions[-1] == STOP:
@@ -413,8 +440,11 @@ def failure_of(actions: list[int], obs: dict, trail: list, info: dict, agent) ->
     then, collisions_then = trail[max(0, len(trail) - 1 - STUCK_WINDOW)]  # the window's first, or the start
     now, collisions_now = trail[-1]
     moved = float(np.hypot(now[0] - then[0], now[2] - then[2]))
-    return {"kind": "timeout", "mode": "stuck" if moved < STUCK_DISTANCE else "exploring", "moved": moved,
-            "collisions": collisions_now - collisions_then}
+    out = {"kind": "timeout", "mode": "stuck" if moved < STUCK_DISTANCE else "exploring", "moved": moved,
+           "collisions": collisions_now - collisions_then}
+    if sight is not None:
+        out["target_in_view"], out["target_labelled"] = int(sight[0]), None if sight[1] is None else int(sight[1])
+    return out
 
 
 def replay_episode(header: dict, record: dict, dataset: ObjectNavDataset, on_step) -> dict:

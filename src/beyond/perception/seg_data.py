@@ -61,6 +61,8 @@ class SegDataConfig:
     scenes_per_shard: int = 10
     scale: int = 1  # store frames downsampled by this factor (1 = the challenge's resolution)
     pose_mix: tuple[float, ...] = (0.4, 0.3, 0.3, 0.0)  # shares of POSE_KINDS
+    # near_object poses: a navigable cell this many metres (min, max) from the object, facing it
+    object_distance: tuple[float, float] = (1.0, 4.0)
     seed: int = 0
     sensor: SensorConfig = field(default_factory=SensorConfig)
     # A folder of mesh scenes (docs/scenes.md) to render instead of the split's apartments: scenes
@@ -77,6 +79,10 @@ class SegDataConfig:
         if self.scale < 1 or self.sensor.width % self.scale or self.sensor.height % self.scale:
             raise ValueError(f"scale {self.scale} must be >= 1 and divide the resolution "
                              f"{self.sensor.width}x{self.sensor.height}")
+        d = tuple(self.object_distance)
+        if len(d) != 2 or not 0.0 <= d[0] < d[1] <= 10.0:
+            raise ValueError(f"object_distance must be (min, max) metres with 0 <= min < max <= 10, "
+                             f"got {self.object_distance}")
         mix = np.asarray(self.pose_mix, dtype=float)
         if mix.shape != (len(POSE_KINDS),) or (mix < 0).any() or not math.isclose(mix.sum(), 1.0, abs_tol=1e-6):
             raise ValueError(f"pose_mix must be {len(POSE_KINDS)} non-negative fractions ({', '.join(POSE_KINDS)}) "
@@ -145,8 +151,10 @@ def _cell_facing(obj, cx_all, cz_all, lo: float, hi: float, rng, jitter: float, 
     return (kind, x, z, _facing(x, z, (x0 + x1) / 2, (z0 + z1) / 2) + jitter, pitch)
 
 
-def scene_poses(assets, n: int, rng: np.random.Generator, pose_mix) -> list[tuple[str, float, float, float, float]]:
-    """``n`` camera poses (kind, x, z, yaw, pitch) in one scene."""
+def scene_poses(assets, n: int, rng: np.random.Generator, pose_mix,
+                object_distance=(1.0, 4.0)) -> list[tuple[str, float, float, float, float]]:
+    """``n`` camera poses (kind, x, z, yaw, pitch) in one scene; near_object poses lie
+    ``object_distance`` (min, max) metres from their object."""
     nav = np.argwhere(assets.navgrid.navigable)
     if len(nav) == 0:
         raise ValueError(f"scene {assets.scene.scene_id} has no navigable cell")
@@ -184,7 +192,8 @@ def scene_poses(assets, n: int, rng: np.random.Generator, pose_mix) -> list[tupl
                     x, z = vp.position[0], vp.position[2]
                     pose = ("view_point", x, z, _facing(x, z, tx, tz) + jitter, pitch)
             else:
-                pose = _cell_facing(obj, cx_all, cz_all, 1.0, 4.0, rng, jitter, pitch, "near_object")
+                pose = _cell_facing(obj, cx_all, cz_all, float(object_distance[0]), float(object_distance[1]), rng,
+                                    jitter, pitch, "near_object")
         if pose is None:
             k = int(rng.integers(len(nav)))
             pose = ("random", float(cx_all[k]), float(cz_all[k]), float(rng.uniform(-math.pi, math.pi)), pitch)
@@ -198,7 +207,7 @@ def render_scene_frames(seed: int, config: SegDataConfig) -> dict[str, np.ndarra
     scene_id, scene_dir, rng = config.scene(seed)
     assets = load_assets(scene_id, scene_dir)
     camera_y = assets.navgrid.plan.floor_y + sensor.sensor_height
-    poses = scene_poses(assets, config.frames_per_scene, rng, config.pose_mix)
+    poses = scene_poses(assets, config.frames_per_scene, rng, config.pose_mix, config.object_distance)
     renderer = assets.renderer(sensor.width, sensor.height, sensor.hfov)
     h, w = config.frame_shape
     n = len(poses)
@@ -216,6 +225,7 @@ def render_scene_frames(seed: int, config: SegDataConfig) -> dict[str, np.ndarra
 def _config_dict(config: SegDataConfig) -> dict:
     d = asdict(config)
     d["pose_mix"] = list(config.pose_mix)
+    d["object_distance"] = list(config.object_distance)
     return d
 
 
