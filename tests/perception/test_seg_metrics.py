@@ -49,3 +49,17 @@ def test_confusion_rejects_out_of_range_classes():
         confusion_matrix(np.array([0, 5]), np.array([0, 1]), 4)
     with pytest.raises(ValueError, match="differ"):
         confusion_matrix(np.array([0]), np.array([0, 1]), 4)
+
+
+def test_by_distance_counts_recall_and_precision_per_band():
+    from beyond.perception.seg_metrics import by_distance
+
+    #              truth          prediction     metres
+    truth = np.array([2, 2, 2, 2, -1, 1])
+    pred = np.array([2, -1, 2, 1, 2, 1])
+    metres = np.array([1.0, 1.2, 4.0, 5.0, 4.5, 0.5])  # bands [0.5,1.5) [1.5,2.5) [2.5,3.5) [3.5,5.0]
+    truth_n, found, labelled, right = by_distance(pred, truth, metres, 3)
+    assert truth_n.tolist() == [[0, 0, 0, 0], [1, 0, 0, 0], [2, 0, 0, 2]]
+    assert found.tolist() == [[0, 0, 0, 0], [1, 0, 0, 0], [1, 0, 0, 1]]  # category 2: 1 of 2 near, 1 of 2 far
+    assert labelled.tolist() == [[0, 0, 0, 0], [1, 0, 0, 1], [1, 0, 0, 2]]  # a far 2 on nothing, a far 1 on a 2
+    assert right.tolist() == [[0, 0, 0, 0], [1, 0, 0, 0], [1, 0, 0, 1]]

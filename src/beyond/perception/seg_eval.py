@@ -8,7 +8,7 @@ from tqdm import tqdm
 
 from beyond.perception.learned import LearnedPerception
 from beyond.perception.seg_data import load_seg_data
-from beyond.perception.seg_metrics import DEFAULT_THRESHOLD, confusion_matrix, iou_table, mean_iou
+from beyond.perception.seg_metrics import DISTANCE_BANDS, DEFAULT_THRESHOLD, by_distance, confusion_matrix, iou_table, mean_iou
 from beyond.perception.seg_model import NUM_CLASSES
 
 
@@ -24,10 +24,18 @@ def evaluate_segmentation(data_dir, weights=None, threshold: float = DEFAULT_THR
     truth or the stop labels), the learned agent's decision (stop labels, the mirror's second
     opinion, ``stop_rule``) against ``truth_rule`` on the true labels: ``stop`` = {"fired",
     "right", "chances", "precision", "recall"} and ``wrong_stops``, {(target, true category under
-    most of the fired pixels): frames}. The map's votes are not part of it (a frame has no map)."""
-    from beyond.sim.categories import CATEGORY_NAMES
+    most of the fired pixels): frames}. The map's votes are not part of it (a frame has no map).
+
+    ``by_distance``: per category and band of ``DISTANCE_BANDS`` (z-depth), the recall (the share
+    of its pixels labelled it) and the precision (the share of the pixels labelled it that are it),
+    with the pixel counts: far objects are what an exploring agent must recognise to head for them."""
+    from beyond.perception.seg_data import read_meta
+    from beyond.sim.categories import CATEGORY_NAMES, NUM_CATEGORIES
+    from beyond.sim.config import SensorConfig
 
     data = load_seg_data(data_dir, max_frames=max_frames)
+    sensor = SensorConfig(**read_meta(data_dir)["config"]["sensor"])  # the camera the frames were taken with
+    counts = [np.zeros((NUM_CATEGORIES, len(DISTANCE_BANDS) - 1), np.int64) for _ in range(4)]
     perception = perception or LearnedPerception(weights, threshold=threshold, label_scale=label_scale)
     conf = np.zeros((NUM_CLASSES, NUM_CLASSES), np.int64)
     fired = right = chances = 0
@@ -55,17 +63,34 @@ def evaluate_segmentation(data_dir, weights=None, threshold: float = DEFAULT_THR
                         key = (CATEGORY_NAMES[c], CATEGORY_NAMES[top] if top >= 0 else "none")
                         wrong[key] = wrong.get(key, 0) + 1
         conf += confusion_matrix(pred.astype(np.int64) + 1, truth.astype(np.int64) + 1, NUM_CLASSES)
+        metres = sensor.depth_as_metres(obs["depth"][..., 0])
+        for total, part in zip(counts, by_distance(pred, truth, metres, NUM_CATEGORIES)):
+            total += part
     labelled = conf[:, 1:].sum()
     out = {"frames": n, "resolution": list(data["labels"].shape[1:][::-1]), "threshold": perception.threshold,
            "label_scale": perception.label_scale,
            "miou": mean_iou(conf), "pixel_accuracy": float(np.trace(conf) / conf.sum()),
            "label_precision": float(np.trace(conf[1:, 1:]) / labelled) if labelled else float("nan"),
-           "per_category": iou_table(conf), "confusion": conf}
+           "per_category": iou_table(conf), "confusion": conf,
+           "by_distance": _by_distance_table(*counts)}
     if stop_rule is not None:
         out["stop"] = {"fired": fired, "right": right, "chances": chances,
                        "precision": right / fired if fired else None, "recall": right / chances if chances else None}
         out["wrong_stops"] = dict(sorted(wrong.items(), key=lambda kv: (-kv[1], kv[0])))
     return out
+
+
+def _by_distance_table(truth, found, labelled, right) -> dict:
+    from beyond.sim.categories import CATEGORY_NAMES
+
+    def share(a, b):
+        return [None if d == 0 else round(float(n / d), 4) for n, d in zip(a, b)]
+
+    return {"bands": [list(b) for b in zip(DISTANCE_BANDS[:-1], DISTANCE_BANDS[1:])],
+            "recall": {name: share(found[k], truth[k]) for k, name in enumerate(CATEGORY_NAMES)},
+            "precision": {name: share(right[k], labelled[k]) for k, name in enumerate(CATEGORY_NAMES)},
+            "pixels": {name: truth[k].tolist() for k, name in enumerate(CATEGORY_NAMES)},
+            "all": {"recall": share(found.sum(0), truth.sum(0)), "precision": share(right.sum(0), labelled.sum(0))}}
 
 
 def top_confusions(conf: np.ndarray, k: int = 2, labelled: bool = False) -> dict[str, list[tuple[str, float]]]:
@@ -110,6 +135,23 @@ def render_seg_table(result: dict) -> None:
     t.add_row("pixel accuracy", f"{result['pixel_accuracy']:.3f}", "")
     t.add_row("label precision", f"{result['label_precision']:.3f}", "")
     print_table(t)
+    d = result.get("by_distance")
+    if d:
+        bands = [f"{lo:g}-{hi:g} m" for lo, hi in d["bands"]]
+        t = Table(title="recall (and precision) of the labels by distance (z-depth)")
+        t.add_column("category")
+        for b in bands:
+            t.add_column(b, justify="right")
+
+        def cell(r, p):
+            return "-" if r is None else f"{r:.2f}" + ("" if p is None else f" ({p:.2f})")
+
+        for name, recall in d["recall"].items():
+            if any(n for n in d["pixels"][name]):
+                t.add_row(name, *(cell(r, p) for r, p in zip(recall, d["precision"][name])))
+        t.add_section()
+        t.add_row("all categories", *(cell(r, p) for r, p in zip(d["all"]["recall"], d["all"]["precision"])))
+        print_table(t)
     stop = result.get("stop")
     if stop:
         p = "-" if stop["precision"] is None else f"{stop['precision']:.3f}"

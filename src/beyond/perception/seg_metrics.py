@@ -70,3 +70,26 @@ def iou_table(conf: np.ndarray) -> list[dict]:
         rows.append({"category": name, "iou": None if gt[c] == 0 else float(iou[c]),
                      "pixels": float(gt[c] / conf.sum())})
     return rows
+
+
+# Distance bands (metres of z-depth) of ``by_distance``: the depth sensor's range, in 1 m steps
+# past the first 1.5 m; the last band holds the clipped far pixels too.
+DISTANCE_BANDS = (0.5, 1.5, 2.5, 3.5, 5.0)
+
+
+def by_distance(pred: np.ndarray, target: np.ndarray, metres: np.ndarray, num_categories: int,
+                bands=DISTANCE_BANDS) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Counts per goal category (task ids, -1 = none) and distance band of one frame: (its true
+    pixels, those labelled it, pixels labelled with it, those right), each (num_categories,
+    len(bands) - 1). A pixel at ``metres`` falls in band b when bands[b] <= metres < bands[b + 1]
+    (the last band closed)."""
+    pred, target = np.asarray(pred).ravel(), np.asarray(target).ravel()
+    edges = np.asarray(bands, dtype=np.float64)
+    band = np.clip(np.searchsorted(edges, np.asarray(metres, dtype=np.float64).ravel(), side="right") - 1,
+                   0, len(edges) - 2)
+    nb = len(edges) - 1
+    out = []
+    for cat, keep in ((target, target >= 0), (target, (target >= 0) & (pred == target)),
+                      (pred, pred >= 0), (pred, (pred >= 0) & (pred == target))):
+        out.append(np.bincount(cat[keep] * nb + band[keep], minlength=num_categories * nb).reshape(num_categories, nb))
+    return tuple(out)
