@@ -17,6 +17,8 @@ val_frames: 300
 max_train_frames: 0
 threshold: 0.55
 seed: 0
+far_weight: 1.0     # loss weight of goal-category pixels at z-depth >= far_depth m (times their class weight)
+far_depth: 3.0
 init_weights: ""  # a weights file to start from (fine-tuning); empty = random init
 model:
   in_channels: 4

@@ -113,3 +113,24 @@ def test_hard_frames_fill_their_share_of_every_batch(data_dir, tmp_path, one_tor
     assert card["hard_frames"] == 6
     with pytest.raises(ValueError, match="hard_fraction"):
         _config(data_dir, hard_fraction=1.0)
+
+
+def test_the_far_pixel_weight_is_a_weighted_mean_that_reduces_to_the_plain_loss():
+    import torch
+    from torch.nn import functional as F
+
+    from beyond.perception.train_seg import segmentation_loss
+
+    g = torch.Generator().manual_seed(0)
+    logits = torch.randn(2, 4, 3, 5, generator=g)
+    y = torch.randint(0, 4, (2, 3, 5), generator=g)
+    w = torch.tensor([1.0, 2.0, 0.5, 3.0])
+    depth = torch.rand(2, 3, 5, generator=g)
+    plain = F.cross_entropy(logits, y, weight=w)
+    assert torch.allclose(segmentation_loss(logits, y, w), plain)
+    assert torch.allclose(segmentation_loss(logits, y, w, depth, 0.5, 1.0), plain)
+    # by hand: per-pixel losses weighted w[y] * (far goal pixel ? 4 : 1)
+    per = F.cross_entropy(logits, y, reduction="none")
+    k = w[y] * torch.where((depth >= 0.5) & (y > 0), 4.0, 1.0)
+    assert torch.allclose(segmentation_loss(logits, y, w, depth, 0.5, 4.0), (per * k).sum() / k.sum())
+    assert not torch.allclose(segmentation_loss(logits, y, w, depth, 0.5, 4.0), plain)

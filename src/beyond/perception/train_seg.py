@@ -56,6 +56,11 @@ class TrainSegConfig:
     # share of each batch drawn from them; "" = none
     hard_data: str = ""
     hard_fraction: float = 0.25
+    # the loss weight of goal-category pixels at z-depth >= far_depth metres, times their class
+    # weight: far pixels are a few % of the labelled ones, and an exploring agent must recognise
+    # its target from afar to head for it (eval-seg's by_distance); 1 = no extra weight
+    far_weight: float = 1.0
+    far_depth: float = 3.0
     model: SegModelConfig = field(default_factory=SegModelConfig)
 
     def __post_init__(self):
@@ -70,6 +75,8 @@ class TrainSegConfig:
             raise ValueError(f"hard_fraction must be in [0, 1), got {self.hard_fraction}")
         if not 0.0 <= self.threshold <= 1.0:
             raise ValueError(f"threshold must be in [0, 1], got {self.threshold}")
+        if not (self.far_weight >= 1.0 and self.far_depth > 0):
+            raise ValueError(f"far_weight must be >= 1 and far_depth > 0, got {self.far_weight}, {self.far_depth}")
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -83,6 +90,16 @@ def lr_at(step: int, config: TrainSegConfig) -> float:
         return config.lr * (step + 1) / config.warmup_steps
     span = max(config.steps - config.warmup_steps, 1)
     return 0.5 * config.lr * (1.0 + math.cos(math.pi * min(step - config.warmup_steps, span) / span))
+
+
+def segmentation_loss(logits, y, class_weight, depth=None, far_cut: float = 0.0, far_weight: float = 1.0):
+    """Class-weighted cross-entropy (the weighted mean over pixels, as ``F.cross_entropy``); with
+    ``depth`` (the input's normalised depth, (B, H, W)) the goal-category pixels (label > 0) at
+    depth >= ``far_cut`` weigh ``far_weight`` times more."""
+    if depth is None:
+        return F.cross_entropy(logits, y, weight=class_weight)
+    w = class_weight[y] * torch.where((depth >= far_cut) & (y > 0), far_weight, 1.0)
+    return (F.cross_entropy(logits, y, reduction="none") * w).sum() / w.sum()
 
 
 def class_weights(labels: np.ndarray, num_classes: int, power: float, cap: float) -> np.ndarray:
@@ -202,6 +219,15 @@ def train_segmentation(config: TrainSegConfig, out: str | Path, device: str = "a
     if ck is not None:
         optimizer.load_state_dict(ck["optimizer"])
     weight_t = torch.from_numpy(weights).to(dev)
+    far_cut = 0.0  # far_depth as the input's normalised depth
+    if config.far_weight != 1.0:
+        if mc.in_channels != 4:
+            raise ValueError("far_weight needs the depth input (model.in_channels 4)")
+        from beyond.perception.seg_data import read_meta
+        from beyond.sim.config import SensorConfig
+
+        sensor = SensorConfig(**read_meta(config.train_data)["config"]["sensor"])
+        far_cut = (config.far_depth - sensor.min_depth) / (sensor.max_depth - sensor.min_depth)
 
     from torch.utils.tensorboard import SummaryWriter
 
@@ -224,7 +250,8 @@ def train_segmentation(config: TrainSegConfig, out: str | Path, device: str = "a
             lr = lr_at(step, config)
             for g in optimizer.param_groups:
                 g["lr"] = lr
-            loss = F.cross_entropy(model(x), y, weight=weight_t)
+            loss = segmentation_loss(model(x), y, weight_t, x[:, 3] if config.far_weight != 1.0 else None,
+                                     far_cut, config.far_weight)
             if not torch.isfinite(loss):
                 raise FloatingPointError(f"training loss became {loss.item()} at step {step}")
             optimizer.zero_grad(set_to_none=True)
