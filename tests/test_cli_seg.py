@@ -35,6 +35,11 @@ def test_seg_data_then_eval_seg_with_the_shipped_model(tmp_path, capsys, one_tor
     wrong = json.loads(text)["wrong_stops"]
     assert stop["chances"] > 0 and stop["right"] <= min(stop["fired"], stop["chances"])
     assert stop["fired"] - stop["right"] == sum(w["frames"] for w in wrong)
+    # by distance band: every true goal-category pixel in one band, recalls within [0, 1]
+    for d in (result["by_distance"], json.loads(text)["by_distance"]):
+        assert d["bands"][0][0] == 0.5 and d["bands"][-1][1] == 5.0
+        assert sum(map(sum, d["pixels"].values())) == sum(map(sum, conf[1:]))
+        assert all(r is None or 0.0 <= r <= 1.0 for rs in d["recall"].values() for r in rs)
 
 
 def test_top_confusions_name_what_a_category_is_taken_for():

@@ -35,7 +35,7 @@ def evaluate_segmentation(data_dir, weights=None, threshold: float = DEFAULT_THR
 
     data = load_seg_data(data_dir, max_frames=max_frames)
     sensor = SensorConfig(**read_meta(data_dir)["config"]["sensor"])  # the camera the frames were taken with
-    counts = [np.zeros((NUM_CATEGORIES, len(DISTANCE_BANDS) - 1), np.int64) for _ in range(4)]
+    per_band = [np.zeros((NUM_CATEGORIES, len(DISTANCE_BANDS) - 1), np.int64) for _ in range(4)]
     perception = perception or LearnedPerception(weights, threshold=threshold, label_scale=label_scale)
     conf = np.zeros((NUM_CLASSES, NUM_CLASSES), np.int64)
     fired = right = chances = 0
@@ -64,7 +64,7 @@ def evaluate_segmentation(data_dir, weights=None, threshold: float = DEFAULT_THR
                         wrong[key] = wrong.get(key, 0) + 1
         conf += confusion_matrix(pred.astype(np.int64) + 1, truth.astype(np.int64) + 1, NUM_CLASSES)
         metres = sensor.depth_as_metres(obs["depth"][..., 0])
-        for total, part in zip(counts, by_distance(pred, truth, metres, NUM_CATEGORIES)):
+        for total, part in zip(per_band, by_distance(pred, truth, metres, NUM_CATEGORIES)):
             total += part
     labelled = conf[:, 1:].sum()
     out = {"frames": n, "resolution": list(data["labels"].shape[1:][::-1]), "threshold": perception.threshold,
@@ -72,7 +72,7 @@ def evaluate_segmentation(data_dir, weights=None, threshold: float = DEFAULT_THR
            "miou": mean_iou(conf), "pixel_accuracy": float(np.trace(conf) / conf.sum()),
            "label_precision": float(np.trace(conf[1:, 1:]) / labelled) if labelled else float("nan"),
            "per_category": iou_table(conf), "confusion": conf,
-           "by_distance": _by_distance_table(*counts)}
+           "by_distance": _by_distance_table(*per_band)}
     if stop_rule is not None:
         out["stop"] = {"fired": fired, "right": right, "chances": chances,
                        "precision": right / fired if fired else None, "recall": right / chances if chances else None}
