@@ -284,8 +284,8 @@ def summarize_failures(records: Iterable[Mapping]) -> dict:
     """Counts of the records' ``failure`` entries (``beyond.eval.runner.failure_of``):
     ``{"episodes", "successes", "wrong_stops": {(target, true category): n}, "timeouts": {mode:
     n}, "timeout_collisions": {mode: mean collisions in the last window}, "timeout_sight": {"never
-    in view" | "in view, never labelled" | "labelled": n} (over the time-outs that carry the
-    counts), "unrecorded": n}``; the
+    in view" | "in view, never labelled" | "labelled" | "in view" (an agent without labels): n}
+    (over the time-outs that carry the counts), "unrecorded": n}``; the
     true category of a wrong STOP is the one under most of the pixels that fired it ("none": no
     goal category, "?": no pixels recorded). Records of older files without ``failure`` count as
     unrecorded.
@@ -331,11 +331,13 @@ def summarize_failures(records: Iterable[Mapping]) -> dict:
             mode = str(f.get("mode"))
             out["timeouts"][mode] = out["timeouts"].get(mode, 0) + 1
             collisions.setdefault(mode, []).append(int(f.get("collisions", 0)))
-            if f.get("target_in_view") is not None and "target_labelled" in f:
-                sight = "never in view" if not f["target_in_view"] else (
-                    "labelled" if f["target_labelled"] else "in view, never labelled")
-                if f["target_in_view"] and f["target_labelled"] is None:
+            if f.get("target_in_view") is not None:
+                if not f["target_in_view"]:
+                    sight = "never in view"
+                elif f.get("target_labelled") is None:
                     sight = "in view"  # an agent without labels of its own
+                else:
+                    sight = "labelled" if f["target_labelled"] else "in view, never labelled"
                 out["timeout_sight"][sight] = out["timeout_sight"].get(sight, 0) + 1
         else:
             out["unrecorded"] += 1

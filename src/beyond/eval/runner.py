@@ -330,7 +330,8 @@ class EpisodeRunner:
 
         first_chance = 0 if in_reach(obs) else None
         target = int(np.asarray(obs["objectgoal"]).reshape(-1)[0])
-        sight = [0, 0, False]  # frames with the target in view, those the agent labelled it in, whether it labels
+        in_view = labelled = 0  # frames with the target in view, and those the agent's labels named it in
+        has_labels = False
         # (position, collisions) of the last STUCK_WINDOW steps, for the failure analysis
         trail = deque([(np.array(env.task.agent_state.position, dtype=np.float64), 0)], maxlen=STUCK_WINDOW + 1)
         complete = False
@@ -339,9 +340,9 @@ class EpisodeRunner:
             while not done:
                 action = parse_action(agent.act(self._agent_obs(obs))["action"])
                 seen, named = target_sight(obs["semantic_category"], getattr(agent, "last_labels", None), target)
-                sight[0] += seen
-                sight[1] += bool(named)
-                sight[2] |= named is not None
+                in_view += seen
+                labelled += bool(named)
+                has_labels |= named is not None
                 obs, _, term, trunc, info = env.step(action)
                 actions.append(action)
                 if first_chance is None and not (term or trunc) and in_reach(obs):
@@ -368,7 +369,7 @@ class EpisodeRunner:
         rec.update(num_steps=int(info["num_steps"]), num_collisions=int(info["num_collisions"]),
                    time_s=time.perf_counter() - t0, agent_seed=aseed, actions=actions, first_chance=first_chance,
                    failure=None if info["success"] else failure_of(actions, obs, trail, info, agent,
-                                                                   (sight[0], sight[1] if sight[2] else None)))
+                                                                   (in_view, labelled if has_labels else None)))
         vetoed = getattr(agent, "vetoed_stops", 0)
         if vetoed:  # STOPs a stop check turned down in this episode
             rec["vetoed_stops"] = int(vetoed)
