@@ -148,29 +148,3 @@ def test_outvoted_cells_are_those_most_views_call_something_else():
     assert np.array_equal(m.outvoted_mask(SOFA), sofa_cells)  # 1 against 3
     assert not m.outvoted_mask(BED)[inner].any()
     assert not SemanticMap(MapConfig()).outvoted_mask(SOFA).any()  # no votes, nothing outvoted
-
-
-def test_far_points_mark_the_map_but_do_not_vote():
-    """vote_max_depth: a cell labelled bed from 4 m (the clothes on it too small to see) must not
-    outvote the clothes seen there from 2 m."""
-    clothes = 20
-    m = SemanticMap(MapConfig(label_votes=True, vote_max_depth=2.5))
-    for _ in range(3):
-        m.update(wall(4.0), block(BED), [0.0, 0.0], 0.0)
-    far = m.grid[category_channel(BED)] > 0
-    assert far.any() and m.votes[category_channel(BED)].max() == 0 and m.votes[0].max() == 0
-    for _ in range(2):  # walking up to it: the same cells, 2 m ahead of the new position
-        m.update(wall(2.0), block(clothes), [2.0, 0.0], 0.0)
-    seen = m.grid[category_channel(clothes)] > 0
-    assert (seen & far).sum() > 10 and m.votes[category_channel(clothes)][seen].min() == 2
-    assert m.target_mask(clothes)[seen & far].all() and not m.outvoted_mask(clothes).any()
-    # without the limit the far frames outvote the near ones on the cells both saw
-    m = SemanticMap(MapConfig(label_votes=True))
-    for _ in range(5):
-        m.update(wall(4.0), block(BED), [0.0, 0.0], 0.0)
-    for _ in range(2):
-        m.update(wall(2.0), block(clothes), [2.0, 0.0], 0.0)
-    both = (m.grid[category_channel(clothes)] > 0) & (m.grid[category_channel(BED)] > 0)
-    assert both.sum() > 10 and m.outvoted_mask(clothes)[both].all()
-    with pytest.raises(ValueError, match="vote_max_depth"):
-        MapConfig(vote_max_depth=-1.0)

@@ -41,9 +41,6 @@ LEARNED_STOP_MIN_PIXELS = 1000  # at 640x480; chosen on the segmentation val fra
 # The learned planner's local goal, metres along the A* path (the greedy controller's is
 # ModularAgentConfig.local_goal_distance); chosen on val scenes 0-9 (docs/models/local_planner.md).
 LEARNED_PLANNER_LOCAL_GOAL = 2.5
-# Learned labels from farther than this (z-depth, metres; 0: no limit) mark the map but do not
-# vote (MapConfig.vote_max_depth).
-LEARNED_VOTE_MAX_DEPTH = 0.0
 
 
 def _check_weights(value, key: str, allowed=(SHIPPED,)) -> None:
@@ -376,7 +373,7 @@ def learned_map_config():
     # Label votes confirm the stop decision. Points above door height are left out: the network
     # takes some door lintels for pictures or cabinets, and such a point closes the doorway on the
     # occupancy channel A* plans on (label -1 points stop there already, MapConfig.obstacle_max_height).
-    return MapConfig(label_votes=True, max_height=MapConfig.obstacle_max_height, vote_max_depth=LEARNED_VOTE_MAX_DEPTH)
+    return MapConfig(label_votes=True, max_height=MapConfig.obstacle_max_height)
 
 
 def _loaded(part: str, weights: str, load):

@@ -119,10 +119,6 @@ class MapConfig:
     label_votes: bool = False  # count per-cell label votes (for learned labels; see the module doc)
     vote_min_frames: int = 2
     vote_min_share: float = 0.5
-    # Points farther than this z-depth (metres; 0: no limit) mark the map but do not vote: from
-    # afar the network misses small objects on larger ones (clothes on a bed, labelled bed from 4 m)
-    # and takes look-alikes for one another, and such far views outvoted the near ones
-    vote_max_depth: float = 0.0
 
     def __post_init__(self):
         def is_int(v):
@@ -154,9 +150,6 @@ class MapConfig:
             raise ValueError(f"MapConfig.vote_min_frames must be an integer >= 1, got {self.vote_min_frames!r}")
         if not 0.0 <= self.vote_min_share <= 1.0:
             raise ValueError(f"MapConfig.vote_min_share must be in [0, 1], got {self.vote_min_share!r}")
-        if isinstance(self.vote_max_depth, bool) or not isinstance(self.vote_max_depth, (int, float)) \
-                or not 0.0 <= self.vote_max_depth < math.inf:
-            raise ValueError(f"MapConfig.vote_max_depth must be >= 0 metres (0: no limit), got {self.vote_max_depth!r}")
 
 
 # ------------------------------------------------------------------------------------------
@@ -205,10 +198,10 @@ def _first_bad(depth, labels, has_labels, max_label):
 @njit(cache=True, nogil=True, fastmath=True)  # inputs are checked finite first
 def _project(depth, labels, has_labels, stride, f, cos_p, sin_p, cam_h, dmin, dscale,
              hmin, hmax_obs, hmax, gf, gr, cth, sth, r0, c0, inv_res, grid, explored,
-             has_votes, votes, vote_stamp, frame_id, vote_max_z):
+             has_votes, votes, vote_stamp, frame_id):
     """Draws every valid pixel's point into grid / explored (and, with ``has_votes``, counts one
     vote per frame, cell and label: ``vote_stamp[k]`` holds the last frame id that voted for label
-    k - 1; only points at z-depth <= ``vote_max_z`` vote); returns the number of points drawn."""
+    k - 1); returns the number of points drawn."""
     H, W = depth.shape
     size = grid.shape[1]
     lo, hi = _DEPTH_EPS, 1.0 - _DEPTH_EPS
@@ -248,7 +241,7 @@ def _project(depth, labels, has_labels, stride, f, cos_p, sin_p, cam_h, dmin, ds
             if h < hmin:
                 continue
             lab = labels[v, u] if has_labels else -1
-            if has_votes and z <= vote_max_z and vote_stamp[lab + 1, row, col] != frame_id:
+            if has_votes and vote_stamp[lab + 1, row, col] != frame_id:
                 vote_stamp[lab + 1, row, col] = frame_id
                 votes[lab + 1, row, col] = min(votes[lab + 1, row, col] + 1, 65535)
             if lab < 0:
@@ -460,8 +453,7 @@ class SemanticMap:
                          sensor.sensor_height, sensor.min_depth, sensor.max_depth - sensor.min_depth, cfg.min_height,
                          cfg.obstacle_max_height, cfg.max_height, gf, gr, math.cos(theta), math.sin(theta),
                          self.origin_row, self.origin_col, inv_res, self.grid, self.explored,
-                         cfg.label_votes, self.votes, self._vote_stamp, self.num_updates + 1,
-                         cfg.vote_max_depth if cfg.vote_max_depth > 0 else math.inf)
+                         cfg.label_votes, self.votes, self._vote_stamp, self.num_updates + 1)
         self.pose = (gf, gr, theta)
         self._has_pose = True
         self.num_updates += 1
