@@ -30,7 +30,7 @@ import json
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -109,7 +109,7 @@ def objectnav_datasets_for(config):
     if len(val.episodes) < config.val_episodes:
         raise ValueError(f"{config.val_dataset} has {len(val.episodes)} episodes; train.val_episodes is "
                          f"{config.val_episodes}")
-    return train_ds, ObjectNavDataset(list(val.episodes[:config.val_episodes]), val.goals_by_category, val.category_set)
+    return train_ds, replace(val, episodes=list(val.episodes[:config.val_episodes]))
 
 
 def rank_share(dataset, rank: int, world_size: int):

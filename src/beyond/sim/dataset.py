@@ -11,7 +11,7 @@ import json
 import os
 import re
 import tempfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from pathlib import Path
 
@@ -130,8 +130,7 @@ class ObjectNavDataset:
     def shard(self, index: int, count: int) -> "ObjectNavDataset":
         """Part ``index`` of ``count`` disjoint parts of the episodes (``shard_episodes``), with
         all the goals."""
-        return ObjectNavDataset(list(shard_episodes(self.episodes, index, count)), self.goals_by_category,
-                                self.category_set)
+        return replace(self, episodes=list(shard_episodes(self.episodes, index, count)))
 
     def to_dict(self) -> dict:
         return {
