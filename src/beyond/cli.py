@@ -634,6 +634,18 @@ def cmd_train_policy(args) -> int:
     return _train_navigator(args, "train-policy", PolicyTrainConfig, DEFAULT_POLICY_CONFIG, train_policy)
 
 
+def cmd_train_policy_head(args) -> int:
+    from beyond.rl.goal_head import HeadTrainConfig, train_goal_head
+
+    overrides = list(args.set or [])
+    if args.decoding is not None:
+        overrides.append(f"train.decoding={args.decoding}")
+    config = load_config(HeadTrainConfig, args.config, overrides)
+    out = args.out or f"runs/policy_head_{config.decoding}"
+    print(json.dumps({"out": out, **train_goal_head(config, out, progress=not args.quiet)}))
+    return 0
+
+
 def cmd_eval_planner(args) -> int:
     import math
 
@@ -906,6 +918,15 @@ def build_parser() -> argparse.ArgumentParser:
         s.add_argument("--stop-after", type=int, dest="stop_after", help="stop after N updates (checkpointed)")
         s.add_argument("--quiet", action="store_true")
         s.set_defaults(func=func)
+
+    s = sub.add_parser("train-policy-head", help="train the global policy's spatial head on ground-truth goal "
+                                                 "distances (supervised, DAgger rounds; beyond.rl.goal_head)")
+    s.add_argument("--config", help="YAML file with a train: section of HeadTrainConfig keys (default: none)")
+    s.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config value (repeatable)")
+    s.add_argument("--decoding", choices=["cartesian", "polar"])
+    s.add_argument("--out", help="run directory (default runs/policy_head_<decoding>)")
+    s.add_argument("--quiet", action="store_true")
+    s.set_defaults(func=cmd_train_policy_head)
 
     s = sub.add_parser("eval-planner", help="PointNav figures of the local planner (success, SPL) on generated episodes")
     s.add_argument("--weights", help="planner weights, e.g. runs/planner/best.pt (default: the config's "

@@ -120,6 +120,25 @@ def test_floor_and_ceiling_are_dropped():
     assert m.grid[:OCCUPIED + 1].sum() == 0
 
 
+def test_explored_max_depth_limits_explored_only():
+    """Floor and a wall at 3 m: with explored_max_depth 2 m the farther floor and the wall are
+    still drawn (obstacles) but only points within 2 m of z-depth mark ``explored``."""
+    d = 3.013
+    y = YC[:, None] + 0 * XC[None, :]
+    floor = np.where(y < 0, 0.88 / np.maximum(-y, 1e-9), np.inf)
+    z = np.minimum(floor, wall_depth(d))
+    depth, labels = normalise(z), np.full((H, W), -1, np.int32)
+    full, near = SemanticMap(), SemanticMap(MapConfig(explored_max_depth=2.0))
+    for m in (full, near):
+        m.update(depth, labels, [0.0, 0.0], [0.0])
+    assert np.array_equal(full.grid, near.grid)  # the map itself is the same
+    ahead = (CENTRE - np.argwhere(full.explored)[:, 0]) * RES
+    assert ahead.max() == pytest.approx(d, abs=RES)  # the wall's cells are explored without the limit
+    kept = (CENTRE - np.argwhere(near.explored)[:, 0]) * RES
+    assert 1.6 < kept.max() <= 2.0 + RES and near.explored.sum() < full.explored.sum()
+    assert not (near.explored & ~full.explored).any()
+
+
 def test_height_band():
     d = 3.013
     z = wall_depth(d)
@@ -317,7 +336,8 @@ def test_bad_input_raises_before_touching_the_map(case):
 @pytest.mark.parametrize("kwargs", [dict(size=4), dict(resolution=0.0), dict(crop=0), dict(min_height=2.5),
                                     dict(obstacle_max_height=2.5), dict(edge_margin=256),
                                     dict(edge_margin=-1), dict(stride=0), dict(size=512.0),
-                                    dict(max_height=float("nan"))])
+                                    dict(max_height=float("nan")), dict(explored_max_depth=0.0),
+                                    dict(explored_max_depth=float("nan")), dict(explored_max_depth=True)])
 def test_config_validation(kwargs):
     with pytest.raises(ValueError):
         MapConfig(**kwargs)

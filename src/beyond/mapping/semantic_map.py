@@ -12,7 +12,10 @@ Channels (``grid[k]``, uint8 0/1):
 Besides the 25 channels, ``explored`` marks every cell in which some in-range depth return at most
 ``max_height`` above the floor landed, the floor included (the area the camera has actually seen;
 returns from the ceiling or the tops of walls do not count: they would mark the unseen inside of a
-tall cabinet as seen). It defines "observed" in the tests and is there for exploration code.
+tall cabinet as seen). It defines "observed" in the tests and is there for exploration code. With
+``explored_max_depth`` finite, only returns within that z-depth mark it (the rest still draw the
+map): an agent exploring to its frontier then comes within that distance of everything, which
+matters where labels are only trusted near.
 
 Label votes (optional, ``MapConfig.label_votes``): learned labels are wrong in some frames, and a
 cell marked once stays marked. With votes on, the map also counts, per cell, the frames in which a
@@ -119,6 +122,9 @@ class MapConfig:
     label_votes: bool = False  # count per-cell label votes (for learned labels; see the module doc)
     vote_min_frames: int = 2
     vote_min_share: float = 0.5
+    # points farther than this (z-depth, metres) map as usual but do not mark ``explored``: the
+    # frontier then leads within this distance of everything (learned labels miss far targets)
+    explored_max_depth: float = math.inf
 
     def __post_init__(self):
         def is_int(v):
@@ -150,6 +156,9 @@ class MapConfig:
             raise ValueError(f"MapConfig.vote_min_frames must be an integer >= 1, got {self.vote_min_frames!r}")
         if not 0.0 <= self.vote_min_share <= 1.0:
             raise ValueError(f"MapConfig.vote_min_share must be in [0, 1], got {self.vote_min_share!r}")
+        v = self.explored_max_depth
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) or not v > 0:
+            raise ValueError(f"MapConfig.explored_max_depth must be a number > 0 (inf: no limit), got {v!r}")
 
 
 # ------------------------------------------------------------------------------------------
@@ -197,7 +206,7 @@ def _first_bad(depth, labels, has_labels, max_label):
 
 @njit(cache=True, nogil=True, fastmath=True)  # inputs are checked finite first
 def _project(depth, labels, has_labels, stride, f, cos_p, sin_p, cam_h, dmin, dscale,
-             hmin, hmax_obs, hmax, gf, gr, cth, sth, r0, c0, inv_res, grid, explored,
+             hmin, hmax_obs, hmax, gf, gr, cth, sth, r0, c0, inv_res, grid, explored, zmax_explored,
              has_votes, votes, vote_stamp, frame_id):
     """Draws every valid pixel's point into grid / explored (and, with ``has_votes``, counts one
     vote per frame, cell and label: ``vote_stamp[k]`` holds the last frame id that voted for label
@@ -237,7 +246,8 @@ def _project(depth, labels, has_labels, stride, f, cos_p, sin_p, cam_h, dmin, ds
             col = c0 + (int(grc + z * (ar + cr[u])) - _BIG)
             if row < 0 or row >= size or col < 0 or col >= size:
                 continue
-            explored[row, col] = 1
+            if z <= zmax_explored:
+                explored[row, col] = 1
             if h < hmin:
                 continue
             lab = labels[v, u] if has_labels else -1
@@ -453,7 +463,8 @@ class SemanticMap:
                          sensor.sensor_height, sensor.min_depth, sensor.max_depth - sensor.min_depth, cfg.min_height,
                          cfg.obstacle_max_height, cfg.max_height, gf, gr, math.cos(theta), math.sin(theta),
                          self.origin_row, self.origin_col, inv_res, self.grid, self.explored,
-                         cfg.label_votes, self.votes, self._vote_stamp, self.num_updates + 1)
+                         min(cfg.explored_max_depth, 1e9), cfg.label_votes, self.votes, self._vote_stamp,
+                         self.num_updates + 1)
         self.pose = (gf, gr, theta)
         self._has_pose = True
         self.num_updates += 1

@@ -237,6 +237,28 @@ class GlobalPolicyEnv(gym.Env):
         y = np.clip(y, 0.5 / k, 1.0 - 0.5 / k)
         return np.log(y / (1.0 - y))
 
+    # ---- ground-truth goal distances (supervision of the spatial head) ----------------------------
+    def goal_distance_plane(self) -> np.ndarray:
+        """(side, side) float32 over the policy's pooled input cells: the smallest ground-truth
+        geodesic distance (m) from a map cell inside each pooled cell to the nearest goal view
+        point (inf where none is navigable, or off the map). Ground truth, for supervision only
+        (``beyond.rl.goal_head``): the observation never holds it."""
+        if self._step is None:
+            raise RuntimeError("goal_distance_plane() before the first reset()")
+        from beyond.sim.geometry import episodic_to_world
+
+        m, task, pool = self.agent.map, self.env.task, self.agent.policy_config.pool
+        k, n = m.config.crop, m.config.size
+        row, col = m.agent_cell()
+        rr, cc = np.meshgrid(np.arange(k) + row - k // 2, np.arange(k) + col - k // 2, indexing="ij")
+        on_map = (rr >= 0) & (rr < n) & (cc >= 0) & (cc < n)
+        forward, right = m.cell_to_episodic(rr[on_map], cc[on_map])
+        x, z = episodic_to_world(task.start_xz, task.start_yaw, forward, right)
+        d = np.full((k, k), np.inf)
+        d[on_map] = task.goal_field.distances(np.stack([x, z], axis=1))
+        side = k // pool
+        return d.reshape(side, pool, side, pool).min(axis=(1, 3)).astype(np.float32)
+
     # ---- exact resume -----------------------------------------------------------------------------
     def get_state(self) -> dict:
         """The simulator's state at the start of the current episode, the decisions taken in it
