@@ -91,6 +91,8 @@ def test_generate_hm3ds_six_categories(tmp_path, capsys):
       "episodes.categories=[towel]"], "not in category set 'hm3d'"),
     (["generate", "--split", "val", "--out", "/tmp/x", "--set", "sensor.hfov=500"], "hfov"),
     (["generate", "--split", "val", "--out", "/tmp/x", "--set", "episodes.categories=[spoon]"], "spoon"),
+    (["train-policy-head", "--out", "/tmp/x", "--set", "train.tau=0"], "HeadTrainConfig.tau"),
+    (["train-policy-head", "--out", "/tmp/x", "--set", "train.roundz=2"], "roundz"),
 ])
 def test_errors_exit_2_with_a_message(capsys, argv, message):
     code, _, err = run(capsys, *argv)

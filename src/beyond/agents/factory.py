@@ -373,7 +373,9 @@ def learned_map_config():
     # Label votes confirm the stop decision. Points above door height are left out: the network
     # takes some door lintels for pictures or cabinets, and such a point closes the doorway on the
     # occupancy channel A* plans on (label -1 points stop there already, MapConfig.obstacle_max_height).
-    return MapConfig(label_votes=True, max_height=MapConfig.obstacle_max_height)
+    # Only points within 3.5 m mark the floor explored: the network recalls 0.41 of goal pixels
+    # beyond 3.5 m (0.80 within 1.5 m), so the frontier leads the agent nearer what it saw far.
+    return MapConfig(label_votes=True, max_height=MapConfig.obstacle_max_height, explored_max_depth=3.5)
 
 
 def _loaded(part: str, weights: str, load):

@@ -60,6 +60,10 @@ class HeadTrainConfig:
     width: int = 160
     height: int = 120
     workers: int = 2
+    # the rollouts' segmentation: "gt", or "learned" (the shipped network and the learned agents'
+    # map settings: the maps the deployed agent makes, labelling mistakes included)
+    perception: str = "gt"
+    init: str = ""  # weights to start from (e.g. an earlier run's best.pt); empty: the untrained prior
     seed: int = 0
     net: GlobalPolicyConfig = field(default_factory=lambda: GlobalPolicyConfig(head="spatial"))
 
@@ -74,6 +78,8 @@ class HeadTrainConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"HeadTrainConfig.{name} must be a finite number > 0, got {v!r}")
+        if self.perception not in ("gt", "learned"):
+            raise ValueError(f"HeadTrainConfig.perception must be 'gt' or 'learned', got {self.perception!r}")
         if self.net.head != "spatial":
             raise ValueError("the goal head trains the spatial head: net.head must be 'spatial'")
 
@@ -130,13 +136,20 @@ def collect_episodes(config: HeadTrainConfig, dataset, state_dict: dict, seed: i
     """Every episode of ``dataset`` rolled out in ``GlobalPolicyEnv`` by the network with
     ``state_dict`` (Gaussian samples, from ``seed``): per episode, its decisions' inputs (``map``
     uint8, ``objectgoal``, ``compass``) and ground-truth ``distance`` planes (float16)."""
-    from beyond.rl.train_policy import make_env
+    from beyond.agents.factory import build_beyond_agent
+    from beyond.rl.global_policy_env import GlobalPolicyEnv
+    from beyond.rl.train_policy import beyond_config_for, env_config_for
 
     torch.set_num_threads(1)
     model = GlobalPolicyNet(config.net)
     model.load_state_dict(state_dict)
     model.eval()
-    env = make_env(_policy_train_config(config), dataset, shuffle=False)
+    pcfg = _policy_train_config(config)
+    env_cfg = env_config_for(pcfg)
+    env = GlobalPolicyEnv(env_cfg, dataset,
+                          lambda: build_beyond_agent(env_cfg, beyond_config_for(pcfg), config.perception,
+                                                     pcfg.local_planner, policy_config=config.net),
+                          shuffle=False)
     gen = torch.Generator().manual_seed(seed)
     episodes = []
     for k in range(len(dataset.episodes)):
@@ -272,8 +285,8 @@ def train_goal_head(config: HeadTrainConfig, out: str | Path, progress: bool = T
     """Rounds of DAgger (collect on train scenes, refit on everything so far), each round's
     network validated in the agent on val scenes 0..val_scenes-1 (ground truth, the training
     frames; ``evaluate_policy``); writes ``round<r>.pt`` every round, ``best.pt`` (by success,
-    then SPL; the untrained prior is round -1) and ``metrics.jsonl``."""
-    from beyond.policies.global_policy_weights import save_global_policy, untrained_global_policy
+    then SPL; the starting network, ``init`` or the untrained prior, is round -1) and ``metrics.jsonl``."""
+    from beyond.policies.global_policy_weights import load_global_policy, save_global_policy, untrained_global_policy
     from beyond.rl.train_policy import evaluate_policy
     from beyond.sim.episodes import train_and_val_datasets
 
@@ -282,7 +295,10 @@ def train_goal_head(config: HeadTrainConfig, out: str | Path, progress: bool = T
     pcfg = _policy_train_config(config)
     train_ds, val = train_and_val_datasets(config.train_scenes, config.episodes_per_scene, 0, config.val_scenes,
                                            config.val_episodes, config.seed)
-    model = untrained_global_policy(config.decoding, config.seed)
+    if config.init:
+        model, _ = load_global_policy(config.init, config.decoding)
+    else:
+        model = untrained_global_policy(config.decoding, config.seed)
     if model.config != config.net:
         raise ValueError(f"train.net {config.net} is not the shipped architecture {model.config}")
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
