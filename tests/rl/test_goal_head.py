@@ -41,7 +41,7 @@ def test_the_loss_is_the_cross_entropy_of_the_valid_steps():
     assert float(loss.detach()) == pytest.approx(float(expected))
     loss.backward()
     assert logits.grad[0, 1, 0] < 0 and not logits.grad[1].any()  # the target cell goes up; step 1 is ignored
-    assert float(spatial_head_loss(logits, q, torch.zeros(2))) == 0.0
+    assert float(spatial_head_loss(logits.detach(), q, torch.zeros(2))) == 0.0
 
 
 def test_config_is_checked():
