@@ -135,7 +135,9 @@ def _policy_train_config(config: HeadTrainConfig):
 def collect_episodes(config: HeadTrainConfig, dataset, state_dict: dict, seed: int) -> list[dict]:
     """Every episode of ``dataset`` rolled out in ``GlobalPolicyEnv`` by the network with
     ``state_dict`` (Gaussian samples, from ``seed``): per episode, its decisions' inputs (``map``
-    uint8, ``objectgoal``, ``compass``) and ground-truth ``distance`` planes (float16)."""
+    uint8, ``objectgoal``, ``compass``), ground-truth ``distance`` planes (float16) and its
+    ``success`` / ``spl``; ``{"look_around": True}`` for an episode that ended before its first
+    decision (the target handed over in the initial look around)."""
     from beyond.agents.factory import build_beyond_agent
     from beyond.rl.global_policy_env import GlobalPolicyEnv
     from beyond.rl.train_policy import beyond_config_for, env_config_for
