@@ -85,7 +85,8 @@ def test_fitting_moves_the_head_off_its_prior_to_the_frontier_nearest_the_goal()
     # the deployed decision (the Gaussian's mean, through the local soft-argmax) goes there too
     t = episodes[0]
     obs = {"map": torch.from_numpy(t["map"][:1]), "objectgoal": torch.tensor([3]), "compass": torch.zeros(1)}
-    mean, _, _ = model(obs, model.initial_hidden(1), torch.zeros(1))
+    with torch.no_grad():
+        mean, _, _ = model(obs, model.initial_hidden(1), torch.zeros(1))
     col = float(torch.sigmoid(mean)[0, 1]) * 64
     assert abs(col - 12.5) < 2.5
 
