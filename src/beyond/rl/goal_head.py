@@ -32,8 +32,8 @@ import torch
 
 from beyond.policies.global_policy import FRONTIER_CHANNEL, PATH_CHANNEL, GlobalPolicyConfig, GlobalPolicyNet
 
-__all__ = ["HeadTrainConfig", "frontier_goal_targets", "spatial_head_loss", "collect_episodes", "fit_spatial_head",
-           "train_goal_head"]
+__all__ = ["HeadTrainConfig", "reachable_frontier", "frontier_goal_targets", "spatial_head_loss",
+           "collect_episodes", "fit_spatial_head", "train_goal_head"]
 
 NO_PATH = 255  # the path plane's value where no path leads (policy_input)
 
@@ -85,6 +85,12 @@ class HeadTrainConfig:
 
 
 # ---- the targets and the loss (pure) ---------------------------------------------------------------
+def reachable_frontier(distance: np.ndarray, frontier: np.ndarray, path: np.ndarray) -> np.ndarray:
+    """The cells a target may weigh: on the frontier, with a path from the agent and a finite
+    ground-truth goal distance."""
+    return (np.asarray(frontier) > 0) & (np.asarray(path) < NO_PATH) & np.isfinite(distance)
+
+
 def frontier_goal_targets(distance: np.ndarray, frontier: np.ndarray, path: np.ndarray,
                           tau: float) -> tuple[np.ndarray, np.ndarray]:
     """(q (T, h, w) float32, valid (T,) bool) from ground-truth goal distances ``distance`` (T, h, w)
@@ -92,7 +98,7 @@ def frontier_goal_targets(distance: np.ndarray, frontier: np.ndarray, path: np.n
     distance, ``exp(-(G - min G) / tau)`` normalised; ``valid`` False (q all zero) where no such
     cell exists."""
     d = np.asarray(distance, dtype=np.float64)
-    ok = (np.asarray(frontier) > 0) & (np.asarray(path) < NO_PATH) & np.isfinite(d)
+    ok = reachable_frontier(d, frontier, path)
     d = np.where(ok, d, np.inf)
     best = d.reshape(len(d), -1).min(axis=1)
     valid = np.isfinite(best)
@@ -138,20 +144,13 @@ def collect_episodes(config: HeadTrainConfig, dataset, state_dict: dict, seed: i
     uint8, ``objectgoal``, ``compass``), ground-truth ``distance`` planes (float16) and its
     ``success`` / ``spl``; ``{"look_around": True}`` for an episode that ended before its first
     decision (the target handed over in the initial look around)."""
-    from beyond.agents.factory import build_beyond_agent
-    from beyond.rl.global_policy_env import GlobalPolicyEnv
-    from beyond.rl.train_policy import beyond_config_for, env_config_for
+    from beyond.rl.train_policy import make_env
 
     torch.set_num_threads(1)
     model = GlobalPolicyNet(config.net)
     model.load_state_dict(state_dict)
     model.eval()
-    pcfg = _policy_train_config(config)
-    env_cfg = env_config_for(pcfg)
-    env = GlobalPolicyEnv(env_cfg, dataset,
-                          lambda: build_beyond_agent(env_cfg, beyond_config_for(pcfg), config.perception,
-                                                     pcfg.local_planner, policy_config=config.net),
-                          shuffle=False)
+    env = make_env(_policy_train_config(config), dataset, shuffle=False, perception=config.perception)
     gen = torch.Generator().manual_seed(seed)
     episodes = []
     for k in range(len(dataset.episodes)):
@@ -239,7 +238,7 @@ def head_metrics(model: GlobalPolicyNet, episodes: list[dict], config: HeadTrain
             loss_sum += float(spatial_head_loss(logits, t["q"], t["valid"])) * int(v.sum())
             steps += int(v.sum())
             d = ep["distance"].astype(np.float32)
-            ok = (ep["map"][:, FRONTIER_CHANNEL] > 0) & (ep["map"][:, PATH_CHANNEL] < NO_PATH) & np.isfinite(d)
+            ok = reachable_frontier(d, ep["map"][:, FRONTIER_CHANNEL], ep["map"][:, PATH_CHANNEL])
             side = d.shape[-1]
             pick = logits.reshape(len(logits), -1).argmax(1).numpy()
             for i in np.nonzero(v)[0]:
@@ -289,14 +288,13 @@ def train_goal_head(config: HeadTrainConfig, out: str | Path, progress: bool = T
     frames; ``evaluate_policy``); writes ``round<r>.pt`` every round, ``best.pt`` (by success,
     then SPL; the starting network, ``init`` or the untrained prior, is round -1) and ``metrics.jsonl``."""
     from beyond.policies.global_policy_weights import load_global_policy, save_global_policy, untrained_global_policy
+    from beyond.rl.trainer import objectnav_datasets_for
     from beyond.rl.train_policy import evaluate_policy
-    from beyond.sim.episodes import train_and_val_datasets
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     pcfg = _policy_train_config(config)
-    train_ds, val = train_and_val_datasets(config.train_scenes, config.episodes_per_scene, 0, config.val_scenes,
-                                           config.val_episodes, config.seed)
+    train_ds, val = objectnav_datasets_for(pcfg)
     if config.init:
         model, _ = load_global_policy(config.init, config.decoding)
     else:

@@ -98,14 +98,16 @@ def beyond_config_for(config: PolicyTrainConfig, decision_interval: int | None =
                              polar_planning=config.polar_planning)
 
 
-def make_env(config: PolicyTrainConfig, dataset, shuffle: bool = True):
-    """One ``GlobalPolicyEnv`` of the run (ground-truth segmentation, the configured planner)."""
+def make_env(config: PolicyTrainConfig, dataset, shuffle: bool = True, perception: str = "gt"):
+    """One ``GlobalPolicyEnv`` of the run (ground-truth segmentation unless ``perception`` says
+    "learned", the configured planner)."""
     from beyond.agents.factory import build_beyond_agent
     from beyond.rl.global_policy_env import GlobalPolicyEnv, PaperReward
 
     env_cfg = env_config_for(config)
     return GlobalPolicyEnv(env_cfg, dataset,
-                           lambda: build_beyond_agent(env_cfg, beyond_config_for(config), "gt", config.local_planner,
+                           lambda: build_beyond_agent(env_cfg, beyond_config_for(config), perception,
+                                                      config.local_planner,
                                                       policy_config=config.net),
                            shuffle=shuffle, reward=PaperReward(agreement=config.agreement_reward),
                            teacher=config.teacher)
