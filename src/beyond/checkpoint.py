@@ -81,10 +81,13 @@ def read_weights_file(path: str | Path, fmt: str, what: str, hint: str = "") -> 
 
 
 def config_from_dict(config_cls, config_dict, source: str, what: str):
-    """``config_cls.from_dict(config_dict)`` if it has exactly the class's keys and valid values;
-    otherwise a ValueError naming ``source`` and ``what`` config it is."""
+    """``config_cls.from_dict(config_dict)`` if it has exactly the class's keys (those the class
+    lists in ``ADDED_KEYS`` may be missing: files written before them) and valid values; otherwise
+    a ValueError naming ``source`` and ``what`` config it is."""
     expected = set(config_cls().to_dict())
-    if not isinstance(config_dict, dict) or set(config_dict) != expected:
+    # keys a config class added later (``ADDED_KEYS``) may be missing from older files, and only those
+    added = set(getattr(config_cls, "ADDED_KEYS", ()))
+    if not isinstance(config_dict, dict) or not (expected - added <= set(config_dict) <= expected):
         got = sorted(config_dict) if isinstance(config_dict, dict) else type(config_dict).__name__
         raise ValueError(f"{source}: {what} config has keys {got}, expected {sorted(expected)} "
                          "(a checkpoint of another architecture)")

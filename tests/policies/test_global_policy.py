@@ -292,7 +292,7 @@ def test_spatial_head_points_at_the_cell_its_logits_favour():
         net.radius_prior.zero_()
         mid = torch.zeros(1, net.config.conv_widths[1], side // 4, side // 4)
         mid[0, 0, 3, 12] = 1.0
-        planes = (mid, torch.zeros(1, side, side), torch.zeros(1, side, side))
+        planes = (mid, torch.zeros(1, side, side), torch.zeros(1, side, side), None)
         y = torch.sigmoid(net._mean(torch.zeros(1, net.config.hidden_size), planes, torch.zeros(1)))[0]
     # its 4 x 4 input cells tie: the window's expectation is inside that block (rows 12-15, cols 48-51)
     assert 12 / side <= y[0] <= 16 / side and 48 / side <= y[1] <= 52 / side
@@ -339,6 +339,71 @@ def test_spatial_head_starts_at_the_nearest_frontier_by_path():
     only_behind[10, 32] = 1
     y = torch.sigmoid(net(_path_obs(walled, only_behind), net.initial_hidden(1), torch.zeros(1))[0])[0]
     torch.testing.assert_close(y, torch.full((2,), 32.5 / side), atol=0.02, rtol=0)
+
+
+def test_context_planes_are_window_shares_of_each_plane():
+    from beyond.policies.global_policy import CONTEXT_PLANES, context_planes
+
+    x = torch.zeros(1, INPUT_CHANNELS, 8, 8)
+    x[0, category_channel(4), 2, 2] = 1.0  # one cell of category 4
+    x[0, EXPLORED_CHANNEL] = 1.0
+    x[0, EXPLORED_CHANNEL, 5:, 5:] = 0.0  # a 3 x 3 unseen corner
+    x[0, OCCUPIED, 0, 7] = 1.0
+    x[0, FRONTIER_CHANNEL, 4, 4] = 1.0
+    c = context_planes(x, (3, 5))
+    assert c.shape == (1, 2 * CONTEXT_PLANES, 8, 8)
+    cat4 = c[0, 4]
+    assert cat4[1:4, 1:4].eq(1 / 9).all() and cat4.sum() == pytest.approx(1.0)  # 9 windows hold it
+    assert c[0, CONTEXT_PLANES + 4, 2, 2] == pytest.approx(1 / 25)  # the 5 x 5 window
+    unseen = c[0, 21]
+    assert unseen[6, 6] == pytest.approx(1.0) and unseen[5, 5] == pytest.approx(4 / 9) and unseen[0, 0] == 0
+    assert unseen[7, 7] == pytest.approx(4 / 9)  # beyond the crop's edge counts as empty
+    assert c[0, 22, 0, 7] == pytest.approx(1 / 9) and c[0, 23, 4, 4] == pytest.approx(1 / 9)
+
+
+def test_context_term_moves_the_choice_by_what_lies_around_a_frontier(tmp_path):
+    from beyond.policies.global_policy import CONTEXT_PLANES
+
+    plain = GlobalPolicyNet(GlobalPolicyConfig(head="spatial")).eval()
+    net = GlobalPolicyNet(GlobalPolicyConfig(head="spatial", context_windows=(5,))).eval()
+    net.load_state_dict({**plain.state_dict(), "context_weight": net.context_weight.detach()})
+    side = net.config.input_side
+    occupied, frontier = np.zeros((side, side), np.uint8), np.zeros((side, side), np.uint8)
+    frontier[32, 44] = 1  # 12 cells right
+    frontier[32, 19] = 1  # 13 cells left ...
+    obs = _path_obs(occupied, frontier)
+    obs["map"][0, category_channel(7), 30:33, 17:20] = 1  # ... beside nine cells of category 7
+    obs["objectgoal"] = torch.tensor([3])
+
+    def choice(model):
+        return torch.sigmoid(model(obs, model.initial_hidden(1), torch.zeros(1))[0])[0]
+
+    right = torch.tensor([32.5 / side, 44.5 / side])
+    torch.testing.assert_close(choice(net), right, atol=0.02, rtol=0)  # zero weights: the prior's choice
+    torch.testing.assert_close(choice(net), choice(plain))
+    with torch.no_grad():  # target 3 likes category 7 nearby: the left frontier wins
+        net.context_weight[3, 7] = 1.0
+    torch.testing.assert_close(choice(net), torch.tensor([32.5 / side, 19.5 / side]), atol=0.02, rtol=0)
+    obs["objectgoal"] = torch.tensor([4])  # another target: its own (zero) weights
+    torch.testing.assert_close(choice(net), right, atol=0.02, rtol=0)
+    obs["map"][0, category_channel(8), 10:13, 10:13] = 1  # far from both frontiers
+    with torch.no_grad():  # however large, the context only ranks frontier cells: never a seen cell
+        net.context_weight[4, 8] = 1000.0
+    torch.testing.assert_close(choice(net), right, atol=0.02, rtol=0)
+    assert net.context_weight.shape == (21, CONTEXT_PLANES)
+    # the weights round-trip, and files written before the key existed still load (without it)
+    save_global_policy(net, tmp_path / "c.pt")
+    assert load_global_policy(tmp_path / "c.pt")[0].config.context_windows == (5,)
+    save_global_policy(plain, tmp_path / "p.pt")
+    obj = torch.load(tmp_path / "p.pt", weights_only=True)
+    old = {k: v for k, v in obj["model_config"].items() if k != "context_windows"}
+    torch.save(dict(obj, model_config=old), tmp_path / "old.pt")
+    assert load_global_policy(tmp_path / "old.pt")[0].config == plain.config
+    for bad in ((4,), (0,), (True,)):
+        with pytest.raises(ValueError, match="context_windows must be odd integers"):
+            GlobalPolicyConfig(head="spatial", context_windows=bad)
+    with pytest.raises(ValueError, match="needs head='spatial'"):
+        GlobalPolicyConfig(context_windows=(5,))
 
 
 def test_polar_of_point_matches_episodic_polar():

@@ -52,6 +52,19 @@ def test_config_is_checked():
     with pytest.raises(ValueError, match="spatial"):
         HeadTrainConfig(net=GlobalPolicyConfig(head="linear"))
     assert HeadTrainConfig(decoding="polar").net.decoding == "polar"
+    with pytest.raises(ValueError, match="first_train_scene"):
+        HeadTrainConfig(first_train_scene=-1)
+
+
+def test_train_scenes_start_at_first_train_scene():
+    from beyond.rl.goal_head import head_datasets
+    from beyond.sim.episodes import EpisodeConfig, generate_dataset
+
+    train, val = head_datasets(HeadTrainConfig(train_scenes=2, first_train_scene=3, episodes_per_scene=1,
+                                               val_scenes=1, val_episodes=1))
+    five = generate_dataset(EpisodeConfig(split="train", num_scenes=5, episodes_per_scene=1), progress=False)
+    assert train.scene_ids() == five.scene_ids()[3:5]
+    assert len(val.episodes) == 1 and val.scene_ids()[0].startswith("val")
 
 
 def synthetic_episode(steps: int = 6) -> dict:

@@ -106,6 +106,11 @@ class GlobalPolicyConfig:
     spatial_scale: float = 40.0
     frontier_prior: float = 4.0
     radius_prior: float = 1.0
+    # A linear context term of the spatial head's logits on frontier cells, per target category:
+    # the share of each k x k window (pooled cells, odd k, one entry per window) around a cell held
+    # by each category, by unseen space, by obstacles and by frontier (``context_planes``), dotted
+    # with the target's weights (zero at initialisation: the prior unchanged). Empty: none.
+    context_windows: tuple[int, ...] = ()
 
     def __post_init__(self):
         if self.decoding not in DECODINGS:
@@ -130,21 +135,32 @@ class GlobalPolicyConfig:
                 raise ValueError(f"GlobalPolicyConfig.{name} must be a finite number, got {v!r}")
         if self.head not in HEADS:
             raise ValueError(f"GlobalPolicyConfig.head must be one of {HEADS}, got {self.head!r}")
+        windows = tuple(self.context_windows)
+        if any(isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1 or k % 2 == 0 for k in windows):
+            raise ValueError(f"GlobalPolicyConfig.context_windows must be odd integers >= 1, got {self.context_windows!r}")
+        if windows and self.head != "spatial":
+            raise ValueError("GlobalPolicyConfig.context_windows needs head='spatial' (a term of its logits)")
+        object.__setattr__(self, "context_windows", tuple(int(k) for k in windows))
 
     @property
     def input_side(self) -> int:
         """Side of the pooled input planes (crop // pool)."""
         return self.crop // self.pool
 
+    # keys added after weights files were first written: a file without one means its default
+    ADDED_KEYS = ("context_windows",)
+
     def to_dict(self) -> dict:
         d = asdict(self)
         d["conv_widths"] = list(self.conv_widths)
+        d["context_windows"] = list(self.context_windows)
         return d
 
     @staticmethod
     def from_dict(d: dict) -> "GlobalPolicyConfig":
         d = dict(d)
         d["conv_widths"] = tuple(d["conv_widths"])
+        d["context_windows"] = tuple(d.get("context_windows", ()))
         return GlobalPolicyConfig(**d)
 
 
@@ -211,6 +227,21 @@ def policy_input(semantic_map, target: int, config: GlobalPolicyConfig, given_up
     out[FRONTIER_CHANNEL] = frontier_plane(out[EXPLORED_CHANNEL], out[OCCUPIED], out[TRAJECTORY], radius)
     out[PATH_CHANNEL] = path_plane(out[OCCUPIED])
     return out
+
+
+CONTEXT_PLANES = NUM_CATEGORIES + 3  # per window: the categories, unseen space, obstacles, frontier
+
+
+def context_planes(planes: torch.Tensor, windows: tuple[int, ...]) -> torch.Tensor:
+    """(B, CONTEXT_PLANES * len(windows), side, side) from the policy's input planes as floats (B,
+    >= FRONTIER_CHANNEL + 1, side, side): for each window side k (odd), the share of the k x k
+    cells centred on each cell (those beyond the crop's edge counting as empty) that hold each
+    category, that are unseen (not ``explored``), occupied, and on the frontier."""
+    first = category_channel(0)
+    base = torch.cat([planes[:, first:first + NUM_CATEGORIES], 1.0 - planes[:, EXPLORED_CHANNEL:EXPLORED_CHANNEL + 1],
+                      planes[:, OCCUPIED:OCCUPIED + 1], planes[:, FRONTIER_CHANNEL:FRONTIER_CHANNEL + 1]], dim=1)
+    pool = nn.functional.avg_pool2d  # a k x k mean (zero padded) is a k x 1 mean of 1 x k means: O(2k), not O(k^2)
+    return torch.cat([pool(pool(base, (k, 1), 1, (k // 2, 0)), (1, k), 1, (0, k // 2)) for k in windows], dim=1)
 
 
 def coordinate_planes(side: int) -> torch.Tensor:
@@ -322,6 +353,8 @@ class GlobalPolicyNet(nn.Module):
             self.radius_prior = nn.Parameter(torch.tensor(float(c.radius_prior)))
             nn.init.zeros_(self.spatial_logits.weight)  # a uniform softmax: goals start at the centre
             nn.init.zeros_(self.spatial_logits.bias)
+            if c.context_windows:
+                self.context_weight = nn.Parameter(torch.zeros(NUM_CATEGORIES, CONTEXT_PLANES * len(c.context_windows)))
         self.critic = nn.Linear(c.hidden_size, 1)
         self.log_std = nn.Parameter(torch.full((2,), float(c.init_log_std)))
         nn.init.orthogonal_(self.critic.weight)
@@ -352,17 +385,24 @@ class GlobalPolicyNet(nn.Module):
                            torch.cos(compass)[:, None], torch.sin(compass)[:, None]], dim=1)
         if self.config.head != "spatial":
             return feats, None
-        return feats, (mid, planes[:, FRONTIER_CHANNEL], path[:, 0])
+        context = None
+        if self.config.context_windows:
+            weights = self.context_weight[obs["objectgoal"].reshape(-1).long()]  # (B, K)
+            context = torch.einsum("bkhw,bk->bhw", context_planes(planes, self.config.context_windows), weights)
+        return feats, (mid, planes[:, FRONTIER_CHANNEL], path[:, 0], context)
 
     def spatial_logits_map(self, out: torch.Tensor, spatial) -> torch.Tensor:
         """The spatial head's logits (B, side, side) over the input cells, from the core's output
-        and (the 16 x 16 feature map, the frontier plane, the path plane in half sides)."""
-        mid, frontier, path = spatial
+        and (the 16 x 16 feature map, the frontier plane, the path plane in half sides, the context
+        term or None)."""
+        mid, frontier, path, context = spatial
         h = torch.relu(mid + self.spatial_film(out)[:, :, None, None])
         learned = self.spatial_logits(torch.cat([h, self.spatial_coords.expand(h.shape[0], -1, -1, -1)], dim=1))
         k = frontier.shape[-1] // learned.shape[-1]
         learned = learned[:, 0].repeat_interleave(k, dim=1).repeat_interleave(k, dim=2)
-        return self.config.spatial_scale * (learned + self.frontier_prior * frontier - self.radius_prior * path)
+        inner = learned + self.frontier_prior * frontier - self.radius_prior * path
+        # the context weighs frontier cells against each other only: it never makes a goal of a seen cell
+        return self.config.spatial_scale * (inner if context is None else inner + context * frontier)
 
     def _mean(self, out: torch.Tensor, spatial, compass: torch.Tensor) -> torch.Tensor:
         """The actor's mean (pre-sigmoid) from the core's output (and, for the spatial head, its

@@ -47,7 +47,7 @@ class HeadTrainConfig:
     decoding: str = "cartesian"
     train_scenes: int = 60
     episodes_per_scene: int = 4
-    first_train_scene: int = 0
+    first_train_scene: int = 0  # train scenes first_train_scene .. first_train_scene + train_scenes - 1
     rounds: int = 2  # DAgger rounds (round 0: the untrained prior's rollouts)
     epochs: int = 6  # passes over all data kept so far, per round
     lr: float = 3e-4
@@ -74,6 +74,10 @@ class HeadTrainConfig:
                      "val_episodes", "workers"):
             if getattr(self, name) < 1:
                 raise ValueError(f"HeadTrainConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if isinstance(self.first_train_scene, bool) or not isinstance(self.first_train_scene, int) \
+                or self.first_train_scene < 0:
+            raise ValueError(f"HeadTrainConfig.first_train_scene must be an integer >= 0, "
+                             f"got {self.first_train_scene!r}")
         for name in ("lr", "tau", "ce_scale", "max_grad_norm"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
@@ -179,6 +183,18 @@ def collect_episodes(config: HeadTrainConfig, dataset, state_dict: dict, seed: i
                          "compass": np.array(rec["compass"], np.float32), "distance": np.stack(rec["distance"]),
                          "success": float(info["success"]), "spl": float(info["spl"])})
     return episodes
+
+
+def head_datasets(config: HeadTrainConfig):
+    """(train, selection val) episodes of a run: ``episodes_per_scene`` in each of train scenes
+    ``first_train_scene`` onwards, and the trainers' selection episodes (``selection_val_dataset``)."""
+    from beyond.sim.episodes import EpisodeConfig, generate_dataset, selection_val_dataset
+
+    train = generate_dataset(EpisodeConfig(split="train", num_scenes=config.train_scenes,
+                                           first_scene=config.first_train_scene,
+                                           episodes_per_scene=config.episodes_per_scene, seed=config.seed),
+                             progress=False)
+    return train, selection_val_dataset(0, config.val_scenes, config.val_episodes, config.seed)
 
 
 def _collect_job(args):
@@ -288,13 +304,12 @@ def train_goal_head(config: HeadTrainConfig, out: str | Path, progress: bool = T
     frames; ``evaluate_policy``); writes ``round<r>.pt`` every round, ``best.pt`` (by success,
     then SPL; the starting network, ``init`` or the untrained prior, is round -1) and ``metrics.jsonl``."""
     from beyond.policies.global_policy_weights import load_global_policy, save_global_policy, untrained_global_policy
-    from beyond.rl.trainer import objectnav_datasets_for
     from beyond.rl.train_policy import evaluate_policy
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     pcfg = _policy_train_config(config)
-    train_ds, val = objectnav_datasets_for(pcfg)
+    train_ds, val = head_datasets(config)
     if config.init:
         model, _ = load_global_policy(config.init, config.decoding)
     else:
