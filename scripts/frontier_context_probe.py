@@ -35,7 +35,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from beyond.policies.global_policy import FRONTIER_CHANNEL, PATH_CHANNEL, UNREACHABLE, context_planes
+from beyond.mapping.semantic_map import MapConfig
+from beyond.policies.global_policy import (FRONTIER_CHANNEL, PATH_CHANNEL, UNREACHABLE, GlobalPolicyConfig,
+                                           context_planes)
 from beyond.sim.categories import NUM_CATEGORIES
 
 WINDOWS = (9, 25)  # pooled cells of 0.2 m
@@ -43,8 +45,10 @@ WINDOWS = (9, 25)  # pooled cells of 0.2 m
 MODELS = {"per_target_total_l2_0.0001": ("total", False, 1e-4), "per_target_total_l2_0.01": ("total", False, 1e-2),
           "per_target_goal_l2_0.0001": ("goal", False, 1e-4), "geometry_total_l2_0.0001": ("total", True, 1e-4)}
 MAX_CELLS = 512  # frontier cells kept per decision (a random subset beyond that)
-CELL_M = 0.2  # metres per pooled cell (5 cm map cells, pooled by 4)
-PRIOR_SCALE = 40.0 / 32.0  # the deployed head's logit per pooled cell of path (spatial_scale / half side)
+HEAD = GlobalPolicyConfig(head="spatial")  # the deployed head's geometry and priors
+CELL_M = MapConfig().resolution * HEAD.pool  # metres per pooled cell
+# the deployed head's logit per pooled cell of path (its path plane is read in half input sides)
+PRIOR_SCALE = HEAD.spatial_scale * HEAD.radius_prior / (HEAD.input_side / 2)
 
 
 def decision_table(episodes: list, rng: np.random.Generator) -> dict:
@@ -128,7 +132,7 @@ def fit_linear(table: dict, cost: str, shared_geometry: bool, l2: float, epochs:
                          torch.from_numpy(prior_scores(t)).float()).numpy()
 
     with torch.no_grad():  # per target, on raw features, divided by the head's fixed inverse temperature
-        raw = (w * geometry if shared_geometry else w).expand(NUM_CATEGORIES, -1) / sd / 40.0
+        raw = (w * geometry if shared_geometry else w).expand(NUM_CATEGORIES, -1) / sd / HEAD.spatial_scale
     return scorer, raw  # (a constant per target, -w . mu / sd, moves every cell alike: dropped)
 
 

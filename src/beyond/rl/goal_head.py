@@ -187,14 +187,11 @@ def collect_episodes(config: HeadTrainConfig, dataset, state_dict: dict, seed: i
 
 def head_datasets(config: HeadTrainConfig):
     """(train, selection val) episodes of a run: ``episodes_per_scene`` in each of train scenes
-    ``first_train_scene`` onwards, and the trainers' selection episodes (``selection_val_dataset``)."""
-    from beyond.sim.episodes import EpisodeConfig, generate_dataset, selection_val_dataset
+    ``first_train_scene`` onwards, and the trainers' selection episodes on val scenes from 0."""
+    from beyond.sim.episodes import train_and_val_datasets
 
-    train = generate_dataset(EpisodeConfig(split="train", num_scenes=config.train_scenes,
-                                           first_scene=config.first_train_scene,
-                                           episodes_per_scene=config.episodes_per_scene, seed=config.seed),
-                             progress=False)
-    return train, selection_val_dataset(0, config.val_scenes, config.val_episodes, config.seed)
+    return train_and_val_datasets(config.train_scenes, config.episodes_per_scene, 0, config.val_scenes,
+                                  config.val_episodes, config.seed, train_first_scene=config.first_train_scene)
 
 
 def _collect_job(args):

@@ -148,10 +148,12 @@ def mesh_names_summary(counts: dict, top: int = 15) -> dict:
 
 
 def train_and_val_datasets(train_scenes: int, episodes_per_scene: int, val_first_scene: int, val_scenes: int,
-                           val_episodes: int, seed: int = 0) -> tuple[ObjectNavDataset, ObjectNavDataset]:
-    """A trainer's ObjectNav episodes: ``episodes_per_scene`` in each of the first ``train_scenes``
-    train scenes, and the selection episodes of ``selection_val_dataset``; deterministic in ``seed``."""
-    train = generate_dataset(EpisodeConfig(split="train", num_scenes=train_scenes,
+                           val_episodes: int, seed: int = 0,
+                           train_first_scene: int = 0) -> tuple[ObjectNavDataset, ObjectNavDataset]:
+    """A trainer's ObjectNav episodes: ``episodes_per_scene`` in each of ``train_scenes`` train
+    scenes from ``train_first_scene``, and the selection episodes of ``selection_val_dataset``;
+    deterministic in ``seed``."""
+    train = generate_dataset(EpisodeConfig(split="train", num_scenes=train_scenes, first_scene=train_first_scene,
                                            episodes_per_scene=episodes_per_scene, seed=seed), progress=False)
     return train, selection_val_dataset(val_first_scene, val_scenes, val_episodes, seed)
 
