@@ -42,6 +42,8 @@ agent:
                              #   the stop pixels the target before a STOP (with the mirror image)
     stop_check: none         # learned: none, or a stop-check weights file (beyond train-stop-check): a
                              #   classifier of the region a STOP would rest on, which can veto it
+    confirm_stop: true       # learned: before a STOP, turn toward what fired the stop rule and STOP only
+                             #   if the new view fires it too (else set that place aside for 100 steps)
   local_planner:
     kind: default            # default: the agent's own (frontier greedy, beyond learned); greedy; learned
     weights: shipped         # learned: shipped, or a weights file (beyond train-planner: runs/planner/best.pt)

@@ -329,6 +329,9 @@ def cmd_failures(args) -> int:
     if stop["vetoed"]:
         t.add_row("stop check", f"turned STOPs down in {stop['vetoed']} episodes ({stop['vetoed_successes']} of them "
                                 f"succeeded)", "")
+    if stop["unconfirmed"]:
+        t.add_row("second view", f"did not confirm a STOP in {stop['unconfirmed']} episodes "
+                                 f"({stop['unconfirmed_successes']} of them succeeded)", "")
     what = {"last_step": "a mapped target within reach on the last step"}
     for mode, (called, right) in stop["end_of_episode"].items():
         t.add_row("end of episode", f"{what.get(mode, mode)}: {called} STOPs, {right} right", "")

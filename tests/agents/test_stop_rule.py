@@ -29,6 +29,15 @@ def test_stops_only_near_and_in_view():
     assert rule.should_stop(d, lab, target=5)
 
 
+def test_min_pixels_can_be_lowered_for_one_call():
+    rule = StopRule(StopRuleConfig(min_pixels=3000))  # 30 pixels at 48 x 64
+    d, lab = frame(0.6, (20, 25, 30, 34))  # 20 target pixels within reach
+    assert rule.evidence(d, lab, 5) is None
+    assert rule.evidence(d, lab, 5, min_pixels=1500).sum() == 20
+    assert rule.agreed_evidence(d, lab, 5, 0.0, lambda t: None, min_pixels=1500)[0].sum() == 20
+    assert rule.agreed_evidence(d, lab, 5, 0.0, lambda t: None)[0] is None
+
+
 def test_horizontal_distance_accounts_for_the_column_angle():
     depth = np.full((1, 2), 1.0)
     dist = target_horizontal_distances(depth, np.ones((1, 2), bool), hfov_deg=90.0)

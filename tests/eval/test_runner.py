@@ -444,11 +444,14 @@ def test_records_carry_the_first_chance_to_stop_and_the_stop_decision_is_scored(
                {"success": 0.0, "actions": [1, 1], "first_chance": None, "failure": {"kind": "timeout", "mode": "x"}}]
     records[0]["vetoed_stops"], records[3]["vetoed_stops"] = 2, 5  # a stop check turned STOPs down in two
     records[0]["stop_mode"], records[2]["stop_mode"] = "last_step", "last_step"  # the last-step rule: 1 of 2 right
+    records[2]["unconfirmed_stops"] = 1  # a second view turned a STOP down in one episode, which failed
     s = summarize_failures(records)["stop"]
     assert s == {"stops": 3, "precision": pytest.approx(1 / 3), "chances": 2, "recall": 0.5, "missed": 1,
-                 "vetoed": 2, "vetoed_successes": 1, "end_of_episode": {"last_step": [2, 1]}}
+                 "vetoed": 2, "vetoed_successes": 1, "unconfirmed": 1, "unconfirmed_successes": 0,
+                 "end_of_episode": {"last_step": [2, 1]}}
     assert all("stop_mode" not in r for r in res.records)  # the last-step rule is off by default
     assert all("vetoed_stops" not in r for r in res.records)  # no stop check: nothing vetoed
+    assert all("unconfirmed_stops" not in r for r in res.records)  # ground truth: no second view
 
 
 def test_stop_mode_names_the_end_of_episode_rule_that_called_stop():

@@ -142,6 +142,12 @@ class PolicyGoalSelector(GoalSelector):
     def update(self, semantic_map: SemanticMap, target: int) -> None:
         self.frontier.update(semantic_map, target)
 
+    def set_aside(self, semantic_map: SemanticMap, cells: np.ndarray) -> None:
+        self.frontier.set_aside(semantic_map, cells)
+
+    def restore(self, semantic_map: SemanticMap, cells: np.ndarray) -> None:
+        self.frontier.restore(semantic_map, cells)
+
     @property
     def handing_over(self) -> bool:
         return self.target_handover and self.frontier.mapped_target is not None

@@ -61,6 +61,9 @@ class PerceptionConfig:
     # learned: the stop check (beyond.perception.stop_check), a classifier of the region a STOP
     # would rest on, whose weights file holds its threshold; "none": no check
     stop_check: str = NONE
+    # learned: before a STOP, turn toward what fired the stop rule and STOP only if it fires again
+    # (ModularAgentConfig.confirm_stop); chosen on val 0-19, checked on val 20-39 (segmentation card)
+    confirm_stop: bool = True
 
     def __post_init__(self):
         if self.kind not in PERCEPTIONS:
@@ -70,6 +73,8 @@ class PerceptionConfig:
             _check_weights(self.check_weights, "agent.perception.check_weights", allowed=(NONE,))
         if self.stop_check != NONE:
             _check_weights(self.stop_check, "agent.perception.stop_check", allowed=(NONE,))
+        if not isinstance(self.confirm_stop, bool):
+            raise ValueError(f"agent.perception.confirm_stop must be true or false, got {self.confirm_stop!r}")
 
 
 @dataclass(frozen=True)
@@ -228,7 +233,8 @@ def _own_options(name: str, c: AgentConfig) -> AgentConfig:
     learned = c.perception.kind == "learned"
     perception = PerceptionConfig(c.perception.kind, _shipped_or(c.perception.weights, "seg", name) if learned
                                   else SHIPPED, c.perception.check_weights if learned else NONE,
-                                  c.perception.stop_check if learned else NONE)
+                                  c.perception.stop_check if learned else NONE,
+                                  c.perception.confirm_stop if learned else PerceptionConfig.confirm_stop)
     planner = LocalPlannerConfig(kind, SHIPPED if kind == "greedy" else _shipped_or(c.local_planner.weights,
                                                                                      "planner", name))
     out = replace(default, perception=perception, local_planner=planner, last_step_stop=c.last_step_stop)
@@ -432,7 +438,7 @@ def cached_global_policy(decoding: str, weights: str = SHIPPED):
 def build_beyond_agent(env: EnvConfig, beyond=None, perception: str = "gt", local_planner: str = "learned",
                        policy=None, *, perception_weights: str = SHIPPED, planner_weights: str = SHIPPED,
                        check_weights: str = NONE, stop_check: str = NONE, seed: int = 0, policy_config=None,
-                       last_step_stop: bool = False):
+                       last_step_stop: bool = False, confirm_stop: bool = PerceptionConfig.confirm_stop):
     """The BEyond agent (``beyond.agents.beyond_agent``) with ``perception`` ("gt" or "learned") and
     ``local_planner`` ("learned": a planner with its 2.5 m local goal, or "greedy"), driven by
     ``policy`` (a ``GlobalPolicyNet``), or by a training environment when None (whose network's
@@ -443,16 +449,18 @@ def build_beyond_agent(env: EnvConfig, beyond=None, perception: str = "gt", loca
     return BeyondAgent(policy, sensor=env.sensor, task=env.task, beyond=beyond or BeyondAgentConfig(), seed=seed,
                        policy_config=policy_config,
                        **modular_parts(perception, local_planner, perception_weights, planner_weights,
-                                       check_weights, stop_check, env.sensor, last_step_stop))
+                                       check_weights, stop_check, env.sensor, last_step_stop, confirm_stop))
 
 
 def modular_parts(perception: str, local_planner: str, perception_weights: str = SHIPPED,
                   planner_weights: str = SHIPPED, check_weights: str = NONE, stop_check: str = NONE,
-                  sensor=None, last_step_stop: bool = False) -> dict:
+                  sensor=None, last_step_stop: bool = False,
+                  confirm_stop: bool = PerceptionConfig.confirm_stop) -> dict:
     """The constructor arguments of a modular agent (frontier, BEyond) for ``perception`` and
     ``local_planner`` (and their weights): learned labels make mistakes that ground truth does
-    not, so a stop needs a larger confident target (``StopRuleConfig.min_pixels``) and the other
-    views of the same place must agree with it (the map's label votes); the learned planner follows
+    not, so a stop needs a larger confident target (``StopRuleConfig.min_pixels``), the other
+    views of the same place must agree with it (the map's label votes), and a second view may be
+    asked to confirm it (``confirm_stop``, learned labels only); the learned planner follows
     a local goal further along the path than the greedy controller."""
     from beyond.agents.modular import ModularAgentConfig
     from beyond.agents.stop_rule import StopRuleConfig
@@ -469,6 +477,7 @@ def modular_parts(perception: str, local_planner: str, perception_weights: str =
         parts["controller"] = _loaded("planner", w, lambda: LearnedPlanner(file_or_default(w)))
         parts["config"] = replace(parts["config"], local_goal_distance=LEARNED_PLANNER_LOCAL_GOAL)
     if perception == "learned":
+        parts["config"] = replace(parts["config"], confirm_stop=confirm_stop)
         parts["stop_config"] = StopRuleConfig(min_pixels=LEARNED_STOP_MIN_PIXELS)
         parts["map_config"] = learned_map_config()
     return parts
@@ -498,7 +507,7 @@ def build_agent(spec: str, seed: int = 0, env: EnvConfig = EnvConfig(), config: 
         return cls(sensor=env.sensor, task=env.task,
                    **modular_parts(c.perception.kind, c.local_planner.kind, c.perception.weights,
                                    c.local_planner.weights, c.perception.check_weights, c.perception.stop_check,
-                                   env.sensor, c.last_step_stop))
+                                   env.sensor, c.last_step_stop, c.perception.confirm_stop))
     elif name in BEYOND_AGENTS:
         from beyond.agents.beyond_agent import BeyondAgentConfig
 
@@ -513,7 +522,8 @@ def build_agent(spec: str, seed: int = 0, env: EnvConfig = EnvConfig(), config: 
         return build_beyond_agent(env, beyond, c.perception.kind, c.local_planner.kind, policy,
                                   perception_weights=c.perception.weights, planner_weights=c.local_planner.weights,
                                   check_weights=c.perception.check_weights, stop_check=c.perception.stop_check,
-                                  seed=seed, last_step_stop=c.last_step_stop)
+                                  seed=seed, last_step_stop=c.last_step_stop,
+                                  confirm_stop=c.perception.confirm_stop)
     elif name == "ddppo":
         from beyond.agents.ddppo_agent import DDPPOAgent
 

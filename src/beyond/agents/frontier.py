@@ -153,6 +153,16 @@ class FrontierGoalSelector(GoalSelector):
         if self._rejected is not None and self._rejected.any():
             self._rejected[:] = False
 
+    def set_aside(self, semantic_map: SemanticMap, cells: np.ndarray) -> None:
+        self._aligned_masks(semantic_map)
+        self._rejected |= cells
+        self._steps_at_target = 0
+        self._approach = None
+
+    def restore(self, semantic_map: SemanticMap, cells: np.ndarray) -> None:
+        self._aligned_masks(semantic_map)
+        self._rejected &= ~cells
+
     @property
     def mapped_target(self) -> tuple[int, int] | None:
         """This step's mapped target cell (set by ``update``), or None: what a hand-over goes to."""

@@ -15,7 +15,7 @@ import numpy as np
 from beyond.agents.base import Agent
 from beyond.agents.controller import GreedyController
 from beyond.agents.stop_rule import StopRule, StopRuleConfig, mapped_target_within_reach
-from beyond.mapping.semantic_map import OBSTACLE, OCCUPIED, MapConfig, SemanticMap, category_channel
+from beyond.mapping.semantic_map import OBSTACLE, OCCUPIED, MapConfig, SemanticMap, category_channel, shift_cells
 from beyond.perception.base import Perception
 from beyond.planning.astar import inflate, plan
 from beyond.planning.local_goal import local_goal_cell
@@ -44,6 +44,20 @@ class ModularAgentConfig:
     # On the episode's last step a time-out is a failure whatever the agent does: STOP there if a
     # mapped target is within reach, in a straight line (it may be a success)
     last_step_stop: bool = False
+    # Before a STOP, turn (30 deg) toward the pixels that fired the stop rule and STOP only if it
+    # fires again on the new frame; otherwise the target cells those pixels fell in (and those
+    # within confirm_radius of them) are set aside, for the stop rule and the goal selector, for
+    # confirm_release steps (0: for good). Learned labels that fire the rule at a look-alike often
+    # do not survive another view of it; a real target within reach mostly does. The turn costs
+    # no path length. After confirm_attempts unconfirmed STOPs in an episode the rule STOPs on
+    # the first view again (a place that fires in one view and not the next kept the agent turning
+    # between the two). The second view needs confirm_pixels_share of the rule's min_pixels (a
+    # real target within reach can show fewer pixels once turned toward; a look-alike mostly none).
+    confirm_stop: bool = False
+    confirm_pixels_share: float = 0.5
+    confirm_radius: float = 0.5  # metres
+    confirm_attempts: int = 1
+    confirm_release: int = 100
 
     def __post_init__(self):
         if self.inflation < 0 or self.tight_inflation < 0 or self.local_goal_distance <= 0:
@@ -54,6 +68,16 @@ class ModularAgentConfig:
             raise ValueError("planner_patience must be >= 1, planner_min_progress and greedy_takeover >= 0")
         if not isinstance(self.last_step_stop, bool):
             raise ValueError(f"last_step_stop must be a bool, got {self.last_step_stop!r}")
+        if not isinstance(self.confirm_stop, bool):
+            raise ValueError(f"confirm_stop must be a bool, got {self.confirm_stop!r}")
+        if not 0.0 <= self.confirm_radius <= 2.0:
+            raise ValueError(f"confirm_radius must be in [0, 2] metres, got {self.confirm_radius!r}")
+        if not 0.0 < self.confirm_pixels_share <= 1.0:
+            raise ValueError(f"confirm_pixels_share must be in (0, 1], got {self.confirm_pixels_share!r}")
+        for name in ("confirm_attempts", "confirm_release"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(f"{name} must be an integer >= 0, got {value!r}")
 
 
 class GoalSelector(ABC):
@@ -75,6 +99,15 @@ class GoalSelector(ABC):
 
     def no_goal(self) -> None:
         """Called (once) on a planning step on which ``select`` found no goal at any inflation."""
+
+    def set_aside(self, semantic_map: SemanticMap, cells: np.ndarray) -> None:
+        """Called when a STOP on the target cells ``cells`` ((size, size) bool) was not confirmed
+        (``ModularAgentConfig.confirm_stop``): a selector that goes to mapped targets goes there no
+        more, until ``restore`` is called with the same cells. These two and ``update`` are the
+        only places where a selector's state may change."""
+
+    def restore(self, semantic_map: SemanticMap, cells: np.ndarray) -> None:
+        """Undoes ``set_aside`` of ``cells`` (aligned with the map as it is now)."""
 
 
 @dataclass(frozen=True)
@@ -140,6 +173,10 @@ class ModularAgent(Agent):
         self.greedy_takeovers = 0
         self.collision_clears = 0
         self.vetoed_stops = 0  # stops the perception's stop check turned down
+        self.unconfirmed_stops = 0  # stops the second view did not confirm (ModularAgentConfig.confirm_stop)
+        self._confirming = None  # after a confirmation turn: (the target cells the first view fired on, map origin)
+        self._set_aside = None  # target cells of unconfirmed stops, map-aligned (with their map origin)
+        self._set_aside_step = 0  # the step they were set aside on
         self._collision_points: list[tuple[float, float]] = []  # episodic points marked by collisions
         self._greedy_steps_left = 0
         # gps at the last planner_patience navigation steps of a learned planner
@@ -230,33 +267,98 @@ class ModularAgent(Agent):
 
     # ---- the behaviours, in the order they are tried (None: not mine to decide) ---------------------
     def _stop_at_target(self, step: Step) -> int | None:
-        # The second opinion and the votes only take pixels away, so they are consulted only when
-        # the frame alone says STOP.
-        rule = self.stop_rule
         t0 = time.perf_counter()
+        confirming, self._confirming = self._confirming, None
+        c = self.config
+        if self._set_aside is not None and c.confirm_release and self.steps - self._set_aside_step >= c.confirm_release:
+            self.goal_selector.restore(self.map, self._aligned_set_aside())
+            self._set_aside = None
         try:
-            frame, labels = rule.agreed_evidence(step.depth, step.stop_labels, step.target, self.pitch,
-                                                 self.perception.second_opinion)
-            if frame is None:
-                return None
-            fired = frame
-            if self.map.config.label_votes:
-                fired = rule.evidence(step.depth, self._confirmed_by_votes(step, labels), step.target, self.pitch)
-                if fired is None:
-                    return None
-            checked = self.perception.check_stop(step.target, self.pitch)
-            if checked is not None and checked < self.perception.check_threshold:
-                self.vetoed_stops += 1
+            min_pixels = None if confirming is None else \
+                max(1, round(self.stop_rule.config.min_pixels * c.confirm_pixels_share))
+            fired, frame = self._stop_evidence(step, min_pixels)
+            if fired is None:
+                if confirming is not None:  # the second view did not fire: not the target
+                    self.unconfirmed_stops += 1
+                    self._set_aside_cells(confirming)
                 return None
             self.stop_evidence = {"mask": fired, "pixels": int(fired.sum()), "frame_pixels": int(frame.sum())}
-            if checked is not None:
-                self.stop_evidence["check"] = checked
+            if "check" in self._last_check:
+                self.stop_evidence["check"] = self._last_check["check"]
             confidence = self.perception.stop_confidence()
             if confidence is not None:  # the network's mean probability over the pixels that fired
                 self.stop_evidence["confidence"] = float(np.asarray(confidence)[fired].mean())
+            if confirming is not None:
+                self.stop_evidence["confirmed"] = True
+            elif c.confirm_stop and self.unconfirmed_stops < c.confirm_attempts and self.steps < self.task.max_steps:
+                self._confirming = (self._target_cells_of(step, fired), self.map.origin)
+                _, u = np.nonzero(fired)
+                return TURN_RIGHT if u.mean() + 0.5 > fired.shape[1] / 2 else TURN_LEFT
             return STOP
         finally:
             self.stage_seconds["stop_rule"] += time.perf_counter() - t0
+
+    def _stop_evidence(self, step: Step, min_pixels: int | None = None) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """(the target pixels within reach that fire the stop rule on this frame, or None; the
+        frame's own before the votes), with ``min_pixels`` instead of the rule's when given: the
+        second opinion, the votes, the set-aside cells and the perception's stop check only take
+        pixels away, so they are consulted only when the frame alone says STOP."""
+        rule = self.stop_rule
+        self._last_check = {}
+        frame, labels = rule.agreed_evidence(step.depth, step.stop_labels, step.target, self.pitch,
+                                             self.perception.second_opinion, min_pixels)
+        if frame is None:
+            return None, None
+        fired = frame
+        if self.map.config.label_votes or self._has_set_aside():
+            fired = rule.evidence(step.depth, self._confirmed_by_votes(step, labels), step.target, self.pitch,
+                                  min_pixels)
+            if fired is None:
+                return None, None
+        checked = self.perception.check_stop(step.target, self.pitch)
+        if checked is not None:
+            self._last_check["check"] = checked
+            if checked < self.perception.check_threshold:
+                self.vetoed_stops += 1
+                return None, None
+        return fired, frame
+
+    def _target_cells_of(self, step: Step, mask: np.ndarray) -> np.ndarray:
+        """(size, size) bool: the map cells of the points the pixels of ``mask`` see."""
+        _, _, rows, cols = self.map.pixel_cells(step.depth, mask, step.gps, step.compass, self.pitch)
+        n = self.map.config.size
+        inside = (rows >= 0) & (rows < n) & (cols >= 0) & (cols < n)
+        cells = np.zeros((n, n), dtype=bool)
+        cells[rows[inside], cols[inside]] = True
+        return cells
+
+    def _aligned_set_aside(self) -> np.ndarray:
+        n = self.map.config.size
+        if self._set_aside is None:
+            self._set_aside = (np.zeros((n, n), dtype=bool), self.map.origin)
+        cells, origin = self._set_aside
+        dr, dc = self.map.origin[0] - origin[0], self.map.origin[1] - origin[1]
+        if dr or dc:
+            shift_cells(cells, dr, dc)
+            self._set_aside = (cells, self.map.origin)
+        return cells
+
+    def _has_set_aside(self) -> bool:
+        return self._set_aside is not None
+
+    def _set_aside_cells(self, confirming) -> None:
+        """Sets aside the cells of an unconfirmed STOP (``confirming``: the cells and the map
+        origin they were taken at, the step before), widened by ``confirm_radius``, for the stop
+        rule and the goal selector."""
+        cells, origin = confirming
+        grown = inflate(cells, self.config.confirm_radius / self.map.config.resolution)
+        dr, dc = self.map.origin[0] - origin[0], self.map.origin[1] - origin[1]
+        if dr or dc:  # the map re-centred in between
+            shift_cells(grown, dr, dc)
+        mine = self._aligned_set_aside()
+        mine |= grown
+        self._set_aside_step = self.steps
+        self.goal_selector.set_aside(self.map, grown)
 
     def _stop_on_the_last_step(self, step: Step) -> int | None:
         # The last action of the episode (the task's step limit): without STOP it is a time-out, a
@@ -274,9 +376,10 @@ class ModularAgent(Agent):
 
     def _confirmed_by_votes(self, step: Step, labels: np.ndarray) -> np.ndarray:
         """``labels`` (the stop labels) with the target's pixels kept only where the map's votes
-        (this frame's included) confirm the target: a neighbouring seat that the network calls a
-        sofa in this frame, but a seat in the other views of it, no longer counts as the sofa within
-        reach. Pixels nearer than the depth sensor's minimum have no point on the map and keep their label."""
+        (this frame's included) confirm the target, if the map has votes: a neighbouring seat that
+        the network calls a sofa in this frame, but a seat in the other views of it, no longer
+        counts as the sofa within reach; and never in cells set aside by an unconfirmed STOP.
+        Pixels nearer than the depth sensor's minimum have no point on the map and keep their label."""
         mask = labels == step.target
         if not mask.any():
             return labels
@@ -284,7 +387,12 @@ class ModularAgent(Agent):
         n = self.map.config.size
         inside = (rows >= 0) & (rows < n) & (cols >= 0) & (cols < n)
         unconfirmed = np.ones(len(v), dtype=bool)
-        unconfirmed[inside] = ~self.map.confirmed(step.target, rows[inside], cols[inside])
+        if self.map.config.label_votes:
+            unconfirmed[inside] = ~self.map.confirmed(step.target, rows[inside], cols[inside])
+        else:
+            unconfirmed[inside] = False
+        if self._set_aside is not None:  # the cells of unconfirmed STOPs (confirm_stop)
+            unconfirmed[inside] |= self._aligned_set_aside()[rows[inside], cols[inside]]
         out = np.array(labels, copy=True)
         out[v[unconfirmed], u[unconfirmed]] = -1
         return out

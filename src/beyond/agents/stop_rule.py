@@ -69,16 +69,19 @@ class StopRule:
         ``pitch``: the camera's tilt (rad, up positive) when the frame was taken."""
         return self.evidence(depth, labels, target, pitch) is not None
 
-    def evidence(self, depth: np.ndarray, labels: np.ndarray, target: int, pitch: float = 0.0) -> np.ndarray | None:
+    def evidence(self, depth: np.ndarray, labels: np.ndarray, target: int, pitch: float = 0.0,
+                 min_pixels: int | None = None) -> np.ndarray | None:
         """The (H, W) mask of the target pixels within reach when they are enough to STOP, else
-        None (``should_stop``'s decision, with what it rests on)."""
+        None (``should_stop``'s decision, with what it rests on); ``min_pixels`` overrides the
+        config's (a second view that confirms an earlier one)."""
         c, sensor = self.config, self.sensor
         d = np.asarray(depth, dtype=np.float32)
         d = d[..., 0] if d.ndim == 3 else d
         if d.shape != labels.shape:
             raise ValueError(f"depth {d.shape} and labels {labels.shape} differ in shape")
         mask = labels == target
-        needed = max(3, int(round(c.min_pixels * d.size / (640 * 480))))  # never a lone pixel
+        wanted = c.min_pixels if min_pixels is None else min_pixels
+        needed = max(3, int(round(wanted * d.size / (640 * 480))))  # never a lone pixel
         if np.count_nonzero(mask) < needed:
             return None
         # A normalised 0 means "closer than min_depth": count it as min_depth (within reach).
@@ -94,19 +97,19 @@ class StopRule:
         return out
 
     def agreed_evidence(self, depth: np.ndarray, labels: np.ndarray, target: int, pitch: float,
-                        second_opinion) -> tuple[np.ndarray | None, np.ndarray]:
+                        second_opinion, min_pixels: int | None = None) -> tuple[np.ndarray | None, np.ndarray]:
         """``evidence`` with a second opinion: when the frame alone says STOP, the target pixels
         that ``second_opinion(target)`` (an (H, W) bool mask, or None for no opinion) does not
         confirm are unlabelled and the rule is applied again. Returns (the evidence or None, the
         labels it was taken from); the opinion is asked only when the frame alone would fire."""
-        frame = self.evidence(depth, labels, target, pitch)
+        frame = self.evidence(depth, labels, target, pitch, min_pixels)
         if frame is None:
             return None, labels
         opinion = second_opinion(target)
         if opinion is None:
             return frame, labels
         labels = np.where(frame & ~opinion, np.int16(-1), labels).astype(labels.dtype, copy=False)
-        return self.evidence(depth, labels, target, pitch), labels
+        return self.evidence(depth, labels, target, pitch, min_pixels), labels
 
 
 def mapped_target_within_reach(target_cells: np.ndarray, occupied: np.ndarray, agent_cell, reach_cells: float,

@@ -297,11 +297,12 @@ def summarize_failures(records: Iterable[Mapping]) -> dict:
     (those that did not); ``vetoed`` (records with ``vetoed_stops``: episodes in which a stop
     check turned a STOP down, ``vetoed_successes`` of them succeeded); ``end_of_episode``:
     {stop_mode: [STOPs, successes]} of the STOPs an end-of-episode rule called (records with
-    ``stop_mode``: "last_step")."""
+    ``stop_mode``: "last_step"); ``unconfirmed`` (records with ``unconfirmed_stops``: episodes in
+    which a second view did not confirm a STOP, ``unconfirmed_successes`` of them succeeded)."""
     out = {"episodes": 0, "successes": 0, "wrong_stops": {}, "timeouts": {}, "timeout_collisions": {},
            "timeout_sight": {}, "unrecorded": 0}
     collisions: dict[str, list[int]] = {}
-    stops = chances = chance_successes = vetoed = vetoed_successes = 0
+    stops = chances = chance_successes = vetoed = vetoed_successes = unconfirmed = unconfirmed_successes = 0
     end_of_episode: dict[str, list[int]] = {}
     for r in records:
         out["episodes"] += 1
@@ -312,6 +313,9 @@ def summarize_failures(records: Iterable[Mapping]) -> dict:
         if r.get("vetoed_stops"):
             vetoed += 1
             vetoed_successes += bool(r.get("success"))
+        if r.get("unconfirmed_stops"):
+            unconfirmed += 1
+            unconfirmed_successes += bool(r.get("success"))
         ended_in_stop = bool(r.get("actions")) and r["actions"][-1] == STOP
         stops += ended_in_stop
         if "first_chance" in r and r["first_chance"] is not None:
@@ -345,6 +349,7 @@ def summarize_failures(records: Iterable[Mapping]) -> dict:
     out["stop"] = {"stops": stops, "precision": out["successes"] / stops if stops else None,
                    "chances": chances, "recall": chance_successes / chances if chances else None,
                    "missed": chances - chance_successes, "vetoed": vetoed, "vetoed_successes": vetoed_successes,
+                   "unconfirmed": unconfirmed, "unconfirmed_successes": unconfirmed_successes,
                    "end_of_episode": dict(sorted(end_of_episode.items()))}
     out["wrong_stops"] = dict(sorted(out["wrong_stops"].items(), key=lambda kv: (-kv[1], kv[0])))
     return out

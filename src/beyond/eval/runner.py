@@ -373,6 +373,9 @@ class EpisodeRunner:
         vetoed = getattr(agent, "vetoed_stops", 0)
         if vetoed:  # STOPs a stop check turned down in this episode
             rec["vetoed_stops"] = int(vetoed)
+        unconfirmed = getattr(agent, "unconfirmed_stops", 0)
+        if unconfirmed:  # STOPs a second view did not confirm (agent.perception.confirm_stop)
+            rec["unconfirmed_stops"] = int(unconfirmed)
         mode = stop_mode(actions, agent)
         if mode is not None:
             rec["stop_mode"] = mode
