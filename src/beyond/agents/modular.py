@@ -276,15 +276,15 @@ class ModularAgent(Agent):
         try:
             min_pixels = None if confirming is None else \
                 max(1, round(self.stop_rule.config.min_pixels * c.confirm_pixels_share))
-            fired, frame = self._stop_evidence(step, min_pixels)
+            fired, frame, checked = self._stop_evidence(step, min_pixels)
             if fired is None:
                 if confirming is not None:  # the second view did not fire: not the target
                     self.unconfirmed_stops += 1
                     self._set_aside_cells(confirming)
                 return None
             self.stop_evidence = {"mask": fired, "pixels": int(fired.sum()), "frame_pixels": int(frame.sum())}
-            if "check" in self._last_check:
-                self.stop_evidence["check"] = self._last_check["check"]
+            if checked is not None:
+                self.stop_evidence["check"] = checked
             confidence = self.perception.stop_confidence()
             if confidence is not None:  # the network's mean probability over the pixels that fired
                 self.stop_evidence["confidence"] = float(np.asarray(confidence)[fired].mean())
@@ -298,30 +298,28 @@ class ModularAgent(Agent):
         finally:
             self.stage_seconds["stop_rule"] += time.perf_counter() - t0
 
-    def _stop_evidence(self, step: Step, min_pixels: int | None = None) -> tuple[np.ndarray | None, np.ndarray | None]:
+    def _stop_evidence(self, step: Step, min_pixels: int | None = None):
         """(the target pixels within reach that fire the stop rule on this frame, or None; the
-        frame's own before the votes), with ``min_pixels`` instead of the rule's when given: the
-        second opinion, the votes, the set-aside cells and the perception's stop check only take
-        pixels away, so they are consulted only when the frame alone says STOP."""
+        frame's own before the votes; the perception's stop check's probability, or None), with
+        ``min_pixels`` instead of the rule's when given: the second opinion, the votes, the
+        set-aside cells and the stop check only take pixels away, so they are consulted only when
+        the frame alone says STOP."""
         rule = self.stop_rule
-        self._last_check = {}
         frame, labels = rule.agreed_evidence(step.depth, step.stop_labels, step.target, self.pitch,
                                              self.perception.second_opinion, min_pixels)
         if frame is None:
-            return None, None
+            return None, None, None
         fired = frame
-        if self.map.config.label_votes or self._has_set_aside():
+        if self.map.config.label_votes or self._set_aside is not None:
             fired = rule.evidence(step.depth, self._confirmed_by_votes(step, labels), step.target, self.pitch,
                                   min_pixels)
             if fired is None:
-                return None, None
+                return None, None, None
         checked = self.perception.check_stop(step.target, self.pitch)
-        if checked is not None:
-            self._last_check["check"] = checked
-            if checked < self.perception.check_threshold:
-                self.vetoed_stops += 1
-                return None, None
-        return fired, frame
+        if checked is not None and checked < self.perception.check_threshold:
+            self.vetoed_stops += 1
+            return None, None, None
+        return fired, frame, checked
 
     def _target_cells_of(self, step: Step, mask: np.ndarray) -> np.ndarray:
         """(size, size) bool: the map cells of the points the pixels of ``mask`` see."""
@@ -342,9 +340,6 @@ class ModularAgent(Agent):
             shift_cells(cells, dr, dc)
             self._set_aside = (cells, self.map.origin)
         return cells
-
-    def _has_set_aside(self) -> bool:
-        return self._set_aside is not None
 
     def _set_aside_cells(self, confirming) -> None:
         """Sets aside the cells of an unconfirmed STOP (``confirming``: the cells and the map
