@@ -75,7 +75,7 @@ def test_an_unconfirmed_stop_sets_its_cells_aside_for_the_rule_and_the_selector(
     actions = _actions(agent, 6)
     assert actions[0] in (TURN_LEFT, TURN_RIGHT) and STOP not in actions
     assert agent.unconfirmed_stops == 1
-    aside = agent._aligned_set_aside()
+    aside = agent._set_aside_mask()
     target_cells = agent.map.grid[category_channel(TARGET)] > 0
     assert aside.any() and (target_cells & ~aside).sum() == 0  # every mapped target cell set aside
     assert (agent.goal_selector._rejected & target_cells).sum() == target_cells.sum()

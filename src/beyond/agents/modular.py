@@ -15,7 +15,7 @@ import numpy as np
 from beyond.agents.base import Agent
 from beyond.agents.controller import GreedyController
 from beyond.agents.stop_rule import StopRule, StopRuleConfig, mapped_target_within_reach
-from beyond.mapping.semantic_map import OBSTACLE, OCCUPIED, MapConfig, SemanticMap, category_channel, shift_cells
+from beyond.mapping.semantic_map import OBSTACLE, OCCUPIED, MapConfig, SemanticMap, category_channel
 from beyond.perception.base import Perception
 from beyond.planning.astar import inflate, plan
 from beyond.planning.local_goal import local_goal_cell
@@ -174,8 +174,9 @@ class ModularAgent(Agent):
         self.collision_clears = 0
         self.vetoed_stops = 0  # stops the perception's stop check turned down
         self.unconfirmed_stops = 0  # stops the second view did not confirm (ModularAgentConfig.confirm_stop)
-        self._confirming = None  # after a confirmation turn: (the target cells the first view fired on, map origin)
-        self._set_aside = None  # target cells of unconfirmed stops, map-aligned (with their map origin)
+        # Episodic (forward, right) centres of map cells, (N, 2): they stay put when the map re-centres.
+        self._confirming = None  # after a confirmation turn: the cells the first view fired on
+        self._set_aside = None  # the cells of unconfirmed stops (confirm_stop), or None
         self._set_aside_step = 0  # the step they were set aside on
         self._collision_points: list[tuple[float, float]] = []  # episodic points marked by collisions
         self._greedy_steps_left = 0
@@ -271,7 +272,7 @@ class ModularAgent(Agent):
         confirming, self._confirming = self._confirming, None
         c = self.config
         if self._set_aside is not None and c.confirm_release and self.steps - self._set_aside_step >= c.confirm_release:
-            self.goal_selector.restore(self.map, self._aligned_set_aside())
+            self.goal_selector.restore(self.map, self._set_aside_mask())
             self._set_aside = None
         try:
             min_pixels = None if confirming is None else \
@@ -291,7 +292,7 @@ class ModularAgent(Agent):
             if confirming is not None:
                 self.stop_evidence["confirmed"] = True
             elif c.confirm_stop and self.unconfirmed_stops < c.confirm_attempts and self.steps < self.task.max_steps:
-                self._confirming = (self._target_cells_of(step, fired), self.map.origin)
+                self._confirming = self._cell_points(self._target_cells_of(step, fired))
                 _, u = np.nonzero(fired)
                 return TURN_RIGHT if u.mean() + 0.5 > fired.shape[1] / 2 else TURN_LEFT
             return STOP
@@ -324,34 +325,31 @@ class ModularAgent(Agent):
     def _target_cells_of(self, step: Step, mask: np.ndarray) -> np.ndarray:
         """(size, size) bool: the map cells of the points the pixels of ``mask`` see."""
         _, _, rows, cols = self.map.pixel_cells(step.depth, mask, step.gps, step.compass, self.pitch)
+        return self._cells_mask(rows, cols)
+
+    def _cells_mask(self, rows, cols) -> np.ndarray:
+        """(size, size) bool: the cells (rows, cols) that lie on the map."""
         n = self.map.config.size
         inside = (rows >= 0) & (rows < n) & (cols >= 0) & (cols < n)
         cells = np.zeros((n, n), dtype=bool)
         cells[rows[inside], cols[inside]] = True
         return cells
 
-    def _aligned_set_aside(self) -> np.ndarray:
-        n = self.map.config.size
-        if self._set_aside is None:
-            self._set_aside = (np.zeros((n, n), dtype=bool), self.map.origin)
-        cells, origin = self._set_aside
-        dr, dc = self.map.origin[0] - origin[0], self.map.origin[1] - origin[1]
-        if dr or dc:
-            shift_cells(cells, dr, dc)
-            self._set_aside = (cells, self.map.origin)
-        return cells
+    def _cell_points(self, cells: np.ndarray) -> np.ndarray:
+        """(N, 2) episodic centres of the set cells of ``cells``."""
+        return np.stack(self.map.cell_to_episodic(*np.nonzero(cells)), axis=1)
 
-    def _set_aside_cells(self, confirming) -> None:
-        """Sets aside the cells of an unconfirmed STOP (``confirming``: the cells and the map
-        origin they were taken at, the step before), widened by ``confirm_radius``, for the stop
-        rule and the goal selector."""
-        cells, origin = confirming
-        grown = inflate(cells, self.config.confirm_radius / self.map.config.resolution)
-        dr, dc = self.map.origin[0] - origin[0], self.map.origin[1] - origin[1]
-        if dr or dc:  # the map re-centred in between
-            shift_cells(grown, dr, dc)
-        mine = self._aligned_set_aside()
-        mine |= grown
+    def _set_aside_mask(self) -> np.ndarray:
+        """(size, size) bool: the set-aside cells on the map as it is now."""
+        return self._cells_mask(*self.map.episodic_to_cell(self._set_aside[:, 0], self._set_aside[:, 1]))
+
+    def _set_aside_cells(self, confirming: np.ndarray) -> None:
+        """Sets aside the cells of an unconfirmed STOP (``confirming``: their episodic centres,
+        taken the step before), widened by ``confirm_radius``, for the stop rule and the goal
+        selector."""
+        fired = self._cells_mask(*self.map.episodic_to_cell(confirming[:, 0], confirming[:, 1]))
+        grown = inflate(fired, self.config.confirm_radius / self.map.config.resolution)
+        self._set_aside = self._cell_points(grown if self._set_aside is None else grown | self._set_aside_mask())
         self._set_aside_step = self.steps
         self.goal_selector.set_aside(self.map, grown)
 
@@ -387,7 +385,7 @@ class ModularAgent(Agent):
         else:
             unconfirmed[inside] = False
         if self._set_aside is not None:  # the cells of unconfirmed STOPs (confirm_stop)
-            unconfirmed[inside] |= self._aligned_set_aside()[rows[inside], cols[inside]]
+            unconfirmed[inside] |= self._set_aside_mask()[rows[inside], cols[inside]]
         out = np.array(labels, copy=True)
         out[v[unconfirmed], u[unconfirmed]] = -1
         return out
